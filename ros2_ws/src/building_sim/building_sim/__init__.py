@@ -1,0 +1,1 @@
+"""Shear-frame building simulator: model, ground motion, faults, noise, /clock."""

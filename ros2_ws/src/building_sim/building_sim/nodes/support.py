@@ -1,0 +1,74 @@
+"""What every node shell of the graph shares: QoS, parameters, and a clean main()."""
+
+from __future__ import annotations
+
+import signal
+import sys
+from collections.abc import Callable
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from building_sim.parameters import ParameterError, load_parameters
+
+# Per-sample streams at 1 kHz: reliable and deep enough for a second of backlog, so a
+# slow subscriber delays the graph instead of losing samples.
+SAMPLE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                        history=HistoryPolicy.KEEP_LAST)
+# How long an EventsExecutor spin may block: it must have a finite timeout, else its
+# timers never fire and it ignores SIGTERM.
+SPIN_TIMEOUT_S = 0.1
+
+
+def node_parameters(node: Node) -> dict[str, Any]:
+    """The node's parameters from ``--params-file`` as the flat mapping of the cores.
+
+    Nodes are created with ``automatically_declare_parameters_from_overrides=True``; keys
+    the file lacks take the shipped defaults (:func:`load_parameters`).
+    """
+    parameters = node.get_parameters_by_prefix('')
+    overrides = {name: p.value for name, p in parameters.items() if name != 'use_sim_time'}
+    return load_parameters(None, overrides)
+
+
+def make_executor():
+    """The executor of every node: EventsExecutor keeps up with 1 kHz where others did not."""
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor()
+
+
+def run_node(factory: Callable[[], Node], args: list[str] | None = None,
+             done: Callable[[Node], bool] | None = None) -> int:
+    """Create the node, spin it until shutdown or ``done(node)``, and exit cleanly.
+
+    Ctrl-C and SIGTERM are a normal stop; a bad parameter is a one-line error, exit 2.
+    """
+    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    try:
+        stop = []
+        signal.signal(signal.SIGINT, lambda *_: stop.append(True))
+        signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
+        try:
+            node = factory()
+        except (ParameterError, ValueError) as error:
+            print(f'error: {error}', file=sys.stderr)
+            return 2
+        executor = make_executor()
+        executor.add_node(node)
+        try:
+            while rclpy.ok() and not stop and not (done and done(node)):
+                executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            close = getattr(node, 'close', None)
+            if close is not None:
+                close()
+            executor.shutdown(timeout_sec=1.0)
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,1 @@
+"""Residual evaluation, adaptive thresholds, fault isolation and the /fdi/diagnosis publisher."""

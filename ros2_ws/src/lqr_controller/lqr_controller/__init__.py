@@ -1,0 +1,1 @@
+"""Discrete LQR damper controller fed by a steady-state Kalman estimate of the building state."""

@@ -1,0 +1,1 @@
+"""MCAP recording, bag replay, offline analysis and plots of the SIL fault monitor."""

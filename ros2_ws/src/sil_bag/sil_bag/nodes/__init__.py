@@ -1,0 +1,1 @@
+"""ROS 2 node shells: convert messages, call the core."""

@@ -1,0 +1,1 @@
+"""Unknown input observer synthesis, analysis and the eight-observer residual bank."""

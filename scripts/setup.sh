@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Set up (or refresh) the workspace: a virtual environment with the pinned dependencies
+# and a colcon build of ros2_ws. Idempotent: on a set-up machine it only rebuilds what
+# changed (seconds). Where /opt/ros/jazzy exists its ROS is used instead of the wheels.
+set -euo pipefail
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+venv="$root/.venv"
+stamp="$venv/.requirements.sha256"
+want="$(sha256sum "$root/requirements.txt" | cut -d' ' -f1)"
+
+if [ -d /opt/ros/jazzy ]; then
+  set +u; source /opt/ros/jazzy/setup.bash; set -u
+  reqs=$(grep -vE '^(ros-jazzy-|#|$)' "$root/requirements.txt")
+  venv_args=(--system-site-packages)
+else
+  reqs=$(grep -vE '^(#|$)' "$root/requirements.txt")
+  venv_args=()
+fi
+
+if [ ! -x "$venv/bin/python" ]; then
+  echo "[setup] creating virtual environment $venv"
+  python3.11 -m venv "${venv_args[@]}" "$venv" 2>/dev/null || python3 -m venv "${venv_args[@]}" "$venv"
+fi
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  echo "[setup] installing pinned dependencies (about a minute on a fresh machine)"
+  # shellcheck disable=SC2086
+  "$venv/bin/pip" install --disable-pip-version-check -q $reqs 2>&1 | grep -v "is ignored: it is neither" || true
+  "$venv/bin/python" -c "import rclpy, numpy, scipy, rosbags, mcap" \
+    || { echo "[setup] dependency install failed" >&2; exit 1; }
+  echo "$want" > "$stamp"
+fi
+
+set +u; source "$venv/bin/activate"; set -u
+export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:+$AMENT_PREFIX_PATH:}$venv"
+cd "$root/ros2_ws"
+echo "[setup] colcon build"
+colcon --log-base log build --symlink-install --event-handlers console_cohesion- summary- \
+  > "$root/ros2_ws/log/colcon-build.txt" 2>&1 \
+  || { cat "$root/ros2_ws/log/colcon-build.txt" >&2; echo "[setup] colcon build failed" >&2; exit 1; }
+echo "[setup] ready: source scripts/env.sh"
