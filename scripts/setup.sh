@@ -34,6 +34,9 @@ fi
 set +u; source "$venv/bin/activate"; set -u
 export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:+$AMENT_PREFIX_PATH:}$venv"
 cd "$root/ros2_ws"
+mkdir -p log
+# one build at a time: parallel runs would race on build/ and install/
+exec 9>"$root/ros2_ws/log/.build.lock"; flock 9
 echo "[setup] colcon build"
 colcon --log-base log build --symlink-install --event-handlers console_cohesion- summary- \
   > "$root/ros2_ws/log/colcon-build.txt" 2>&1 \
