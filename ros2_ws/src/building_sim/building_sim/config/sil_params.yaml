@@ -26,3 +26,9 @@
       # steady-state Kalman filter behind the LQR (the paper does not say which estimator)
       estimator_ground_acceleration_std_m_s2: 1.0   # process noise: ground motion as white noise
       estimator_measurement_std_m_s: 1.0e-4         # sensor noise std assumed by the filter
+    simulator:
+      scenario: elcentro_sensor_fault   # shipped scenario name or path to a scenario YAML
+      mode: lockstep                    # lockstep | realtime
+      lockstep_topics: [/control/command]   # stamps to wait for before sample k+1
+      lockstep_timeout_s: 10.0          # no progress this long (wall) stops the run
+      required_subscribers: [/building/measurement=1]   # topic=count before sample 0

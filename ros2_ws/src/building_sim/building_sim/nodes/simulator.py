@@ -1,0 +1,251 @@
+"""Simulator node: the building of a scenario, published sample by sample.
+
+Publishes /clock, /building/measurement, /building/ground_acceleration, /building/state
+(every sample) and /building/fault_truth (on change and every 100 samples); applies the
+commands of /control/command. Parameters (``simulator.*`` in the parameter file):
+
+- ``scenario``: shipped scenario name or YAML path.
+- ``mode``: ``lockstep`` (sample k+1 is computed only when every topic of
+  ``lockstep_topics`` has delivered the message stamped t_k: as fast as the graph allows,
+  bit-identical on every run) or ``realtime`` (1 kHz on the wall clock by a
+  sleep-to-deadline thread, the latest command held; late commands and overruns counted).
+- ``required_subscribers``: ``topic=count`` entries to wait for before sample 0.
+- ``lockstep_timeout_s``: a lockstep run that makes no progress this long stops with an error.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import AccelStamped
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from building_sim import messages
+from building_sim.nodes.support import SAMPLE_QOS, node_parameters, run_node
+from building_sim.parameters import ParameterError, get_float, get_str
+from building_sim.scenario import load_scenario
+from building_sim.simulation import BuildingSimulator, Sample
+
+TRUTH_EVERY_SAMPLES = 100
+LINGER_S = 0.5
+
+
+class SimulatorNode(Node):
+
+    def __init__(self):
+        super().__init__('simulator', automatically_declare_parameters_from_overrides=True)
+        params = node_parameters(self)
+        scenario = load_scenario(get_str(params, 'simulator.scenario'))
+        self.sim = BuildingSimulator(params, scenario)
+        self.mode = get_str(params, 'simulator.mode', ('lockstep', 'realtime'))
+        self.lockstep_topics = list(params.get('simulator.lockstep_topics', [messages.COMMAND]))
+        self.lockstep_timeout_s = get_float(params, 'simulator.lockstep_timeout_s')
+        self.required = _parse_required(params.get('simulator.required_subscribers', []))
+        self.stories = messages.story_names(self.sim.model.n_stories)
+
+        self.clock_pub = self.create_publisher(Clock, messages.CLOCK, SAMPLE_QOS)
+        self.measurement_pub = self.create_publisher(JointState, messages.MEASUREMENT, SAMPLE_QOS)
+        self.ground_pub = self.create_publisher(AccelStamped, messages.GROUND_ACCELERATION,
+                                                SAMPLE_QOS)
+        self.state_pub = self.create_publisher(JointState, messages.STATE, SAMPLE_QOS)
+        self.truth_pub = self.create_publisher(DiagnosticArray, messages.FAULT_TRUTH, SAMPLE_QOS)
+        self.create_subscription(JointState, messages.COMMAND, self.on_command, SAMPLE_QOS)
+        for topic in self.lockstep_topics:
+            if topic != messages.COMMAND:
+                self.create_subscription(JointState, topic,
+                                         lambda msg, t=topic: self.on_lockstep(t, msg), SAMPLE_QOS)
+
+        self.lock = threading.Lock()
+        self.command = np.zeros(self.sim.model.n_dampers)   # latest command (realtime)
+        self.command_ns = -1
+        self.arrived: dict[str, int] = {}                    # topic -> latest stamp (lockstep)
+        self.pending: np.ndarray | None = None               # command answering sample k
+        self.started = False
+        self.finished = False
+        self.exit_code = 0
+        self.last_truth: dict[str, bool] = {}
+        self.late_commands = 0
+        self.overruns = 0
+        self.ignored_messages = 0
+        self.last_progress = time.monotonic()
+        self.wall_start = 0.0
+        self.get_logger().info(
+            f'scenario {scenario.name or "?"} ({scenario.duration_s:g} s, {self.sim.n_samples} '
+            f'samples), mode {self.mode}; waiting for {self.required or "no"} subscribers')
+        self.create_timer(0.05, self.on_watchdog)
+
+    # -- readiness and supervision ------------------------------------------------------
+    def ready(self) -> bool:
+        publishers = {messages.CLOCK: self.clock_pub, messages.MEASUREMENT: self.measurement_pub,
+                      messages.GROUND_ACCELERATION: self.ground_pub,
+                      messages.STATE: self.state_pub, messages.FAULT_TRUTH: self.truth_pub}
+        for topic, count in self.required.items():
+            publisher = publishers.get(topic)
+            matched = (publisher.get_subscription_count() if publisher is not None
+                       else self.count_publishers(topic))
+            if matched < count:
+                return False
+        return True
+
+    def on_watchdog(self) -> None:
+        if self.finished:
+            return
+        if not self.started:
+            if self.ready():
+                self.start()
+            return
+        if self.mode == 'lockstep' and \
+                time.monotonic() - self.last_progress > self.lockstep_timeout_s:
+            missing = [t for t in self.lockstep_topics
+                       if self.arrived.get(t, -1) != self.sim.index * self.sim.sample_time_ns]
+            self.get_logger().error(
+                f'lockstep stalled at t = {self.sim.time_s():.3f} s: no message stamped then on '
+                f'{", ".join(missing)} for {self.lockstep_timeout_s:g} s; stopping')
+            self.exit_code = 1
+            self.finish()
+
+    def start(self) -> None:
+        self.started = True
+        self.wall_start = time.monotonic()
+        self.get_logger().info('all subscribers up: starting')
+        if self.mode == 'lockstep':
+            self.publish_sample(self.sim.sample())
+        else:
+            threading.Thread(target=self.realtime_loop, daemon=True).start()
+
+    def finish(self) -> None:
+        wall = time.monotonic() - self.wall_start if self.started else 0.0
+        simulated = self.sim.time_s()
+        factor = simulated / wall if wall > 0 else 0.0
+        self.get_logger().info(
+            f'done: {self.sim.index} samples, {simulated:.3f} s simulated in {wall:.3f} s wall '
+            f'(real-time factor {factor:.3f}); late commands {self.late_commands}, '
+            f'overruns {self.overruns}, ignored messages {self.ignored_messages}')
+        self.finished_at = time.monotonic()
+        self.finished = True
+
+    # -- lockstep ----------------------------------------------------------------------
+    def on_command(self, msg: JointState) -> None:
+        stamp = messages.stamp_to_ns(msg.header.stamp)
+        command = np.array(msg.effort, dtype=float)
+        if command.shape != self.command.shape or not np.all(np.isfinite(command)):
+            self.ignored_messages += 1
+            self.get_logger().warning(f'ignoring malformed command stamped {stamp} ns',
+                                      throttle_duration_sec=1.0)
+            return
+        if self.mode == 'realtime':
+            with self.lock:
+                if stamp > self.command_ns:
+                    self.command, self.command_ns = command, stamp
+            return
+        if stamp == self.sim.index * self.sim.sample_time_ns:
+            self.pending = command
+        self.on_lockstep(messages.COMMAND, msg)
+
+    def on_lockstep(self, topic: str, msg: JointState) -> None:
+        if self.mode != 'lockstep' or self.finished or not self.started:
+            return
+        stamp = messages.stamp_to_ns(msg.header.stamp)
+        expected = self.sim.index * self.sim.sample_time_ns
+        if stamp != expected:
+            self.ignored_messages += 1
+            return
+        self.arrived[topic] = stamp
+        if self.pending is None or any(self.arrived.get(t) != expected
+                                       for t in self.lockstep_topics):
+            return
+        command, self.pending = self.pending, None
+        self.sim.advance(command)
+        self.last_progress = time.monotonic()
+        if self.sim.done:
+            self.finish()
+        else:
+            self.publish_sample(self.sim.sample())
+
+    # -- real time ---------------------------------------------------------------------
+    def realtime_loop(self) -> None:
+        period_s = self.sim.sample_time_s
+        origin = time.monotonic()
+        self.publish_sample(self.sim.sample())
+        for k in range(1, self.sim.n_samples + 1):
+            if self.finished:
+                return
+            delay = origin + k * period_s - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -period_s:
+                self.overruns += 1                # more than a period behind the wall clock
+            with self.lock:
+                command, stamp = self.command, self.command_ns
+            if stamp != (k - 1) * self.sim.sample_time_ns:
+                self.late_commands += 1           # the answer to k-1 is not here: hold the last
+            self.sim.advance(command)
+            if not self.sim.done:
+                self.publish_sample(self.sim.sample())
+        self.finish()
+
+    # -- publishing --------------------------------------------------------------------
+    def publish_sample(self, sample: Sample) -> None:
+        stamp = messages.ns_to_stamp(sample.time_ns)
+        self.clock_pub.publish(Clock(clock=stamp))
+        self.measurement_pub.publish(
+            messages.joint_state(sample.time_ns, self.stories, velocity=sample.measurement))
+        ground = AccelStamped()
+        ground.header.stamp = stamp
+        ground.accel.linear.x = sample.ground_acceleration
+        self.ground_pub.publish(ground)
+        n = self.sim.model.n_stories
+        self.state_pub.publish(messages.joint_state(
+            sample.time_ns, self.stories, position=sample.state[:n],
+            velocity=sample.state[n:], effort=self.sim.applied_force))
+        truth = self.sim.fault_truth(sample.index)
+        if truth != self.last_truth or sample.index % TRUTH_EVERY_SAMPLES == 0:
+            self.truth_pub.publish(fault_truth_message(stamp, truth))
+            self.last_truth = truth
+
+
+def fault_truth_message(stamp, truth: dict[str, bool]) -> DiagnosticArray:
+    """/building/fault_truth: ERROR = fault active, OK = healthy; ground motion WARN."""
+    array = DiagnosticArray()
+    array.header.stamp = stamp
+    for name, active in truth.items():
+        status = DiagnosticStatus(name=name, hardware_id=name)
+        if name == 'ground_motion':
+            status.level = DiagnosticStatus.WARN if active else DiagnosticStatus.OK
+            status.message = 'ground motion present' if active else 'ground at rest'
+        else:
+            status.level = DiagnosticStatus.ERROR if active else DiagnosticStatus.OK
+            status.message = 'fault injected' if active else 'healthy'
+        array.status.append(status)
+    return array
+
+
+def _parse_required(entries) -> dict[str, int]:
+    required: dict[str, int] = {}
+    for entry in entries:
+        topic, _, count = str(entry).partition('=')
+        try:
+            required[topic] = int(count or 1)
+        except ValueError:
+            raise ParameterError(f'simulator.required_subscribers: {entry!r} is not '
+                                 f'topic=count') from None
+    return required
+
+
+def main(args=None):
+    state = {}
+
+    def factory():
+        state['node'] = SimulatorNode()
+        return state['node']
+
+    # linger after the last sample so reliable delivery of the last messages completes
+    code = run_node(factory, args, done=lambda node: node.finished
+                    and time.monotonic() - node.finished_at > LINGER_S)
+    node = state.get('node')
+    return code or (node.exit_code if node is not None else 0)

@@ -1,0 +1,238 @@
+"""Scenario files: duration, ground motion, sensor noise, model mismatch and faults.
+
+A scenario is a YAML file (see ``building_sim/scenarios/*.yaml`` for the shipped ones)::
+
+    description: sensor 1 bias of 4 m/s at 13.33 s (paper, scenario 1)
+    duration_s: 20.0
+    ground_motion: {kind: elcentro, peak_m_s2: 1.0}
+    sensor_noise: {std_m_s: 1.0e-4, seed: 1}
+    model_mismatch: {stiffness_scale: 1.0, damping_scale: 1.0}
+    faults:
+      - {component: sensor_1, kind: bias, start_s: 13.33, magnitude: 4.0}
+
+A malformed file fails at load time with ``ScenarioError`` naming the file, the line and
+the problem (unknown key, unknown component, negative time, wrong type).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from building_sim.faults import ACTUATOR_KINDS, SENSOR_KINDS, Fault
+from building_sim.ground_motion import GroundMotion
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be run; the message names file, line and problem."""
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    std_m_s: float = 0.0           # white Gaussian noise on every velocity sensor (m/s)
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class ModelMismatch:
+    """Scales of K and C applied to the simulated plant only (the monitor keeps nominal)."""
+
+    stiffness_scale: float = 1.0
+    damping_scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    duration_s: float
+    ground_motion: GroundMotion = field(default_factory=GroundMotion)
+    sensor_noise: SensorNoise = field(default_factory=SensorNoise)
+    model_mismatch: ModelMismatch = field(default_factory=ModelMismatch)
+    faults: tuple[Fault, ...] = ()
+    description: str = ''
+    name: str = ''
+
+    def replace(self, **changes: Any) -> Scenario:
+        """A copy with some fields changed (e.g. ``faults=(...)``, ``duration_s=5``)."""
+        return dataclasses.replace(self, **changes)
+
+
+def shipped_scenarios() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    folder = resources.files('building_sim') / 'scenarios'
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith('.yaml'))
+
+
+def scenario_path(name_or_path: str | Path) -> Path:
+    """A file path as given, or the shipped scenario of that name."""
+    path = Path(name_or_path)
+    if path.suffix in ('.yaml', '.yml') or path.exists():
+        return path
+    shipped = resources.files('building_sim') / 'scenarios' / f'{name_or_path}.yaml'
+    if not shipped.is_file():
+        raise ScenarioError(f'{name_or_path}: no such file and no shipped scenario of that '
+                            f'name (shipped: {", ".join(shipped_scenarios())})')
+    return Path(str(shipped))
+
+
+def load_scenario(name_or_path: str | Path, n_stories: int = 3, n_dampers: int = 3) -> Scenario:
+    """Read and validate a scenario file (or a shipped scenario by name)."""
+    path = scenario_path(name_or_path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise ScenarioError(f'{path}: cannot read scenario ({error.strerror})') from None
+    return parse_scenario(text, str(path), n_stories, n_dampers, name=path.stem)
+
+
+def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
+                   n_dampers: int = 3, name: str = '') -> Scenario:
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as error:
+        mark = getattr(error, 'problem_mark', None)
+        where = f':{mark.line + 1}' if mark is not None else ''
+        problem = getattr(error, 'problem', None) or str(error)
+        raise ScenarioError(f'{source}{where}: not valid YAML: {problem}') from None
+    reader = _Reader(source)
+    if root is None:
+        raise ScenarioError(f'{source}: empty scenario file')
+    top = reader.mapping(root, 'scenario', required=('duration_s',),
+                         optional=('description', 'ground_motion', 'sensor_noise',
+                                   'model_mismatch', 'faults'))
+    duration = reader.number(top['duration_s'], 'duration_s', positive=True)
+    description = reader.string(top['description'], 'description') if 'description' in top else ''
+
+    ground = GroundMotion()
+    if 'ground_motion' in top:
+        gm = reader.mapping(top['ground_motion'], 'ground_motion', required=('kind',),
+                            optional=('amplitude', 'amplitude_of', 'frequency_hz', 'peak_m_s2',
+                                      'start_s', 'end_s'))
+        kind = reader.choice(gm['kind'], 'ground_motion.kind', GroundMotion.KINDS)
+        values: dict[str, Any] = {'kind': kind}
+        for key in ('amplitude', 'frequency_hz', 'peak_m_s2', 'start_s', 'end_s'):
+            if key in gm:
+                values[key] = reader.number(gm[key], f'ground_motion.{key}', non_negative=True)
+        if 'amplitude_of' in gm:
+            values['amplitude_of'] = reader.choice(gm['amplitude_of'], 'ground_motion.amplitude_of',
+                                                   ('displacement', 'acceleration'))
+        if kind == 'sinusoid' and not {'amplitude', 'frequency_hz'} <= values.keys():
+            raise reader.error(top['ground_motion'],
+                               'a sinusoid needs amplitude and frequency_hz')
+        ground = GroundMotion(**values)
+
+    noise = SensorNoise()
+    if 'sensor_noise' in top:
+        sn = reader.mapping(top['sensor_noise'], 'sensor_noise', optional=('std_m_s', 'seed'))
+        noise = SensorNoise(
+            std_m_s=reader.number(sn['std_m_s'], 'sensor_noise.std_m_s', non_negative=True)
+            if 'std_m_s' in sn else 0.0,
+            seed=reader.integer(sn['seed'], 'sensor_noise.seed') if 'seed' in sn else 0)
+
+    mismatch = ModelMismatch()
+    if 'model_mismatch' in top:
+        mm = reader.mapping(top['model_mismatch'], 'model_mismatch',
+                            optional=('stiffness_scale', 'damping_scale'))
+        mismatch = ModelMismatch(**{key: reader.number(mm[key], f'model_mismatch.{key}',
+                                                       positive=True) for key in mm})
+
+    faults = []
+    if 'faults' in top:
+        node = top['faults']
+        if not isinstance(node, yaml.SequenceNode):
+            raise reader.error(node, 'faults must be a list')
+        components = ([f'sensor_{j}' for j in range(1, n_stories + 1)]
+                      + [f'actuator_{i}' for i in range(1, n_dampers + 1)])
+        for number, item in enumerate(node.value, start=1):
+            where = f'faults[{number}]'
+            entry = reader.mapping(item, where, required=('component', 'kind', 'start_s'),
+                                   optional=('magnitude', 'end_s', 'period_s', 'duty'))
+            component = reader.choice(entry['component'], f'{where}.component', components)
+            kinds = SENSOR_KINDS if component.startswith('sensor') else ACTUATOR_KINDS
+            kind = reader.choice(entry['kind'], f'{where}.kind', kinds)
+            values = {key: reader.number(entry[key], f'{where}.{key}',
+                                         non_negative=key != 'magnitude')
+                      for key in ('start_s', 'magnitude', 'end_s', 'period_s', 'duty')
+                      if key in entry}
+            if 'end_s' in values and values['end_s'] <= values['start_s']:
+                raise reader.error(entry['end_s'], f'{where}.end_s must be after start_s')
+            if kind == 'intermittent' and values.get('period_s', 1.0) <= 0:
+                raise reader.error(entry['period_s'], f'{where}.period_s must be positive')
+            if kind == 'loss_of_effectiveness' and not 0 <= values.get('magnitude', 0) <= 1:
+                raise reader.error(entry['magnitude'],
+                                   f'{where}.magnitude of a loss of effectiveness is in [0, 1]')
+            if values['start_s'] >= duration:
+                raise reader.error(entry['start_s'],
+                                   f'{where}.start_s is not before duration_s = {duration}')
+            faults.append(Fault(component=component, kind=kind, **values))
+    return Scenario(duration_s=duration, ground_motion=ground, sensor_noise=noise,
+                    model_mismatch=mismatch, faults=tuple(faults), description=description,
+                    name=name)
+
+
+class _Reader:
+    """Typed access to YAML nodes; every error names the source line."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def error(self, node: yaml.Node, problem: str) -> ScenarioError:
+        return ScenarioError(f'{self.source}:{node.start_mark.line + 1}: {problem}')
+
+    def mapping(self, node: yaml.Node, what: str, required: tuple[str, ...] = (),
+                optional: tuple[str, ...] = ()) -> dict[str, yaml.Node]:
+        if not isinstance(node, yaml.MappingNode):
+            raise self.error(node, f'{what} must be a mapping')
+        entries: dict[str, yaml.Node] = {}
+        for key_node, value_node in node.value:
+            key = key_node.value
+            if key not in required and key not in optional:
+                allowed = ', '.join(required + optional)
+                raise self.error(key_node, f'unknown key {key!r} in {what} (allowed: {allowed})')
+            if key in entries:
+                raise self.error(key_node, f'duplicate key {key!r} in {what}')
+            entries[key] = value_node
+        for key in required:
+            if key not in entries:
+                raise self.error(node, f'{what} is missing {key!r}')
+        return entries
+
+    def _scalar(self, node: yaml.Node, what: str) -> Any:
+        if not isinstance(node, yaml.ScalarNode):
+            raise self.error(node, f'{what} must be a single value')
+        return yaml.safe_load(node.value) if node.style is None else node.value
+
+    def number(self, node: yaml.Node, what: str, positive: bool = False,
+               non_negative: bool = False) -> float:
+        value = self._scalar(node, what)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(node, f'{what} must be a number, got {node.value!r}')
+        value = float(value)
+        if value != value or abs(value) == float('inf'):
+            raise self.error(node, f'{what} must be finite')
+        if positive and value <= 0:
+            raise self.error(node, f'{what} must be positive, got {value:g}')
+        if non_negative and value < 0:
+            raise self.error(node, f'{what} must not be negative, got {value:g}')
+        return value
+
+    def integer(self, node: yaml.Node, what: str) -> int:
+        value = self._scalar(node, what)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise self.error(node, f'{what} must be a non-negative integer, got {node.value!r}')
+        return value
+
+    def string(self, node: yaml.Node, what: str) -> str:
+        if not isinstance(node, yaml.ScalarNode):
+            raise self.error(node, f'{what} must be text')
+        return node.value
+
+    def choice(self, node: yaml.Node, what: str, choices: tuple[str, ...] | list[str]) -> str:
+        value = self.string(node, what)
+        if value not in choices:
+            raise self.error(node, f'{what}: unknown {value!r} (one of {", ".join(choices)})')
+        return value
