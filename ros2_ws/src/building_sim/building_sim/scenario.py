@@ -209,6 +209,11 @@ class _Reader:
     def number(self, node: yaml.Node, what: str, positive: bool = False,
                non_negative: bool = False) -> float:
         value = self._scalar(node, what)
+        if isinstance(value, str) and node.style is None:
+            try:            # YAML 1.1 reads 1e-4 (no dot) as text; a person means a number
+                value = float(value)
+            except ValueError:
+                pass
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(node, f'{what} must be a number, got {node.value!r}')
         value = float(value)

@@ -5,9 +5,11 @@ the estimator behind it, and only velocities are measured. We use the steady-sta
 Kalman filter of the same discrete model in *current-estimate* form (the estimate at k
 already uses y_k, so the command answering y_k has no extra sample of delay), with the
 ground acceleration as the process noise (it is the unknown input that drives the
-building, entering through B_d) and white sensor noise. Drifts are observable from
-velocities because K is invertible (the drift sets the restoring force, which shows in
-the velocity), so the filter reconstructs the full state the LQR needs.
+building, entering through B_d), a small white noise on the drift states (integration
+and model error; without it the drift estimate, seen only through the restoring force,
+converges with a time constant of ~140 s) and white sensor noise. Drifts are observable
+from velocities because K is invertible, so the filter reconstructs the full state the
+LQR needs; with the defaults its slowest error mode is |z| = 0.99927 (~1.4 s).
 """
 
 from __future__ import annotations
@@ -59,12 +61,16 @@ class LqrDesign:
         if limit < 0:
             raise ParameterError('controller.force_limit_N must be >= 0 (0: no limit)')
         accel_std = get_float(params, 'controller.estimator_ground_acceleration_std_m_s2')
+        drift_std = get_float(params, 'controller.estimator_drift_std_m')
         noise_std = get_float(params, 'controller.estimator_measurement_std_m_s')
-        if accel_std <= 0 or noise_std <= 0:
+        if accel_std <= 0 or noise_std <= 0 or drift_std <= 0:
             raise ParameterError('controller estimator standard deviations must be positive')
         K, _, _ = dlqr(model.A, model.B, q * np.eye(model.n_states), r * np.eye(model.n_inputs))
-        L, _ = kalman_gain(model.A, model.C, model.B_d, np.array([[accel_std**2]]),
-                           noise_std**2 * np.eye(model.n_outputs))
+        n = model.n_outputs
+        drift_directions = np.vstack([np.eye(n), np.zeros((model.n_states - n, n))])
+        G = np.hstack([model.B_d, drift_directions])
+        W = np.diag([accel_std**2] + [drift_std**2] * n)
+        L, _ = kalman_gain(model.A, model.C, G, W, noise_std**2 * np.eye(n))
         return cls(K=K, L=L, force_limit_N=limit)
 
 

@@ -25,6 +25,7 @@
       force_limit_N: 0.0             # |u_i| <= limit; 0 means no limit
       # steady-state Kalman filter behind the LQR (the paper does not say which estimator)
       estimator_ground_acceleration_std_m_s2: 1.0   # process noise: ground motion as white noise
+      estimator_drift_std_m: 1.0e-5                 # process noise on each drift per sample
       estimator_measurement_std_m_s: 1.0e-4         # sensor noise std assumed by the filter
     simulator:
       scenario: elcentro_sensor_fault   # shipped scenario name or path to a scenario YAML
@@ -32,3 +33,26 @@
       lockstep_topics: [/control/command]   # stamps to wait for before sample k+1
       lockstep_timeout_s: 10.0          # no progress this long (wall) stops the run
       required_subscribers: [/building/measurement=1]   # topic=count before sample 0
+    uio:                             # unknown input observer bank (uio_bank, docs/uio.md)
+      bank: robust                   # paper | robust (also decoupled from the ground motion)
+      k1_method: riccati             # riccati (dual Kalman gain) | place (real poles)
+      k1_process_weight: 1.0         # riccati: Q = q I on the observable part of (C, TA)
+      k1_noise_weight: 1.0e-2        # riccati: R = r I on the outputs
+      k1_bandwidth_rad_s: 50.0       # place: poles exp(-w (1 + 0.1 k) Ts)
+      structure_threshold: 1.0e-6    # sensitive if band gain > this * max over observers
+      band_hz: [0.1, 20.0]           # band of the structure and fault-to-noise gains
+      measurement_noise_std_m_s: 1.0e-4   # sensor noise std for residual RMS / FNR figures
+    supervisor:                      # residual evaluation and isolation (docs/supervisor.md)
+      window_s: 0.05                 # N_w Ts: window of the RMS evaluation J_i
+      excitation_time_constant_s: 0.2   # tau_e of the excitation EWMA e_y, e_u
+      false_alarm_probability: 1.0e-9   # alpha: P(J_i > theta_i) per sample, noise only
+      excitation_safety_factor: 1.5  # a_i, b_i = this * the least gains of the calibration
+      warmup_s: 0.5                  # STALE this long after start or a reset
+      max_gap_samples: 10            # more missing samples than this reset the evaluation
+      confirm_time_s: 0.05           # a stable pattern this long isolates a nested signature
+      episode_timeout_s: 1.0         # no alarm this long ends an unisolated episode
+      release_time_s: 0.0            # no alarm this long releases an isolated fault; 0 latches
+      ground_motion_level_m_s: 1.0e-3   # e_y above this: shaking, reported as excitation
+      stale_timeout_s: 0.5           # node: no complete sample this long (wall clock) -> STALE
+      # >>> calibration (written by `calibrate`, per uio.bank; do not edit by hand)
+      # <<< calibration

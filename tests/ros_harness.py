@@ -1,0 +1,51 @@
+"""Launch-free harness: nodes in this process, an executor spun by the test.
+
+No sleeps as synchronisation: the test spins until a condition over received messages
+holds; the wall-clock limit only turns a hang into a failure.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+import rclpy
+from rclpy.node import Node
+
+from building_sim.nodes.support import SAMPLE_QOS, make_executor
+from building_sim.parameters import default_parameter_file
+
+
+@contextmanager
+def ros_graph(*parameter_args: str) -> Iterator[object]:
+    """rclpy initialised with the shipped parameter file plus ``-p key:=value`` args;
+    yields an EventsExecutor to add nodes to."""
+    args = ['--ros-args', '--params-file', str(default_parameter_file())]
+    for item in parameter_args:
+        args += ['-p', item]
+    rclpy.init(args=args)
+    executor = make_executor()
+    try:
+        yield executor
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown()
+
+
+def spin_until(executor, condition: Callable[[], bool], timeout_s: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f'condition not reached within {timeout_s} s')
+        executor.spin_once(timeout_sec=0.05)
+
+
+class Collector(Node):
+    """Subscribes to topics and keeps every message received, in order."""
+
+    def __init__(self, topics: dict[str, type], name: str = 'collector'):
+        super().__init__(name)
+        self.messages: dict[str, list] = {topic: [] for topic in topics}
+        for topic, msg_type in topics.items():
+            self.create_subscription(msg_type, topic, self.messages[topic].append, SAMPLE_QOS)

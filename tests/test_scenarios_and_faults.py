@@ -1,0 +1,164 @@
+"""Ground motions, scenario files and fault injection."""
+
+import numpy as np
+import pytest
+
+from building_sim.faults import Fault
+from building_sim.ground_motion import GroundMotion, elcentro_record
+from building_sim.parameters import load_parameters
+from building_sim.scenario import (
+    Scenario,
+    ScenarioError,
+    SensorNoise,
+    load_scenario,
+    parse_scenario,
+    shipped_scenarios,
+)
+from building_sim.simulation import simulate
+
+TS = 1e-3
+
+
+def test_shipped_scenarios_load():
+    names = shipped_scenarios()
+    for required in ('fault_free', 'paper_sensor_fault', 'paper_actuator_fault',
+                     'paper_sinusoid', 'elcentro'):
+        assert required in names
+    for name in names:
+        assert load_scenario(name).duration_s > 0
+    s1 = load_scenario('paper_sensor_fault')
+    assert s1.faults == (Fault('sensor_1', 'bias', 13.33, 4.0),)
+    s2 = load_scenario('paper_actuator_fault')
+    assert s2.faults == (Fault('actuator_2', 'additive', 13.33, 5e5),)
+
+
+def test_sinusoid_is_10_mm_displacement_at_2_hz():
+    motion = load_scenario('paper_sinusoid').ground_motion
+    t = np.arange(0, 2, TS)
+    accel = motion.acceleration(t)
+    # integrate twice (trapezoid) and compare with x_g = A sin(w t) from its start values
+    omega = 2 * np.pi * 2.0
+    np.testing.assert_allclose(np.max(np.abs(accel)), 0.010 * omega**2, rtol=1e-4)
+    velocity = np.concatenate([[0.010 * omega], 0.010 * omega
+                               + np.cumsum((accel[1:] + accel[:-1]) / 2) * TS])
+    displacement = np.concatenate([[0.0], np.cumsum((velocity[1:] + velocity[:-1]) / 2) * TS])
+    np.testing.assert_allclose(displacement, 0.010 * np.sin(omega * t), atol=1e-5)
+
+
+def test_elcentro_scaled_to_peak_and_interpolated():
+    record_t, record_a = elcentro_record()
+    assert record_t.size == 4000 and abs(np.max(np.abs(record_a)) - 3.0683) < 1e-3
+    motion = GroundMotion(kind='elcentro', peak_m_s2=1.0)
+    t = np.arange(0, 40, TS)
+    accel = motion.acceleration(t)
+    assert np.max(np.abs(accel)) == pytest.approx(1.0, rel=1e-12)
+    scale = 1.0 / np.max(np.abs(record_a))
+    np.testing.assert_allclose(accel[::10], scale * record_a, rtol=0, atol=1e-9)
+    assert GroundMotion(kind='elcentro', peak_m_s2=2.5).acceleration(t).max() > 2.0
+
+
+@pytest.mark.parametrize('text, line, fragment', [
+    ('duration_s: 5\ncolour: red\n', 2, "unknown key 'colour'"),
+    ('duration_s: 5\nfaults:\n  - {component: sensor_9, kind: bias, start_s: 1}\n', 3,
+     "unknown 'sensor_9'"),
+    ('duration_s: 5\nfaults:\n  - component: actuator_1\n    kind: additive\n'
+     '    start_s: -1.0\n', 5, 'must not be negative'),
+    ('duration_s: five\n', 1, 'must be a number'),
+    ('duration_s: 5\nground_motion: {kind: tornado}\n', 2, "unknown 'tornado'"),
+    ('duration_s: 5\nfaults:\n  - {component: sensor_1, kind: additive, start_s: 1}\n', 3,
+     "unknown 'additive'"),
+    ('duration_s: 5\nfaults:\n  - {component: sensor_1, kind: bias, start_s: 9}\n', 3,
+     'not before duration_s'),
+    ('duration_s: 5\nsensor_noise: {std_m_s: 1e-4, seed: 1.5}\n', 2, 'integer'),
+    ('faults: []\n', 1, "missing 'duration_s'"),
+    ('duration_s: [5\n', 2, 'not valid YAML'),
+])
+def test_malformed_scenario_names_line_and_problem(text, line, fragment):
+    with pytest.raises(ScenarioError) as error:
+        parse_scenario(text, 'bad.yaml')
+    message = str(error.value)
+    assert message.startswith(f'bad.yaml:{line}:'), message
+    assert fragment in message
+
+
+def test_missing_scenario_is_a_clear_error():
+    with pytest.raises(ScenarioError, match='no shipped scenario'):
+        load_scenario('no_such_scenario')
+
+
+# -- every fault kind changes exactly its signal, from its start ---------------------------
+
+START = 0.2
+START_K = int(round(START / TS))
+
+
+def _open_loop(faults, command=None):
+    """Open loop with a known command, so faulty and healthy runs share the plant input."""
+    scenario = Scenario(duration_s=0.5, ground_motion=GroundMotion(kind='sinusoid',
+                        amplitude=1.0, amplitude_of='acceleration', frequency_hz=3.0),
+                        sensor_noise=SensorNoise(std_m_s=1e-4, seed=3), faults=tuple(faults))
+    command = command or (lambda y: np.array([100.0, -200.0, 300.0]))
+    return simulate(load_parameters(), scenario, command=command)
+
+
+@pytest.fixture(scope='module')
+def healthy():
+    return _open_loop([])
+
+
+@pytest.mark.parametrize('kind, magnitude, expected', [
+    ('bias', 0.01, lambda y, t: y + 0.01),
+    ('drift', 0.5, lambda y, t: y + 0.5 * (t - START)),
+    ('gain', 0.5, lambda y, t: 0.5 * y),
+    ('intermittent', 0.01, lambda y, t: y + 0.01 * (((t - START) / 0.1) % 1.0 < 0.3)),
+])
+def test_sensor_fault_changes_only_its_sensor(healthy, kind, magnitude, expected):
+    fault = Fault('sensor_2', kind, START, magnitude, period_s=0.1, duty=0.3)
+    faulty = _open_loop([fault])
+    np.testing.assert_array_equal(faulty.state, healthy.state)
+    for j in (0, 2):
+        np.testing.assert_array_equal(faulty.measurement[:, j], healthy.measurement[:, j])
+    np.testing.assert_array_equal(faulty.measurement[:START_K, 1],
+                                  healthy.measurement[:START_K, 1])
+    t = healthy.time_s[START_K:]
+    np.testing.assert_allclose(faulty.measurement[START_K:, 1],
+                               expected(healthy.measurement[START_K:, 1], t), rtol=1e-12,
+                               atol=1e-15)
+    assert faulty.fault_active['sensor_2'][START_K] and not faulty.fault_active['sensor_2'][0]
+
+
+def test_stuck_sensor_holds_last_value(healthy):
+    faulty = _open_loop([Fault('sensor_3', 'stuck', START, end_s=0.3)])
+    end_k = int(round(0.3 / TS))
+    held = healthy.measurement[START_K - 1, 2]
+    np.testing.assert_array_equal(faulty.measurement[START_K:end_k, 2], held)
+    np.testing.assert_array_equal(faulty.measurement[end_k:, 2], healthy.measurement[end_k:, 2])
+    np.testing.assert_array_equal(faulty.measurement[:, :2], healthy.measurement[:, :2])
+
+
+def _ramp():
+    counter = iter(range(10**6))
+    return lambda y: np.array([100.0, -200.0, 300.0 + next(counter)])
+
+
+@pytest.mark.parametrize('kind, magnitude, expected_force', [
+    ('additive', 1e3, 300.0 + 1e3),
+    ('loss_of_effectiveness', 0.25, 0.75 * 300.0),
+    ('stuck', 0.0, 300.0),
+])
+def test_actuator_fault_changes_only_its_force(healthy, kind, magnitude, expected_force):
+    if kind == 'stuck':     # a ramping command, so that holding differs from following
+        healthy = _open_loop([], _ramp())
+        faulty = _open_loop([Fault('actuator_3', kind, START, magnitude)], _ramp())
+        expected_force = 300.0 + START_K - 1
+    else:
+        faulty = _open_loop([Fault('actuator_3', kind, START, magnitude)])
+    np.testing.assert_array_equal(faulty.command, healthy.command)
+    np.testing.assert_array_equal(faulty.applied_force[:START_K], healthy.applied_force[:START_K])
+    np.testing.assert_array_equal(faulty.applied_force[START_K:, :2],
+                                  healthy.applied_force[START_K:, :2])
+    np.testing.assert_allclose(faulty.applied_force[START_K:, 2], expected_force, rtol=1e-12)
+    # the measurement is unchanged up to the fault sample and changes right after it
+    np.testing.assert_array_equal(faulty.measurement[:START_K + 1],
+                                  healthy.measurement[:START_K + 1])
+    assert np.all(faulty.measurement[START_K + 1] != healthy.measurement[START_K + 1])
