@@ -33,6 +33,7 @@ from building_sim.simulation import BuildingSimulator, Sample
 
 TRUTH_EVERY_SAMPLES = 100
 LINGER_S = 0.5
+PROGRESS_EVERY_SAMPLES = 5000      # a progress line every 5 s of simulated time
 
 
 class SimulatorNode(Node):
@@ -162,6 +163,7 @@ class SimulatorNode(Node):
         command, self.pending = self.pending, None
         self.sim.advance(command)
         self.last_progress = time.monotonic()
+        self.report_progress()
         if self.sim.done:
             self.finish()
         else:
@@ -185,9 +187,17 @@ class SimulatorNode(Node):
             if stamp != (k - 1) * self.sim.sample_time_ns:
                 self.late_commands += 1           # the answer to k-1 is not here: hold the last
             self.sim.advance(command)
+            self.report_progress()
             if not self.sim.done:
                 self.publish_sample(self.sim.sample())
         self.finish()
+
+    def report_progress(self) -> None:
+        if self.sim.index % PROGRESS_EVERY_SAMPLES == 0 and not self.sim.done:
+            wall = time.monotonic() - self.wall_start
+            self.get_logger().info(f'progress: {self.sim.time_s():.1f} of '
+                                   f'{self.sim.scenario.duration_s:g} s simulated, real-time '
+                                   f'factor {self.sim.time_s() / wall:.2f}')
 
     # -- publishing --------------------------------------------------------------------
     def publish_sample(self, sample: Sample) -> None:

@@ -1,0 +1,260 @@
+#!/usr/bin/env python3
+"""Run the SIL graph end to end: every node its own process, the run recorded.
+
+    python scripts/run_sil.py [--scenario NAME|FILE] [--mode lockstep|realtime]
+                              [--bank one|eight] [--single-process] [--no-record]
+
+Starts controller, UIO bank (one node, or eight ``uio_observer`` processes), supervisor
+and recorder with ``ros2 run`` where the ``ros2`` command exists, else the installed
+executables of the same names; all read one parameter file. The simulator starts last and
+waits until every subscriber is matched. Progress lines come from the simulator; at the
+end (or on Ctrl-C) everything is stopped, and a table of faults injected against faults
+diagnosed is printed with the bag's path. A node that dies stops the run with its name
+and exit status (exit code 1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+INSTALL = ROOT / 'ros2_ws' / 'install'
+STOP_TIMEOUT_S = 10.0
+
+
+def executable(package: str, name: str) -> list[str]:
+    """``ros2 run package name`` if the ros2 command exists, else the installed script."""
+    if shutil.which('ros2'):
+        return ['ros2', 'run', package, name]
+    path = INSTALL / package / 'lib' / package / name
+    if not path.exists():
+        sys.exit(f'error: {path} is missing: run scripts/setup.sh first')
+    return [str(path)]
+
+
+class Graph:
+    """The node processes of one run; stops them all on the way out."""
+
+    def __init__(self, log_dir: Path):
+        self.log_dir = log_dir
+        self.processes: dict[str, subprocess.Popen] = {}
+        self.lock = threading.Lock()
+
+    def start(self, name: str, command: list[str], echo: bool = False) -> None:
+        log = open(self.log_dir / f'{name}.log', 'w')  # noqa: SIM115 - closed at exit
+        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                   text=True, start_new_session=True)
+        self.processes[name] = process
+        threading.Thread(target=self._pump, args=(name, process, log, echo), daemon=True).start()
+
+    def _pump(self, name, process, log, echo):
+        for line in process.stdout:
+            log.write(line)
+            log.flush()
+            if echo or 'ERROR' in line or 'error:' in line:
+                with self.lock:
+                    print(f'[{name}] {line.rstrip()}', flush=True)
+        log.close()
+
+    def dead(self) -> list[tuple[str, int]]:
+        return [(name, p.returncode) for name, p in self.processes.items()
+                if p.poll() is not None]
+
+    def stop(self, names=None) -> None:
+        """SIGINT (clean close: the recorder finishes its bag), then SIGTERM, then SIGKILL."""
+        targets = [self.processes[n] for n in (names or self.processes)]
+        for sig, wait_s in ((signal.SIGINT, STOP_TIMEOUT_S), (signal.SIGTERM, 3.0),
+                            (signal.SIGKILL, 3.0)):
+            alive = [p for p in targets if p.poll() is None]
+            for process in alive:
+                try:
+                    os.killpg(process.pid, sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + wait_s
+            for process in alive:
+                try:
+                    process.wait(max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--scenario', default=None,
+                        help='shipped scenario name or YAML file (default: the parameter '
+                             "file's simulator.scenario, El Centro with a sensor fault)")
+    parser.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
+    parser.add_argument('--bank', choices=('one', 'eight'), default='one',
+                        help='one uio_bank node, or eight uio_observer processes')
+    parser.add_argument('--params', type=Path, default=None, help='parameter file')
+    parser.add_argument('--bag', type=Path, default=None,
+                        help='bag directory to write (default bags/<scenario>_<time>)')
+    parser.add_argument('--no-record', action='store_true', help='do not run the recorder')
+    parser.add_argument('--single-process', action='store_true',
+                        help='all nodes in this process on one executor (fastest)')
+    args = parser.parse_args()
+
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    from building_sim import messages
+    from building_sim.parameters import default_parameter_file, load_parameters
+    from building_sim.scenario import ScenarioError, load_scenario
+
+    params_file = args.params or default_parameter_file()
+    try:
+        params = load_parameters(params_file)
+        scenario_name = args.scenario or params['simulator.scenario']
+        scenario = load_scenario(scenario_name)
+    except (ScenarioError, ValueError) as error:
+        print(f'error: {error}', file=sys.stderr)
+        return 2
+
+    stamp = datetime.datetime.now().strftime('%Y%m%d_%H%M%S')
+    bag = args.bag or ROOT / 'bags' / f'{scenario.name}_{stamp}'
+    record = not args.no_record
+    bank_nodes = 1 if args.bank == 'one' or args.single_process else messages.N_OBSERVERS
+    sim_overrides = simulator_overrides(scenario_name, args.mode, bank_nodes, record)
+
+    from summary import DiagnosisWatcher, print_summary
+    if args.single_process:
+        return run_single_process(params_file, sim_overrides, record, bag, scenario,
+                                  DiagnosisWatcher, print_summary)
+
+    log_dir = bag.parent / f'{bag.name}_logs'
+    log_dir.mkdir(parents=True, exist_ok=True)
+    ros_args = ['--ros-args', '--params-file', str(params_file)]
+    graph = Graph(log_dir)
+    print(f'[run] scenario {scenario.name}: {scenario.description}')
+    print(f'[run] mode {args.mode}, bank {args.bank}, logs in {log_dir}')
+
+    import rclpy
+    rclpy.init()
+    watcher = DiagnosisWatcher()
+    from building_sim.nodes.support import make_executor
+    executor = make_executor()
+    executor.add_node(watcher)
+    interrupted = []
+    signal.signal(signal.SIGINT, lambda *_: interrupted.append(True))
+    signal.signal(signal.SIGTERM, lambda *_: interrupted.append(True))
+    exit_code = 0
+    try:
+        graph.start('controller', executable('lqr_controller', 'controller') + ros_args)
+        if bank_nodes == 1:
+            graph.start('uio_bank', executable('uio_bank', 'uio_bank') + ros_args)
+        else:
+            for i in range(1, bank_nodes + 1):
+                graph.start(f'uio_observer_{i}', executable('uio_bank', 'uio_observer')
+                            + ros_args + ['-p', f'observer:={i}', '-r',
+                                          f'__node:=uio_observer_{i}'])
+        graph.start('supervisor', executable('fdi_supervisor', 'supervisor') + ros_args)
+        if record:
+            graph.start('recorder', executable('sil_bag', 'recorder') + [str(bag)] + ros_args)
+        graph.start('simulator', executable('building_sim', 'simulator') + ros_args
+                    + [arg for item in sim_overrides for arg in ('-p', item)], echo=True)
+        simulator = graph.processes['simulator']
+        while simulator.poll() is None and not interrupted:
+            executor.spin_once(timeout_sec=0.1)
+            dead = [(n, c) for n, c in graph.dead() if n != 'simulator']
+            if dead:
+                name, code = dead[0]
+                print(f'[run] error: node {name} died with exit status {code}; '
+                      f'stopping the run (log: {log_dir / (name + ".log")})', file=sys.stderr)
+                exit_code = 1
+                break
+        if interrupted:
+            print('[run] interrupted: stopping every node')
+            exit_code = 130
+        elif simulator.returncode not in (None, 0):
+            print(f'[run] error: node simulator exited with status {simulator.returncode}',
+                  file=sys.stderr)
+            exit_code = 1
+        else:
+            # let the last diagnoses arrive before the supervisor is stopped
+            deadline = time.monotonic() + 1.0
+            while time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+    finally:
+        graph.stop()
+        executor.shutdown(timeout_sec=1.0)
+        watcher.destroy_node()
+        rclpy.try_shutdown()
+    print_summary(scenario, watcher, bag if record else None)
+    return exit_code
+
+
+def simulator_overrides(scenario: str, mode: str, bank_nodes: int, record: bool) -> list[str]:
+    """``-p`` values that make the simulator wait for the whole graph, then pace it."""
+    from building_sim import messages
+    residuals = [messages.residual_topic(i) for i in range(1, messages.N_OBSERVERS + 1)]
+    # who listens to the measurement: controller, bank node(s), supervisor, recorder
+    listeners = 1 + bank_nodes + 1 + (1 if record else 0)
+    # topics the simulator does not publish count publishers: the node behind them is up
+    required = [f'{messages.MEASUREMENT}={listeners}', f'{messages.COMMAND}=1',
+                f'{messages.DIAGNOSIS}=1'] + [f'{topic}=1' for topic in residuals]
+    if record:
+        required += [f'{messages.STATE}=1', f'{messages.GROUND_ACCELERATION}=1',
+                     f'{messages.FAULT_TRUTH}=2', f'{messages.CLOCK}=1']
+    # lockstep also waits for the residuals, so no observer falls behind the plant
+    lockstep = [messages.COMMAND] + residuals
+    return [f'simulator.scenario:={scenario}', f'simulator.mode:={mode}',
+            f"simulator.lockstep_topics:=[{','.join(repr(t) for t in lockstep)}]",
+            f"simulator.required_subscribers:=[{','.join(repr(r) for r in required)}]"]
+
+
+def run_single_process(params_file, sim_overrides, record, bag, scenario,
+                       watcher_class, print_summary) -> int:
+    """All nodes in this process on one EventsExecutor: same topics, same results."""
+    import rclpy
+
+    from building_sim.nodes.simulator import SimulatorNode
+    from building_sim.nodes.support import make_executor
+    from fdi_supervisor.nodes.supervisor import SupervisorNode
+    from lqr_controller.nodes.controller import ControllerNode
+    from uio_bank.nodes.bank import UioBankNode
+    ros_args = ['--ros-args', '--params-file', str(params_file)]
+    for item in sim_overrides:
+        ros_args += ['-p', item]
+    rclpy.init(args=ros_args)
+    executor = make_executor()
+    watcher = watcher_class()
+    nodes = [watcher, ControllerNode(), UioBankNode(), SupervisorNode()]
+    if record:
+        from sil_bag.nodes.recorder import RecorderNode
+        nodes.append(RecorderNode(bag))
+    simulator = SimulatorNode()
+    nodes.append(simulator)
+    for node in nodes:
+        executor.add_node(node)
+    print(f'[run] scenario {scenario.name} in one process')
+    try:
+        while not simulator.finished:
+            executor.spin_once(timeout_sec=0.1)
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+    except KeyboardInterrupt:
+        print('[run] interrupted')
+    finally:
+        for node in reversed(nodes):
+            close = getattr(node, 'close', None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown()
+    print_summary(scenario, watcher, bag if record else None)
+    return simulator.exit_code
+
+
+if __name__ == '__main__':
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    sys.exit(main())
