@@ -25,6 +25,9 @@ setup(
         'console_scripts': [
             'recorder = sil_bag.nodes.recorder:main',
             'replay = sil_bag.nodes.replay:main',
+            'analyze = sil_bag.cli:analyze_main',
+            'plot = sil_bag.cli:plot_main',
+            'recover = sil_bag.cli:recover_main',
         ],
     },
 )

@@ -1,0 +1,113 @@
+"""Recorder node: every contract topic, as received (raw CDR), into a rosbag2 MCAP bag.
+
+    recorder [-o DIR] [--overwrite] [--topics T ...] [--ros-args --params-file FILE]
+
+Bag time stamps are the messages' sample times (header.stamp, or /clock's clock), like
+``ros2 bag record --use-sim-time``. At exit it reports per-sample topics' counts and gaps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import time
+from functools import partial
+from pathlib import Path
+
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+
+from building_sim.messages import sample_time_ns
+from building_sim.nodes.support import SAMPLE_QOS, node_parameters, run_node
+from building_sim.parameters import get_float
+from sil_bag.topics import contract_topics, message_class, per_sample_topics, stamp_ns_of_cdr
+from sil_bag.writer import BagWriter, GapCounter
+
+DRAIN_IDLE_S = 0.3   # stop this long after the last message once asked to stop
+DRAIN_MAX_S = 5.0    # ...but never later than this
+
+
+class Recorder(Node):
+    def __init__(self, output: Path, topics: dict[str, str], overwrite: bool):
+        super().__init__('recorder', automatically_declare_parameters_from_overrides=True)
+        params = node_parameters(self)
+        self.gaps = GapCounter(sample_time_ns(get_float(params, 'sample_time_s')),
+                               per_sample_topics() & set(topics))
+        self.writer = BagWriter(output, topics, overwrite=overwrite,
+                                qos_depth=SAMPLE_QOS.depth)
+        for topic, msgtype in topics.items():
+            self.create_subscription(message_class(msgtype), topic,
+                                     partial(self.on_message, topic), SAMPLE_QOS, raw=True)
+        # On SIGINT/SIGTERM keep spinning until the DDS queues are drained (no message
+        # for DRAIN_IDLE_S), so samples already acknowledged to publishers are not lost;
+        # these replace run_node's handlers, which would stop the executor at once.
+        self.stop_requested_at: float | None = None
+        self.last_message_at = time.monotonic()
+        signal.signal(signal.SIGINT, self.request_stop)
+        signal.signal(signal.SIGTERM, self.request_stop)
+        print(f'recording {len(topics)} topics to {output}', flush=True)
+
+    def request_stop(self, *_) -> None:
+        if self.stop_requested_at is None:
+            self.stop_requested_at = time.monotonic()
+
+    def drained(self) -> bool:
+        if self.stop_requested_at is None:
+            return False
+        now = time.monotonic()
+        return (now - self.last_message_at > DRAIN_IDLE_S
+                or now - self.stop_requested_at > DRAIN_MAX_S)
+
+    def on_message(self, topic: str, data: bytes) -> None:
+        stamp_ns = stamp_ns_of_cdr(data)
+        self.last_message_at = time.monotonic()
+        self.gaps.add(topic, stamp_ns)
+        self.writer.write(topic, stamp_ns, data)
+
+    def close(self) -> None:
+        self.writer.close()
+        print(f'bag closed: {self.writer.path} ({self.writer.written} messages)')
+        for line in self.gaps.report():
+            print('  ' + line)
+        missing = self.gaps.total_missing()
+        print(f'gaps: {missing} samples missing' if missing else 'gaps: none', flush=True)
+
+
+def default_bag_path() -> Path:
+    root = Path(os.environ.get('SIL_ROOT', '.'))
+    return root / 'bags' / time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
+
+
+def parse_arguments(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog='recorder', description=__doc__.splitlines()[0])
+    parser.add_argument('-o', '--output', type=Path, default=None,
+                        help='bag directory (default bags/rosbag2_<date-time>)')
+    parser.add_argument('--overwrite', action='store_true', help='replace an existing bag')
+    parser.add_argument('--topics', nargs='+', default=None,
+                        help='record only these contract topics (default: all)')
+    return parser.parse_args(argv)
+
+
+def main(args=None):
+    argv = sys.argv if args is None else args
+    options = parse_arguments(remove_ros_args(argv)[1:])
+    available = contract_topics()
+    chosen = options.topics or list(available)
+    unknown = [t for t in chosen if t not in available]
+    if unknown:
+        print(f'error: not contract topics: {", ".join(unknown)}', file=sys.stderr)
+        return 2
+    output = options.output or default_bag_path()
+    if output.exists() and not options.overwrite:
+        print(f'error: {output}: exists already; give --overwrite to replace it',
+              file=sys.stderr)
+        return 2
+    topics = {t: available[t] for t in chosen}
+    return run_node(lambda: Recorder(output, topics, options.overwrite), args=argv,
+                    done=Recorder.drained)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,183 @@
+"""Replay node: publish a bag's topics, with /clock, at recorded speed, a rate, or as fast
+as the subscribers keep up.
+
+    replay BAG [--topics T ...] [--rate R | --fast] [--pace-topic T [--pace-lag N]]
+           [--wait-for T ...] [--no-clock]
+
+``--fast`` publishes without pauses but waits, every ``--window`` samples, until every
+reliable subscriber has acknowledged what was sent (so the DDS history, depth 1000, is
+never overrun); ``--pace-topic`` also holds sample k back until that topic (e.g. the
+monitor's /uio/residual_8) has answered sample k - lag, so a slow node is not overrun
+either.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+from rosgraph_msgs.msg import Clock
+
+from building_sim.messages import CLOCK, ns_to_stamp, sample_time_ns
+from building_sim.nodes.support import SAMPLE_QOS, make_executor, node_parameters
+from building_sim.parameters import ParameterError, get_float
+from sil_bag.reader import BagError, read_bag
+from sil_bag.replay_core import PaceGate, replay_topics, sample_groups, wall_offset_s
+from sil_bag.topics import contract_topics, message_class, stamp_ns_of_cdr
+
+ACK_TIMEOUT = Duration(seconds=10)
+
+
+class Replay(Node):
+    def __init__(self, groups, types: dict[str, str], options):
+        super().__init__('replay', automatically_declare_parameters_from_overrides=True)
+        self.groups = groups
+        self.options = options
+        self.topic_publishers = {topic: self.create_publisher(message_class(msgtype), topic,
+                                                              SAMPLE_QOS)
+                                 for topic, msgtype in types.items()}
+        self.clock_publisher = (None if options.no_clock
+                                else self.create_publisher(Clock, CLOCK, SAMPLE_QOS))
+        self.gate = None
+        if options.pace_topic:
+            ts_ns = sample_time_ns(get_float(node_parameters(self), 'sample_time_s'))
+            self.gate = PaceGate(options.pace_lag, ts_ns)
+            msgtype = contract_topics().get(options.pace_topic, 'sensor_msgs/msg/JointState')
+            self.create_subscription(message_class(msgtype), options.pace_topic,
+                                     lambda data: self.gate.answered(stamp_ns_of_cdr(data)),
+                                     SAMPLE_QOS, raw=True)
+
+    def subscribers_ready(self) -> bool:
+        for topic in self.options.wait_for:
+            publisher = (self.clock_publisher if topic == CLOCK
+                         else self.topic_publishers.get(topic))
+            if publisher is None or publisher.get_subscription_count() == 0:
+                return False
+        return True
+
+    def publish_group(self, group) -> None:
+        if self.clock_publisher is not None:
+            self.clock_publisher.publish(Clock(clock=ns_to_stamp(group.time_ns)))
+        for topic, data in group.messages:
+            self.topic_publishers[topic].publish(data)
+
+    def wait_acknowledged(self) -> bool:
+        publishers = list(self.topic_publishers.values())
+        if self.clock_publisher is not None:
+            publishers.append(self.clock_publisher)
+        return all(p.wait_for_all_acked(ACK_TIMEOUT) for p in publishers)
+
+
+def replay(node: Replay, executor, stop: list) -> tuple[int, float]:
+    """Publish every group on schedule; returns (groups published, wall seconds)."""
+    options = node.options
+    deadline = time.monotonic() + options.wait_timeout
+    while options.wait_for and not node.subscribers_ready() and not stop:
+        if time.monotonic() > deadline:
+            raise TimeoutError(f'no subscriber on {", ".join(options.wait_for)} after '
+                               f'{options.wait_timeout:g} s')
+        executor.spin_once(timeout_sec=0.05)
+    groups = node.groups
+    first_ns = groups[0].time_ns if groups else 0
+    start = time.monotonic()
+    published = 0
+    while published < len(groups) and not stop:
+        group = groups[published]
+        if not options.fast:
+            # sleep to the deadline: timers are too coarse for 1 kHz here
+            due = start + wall_offset_s(group.time_ns, first_ns, options.rate)
+            pause = due - time.monotonic()
+            if pause > 0:
+                time.sleep(pause)
+        if node.gate is not None and not node.gate.may_publish(group.time_ns, first_ns):
+            executor.spin_once(timeout_sec=0.005)
+            continue
+        node.publish_group(group)
+        published += 1
+        if options.fast and published % options.window == 0 and not node.wait_acknowledged():
+            raise TimeoutError('subscribers stopped acknowledging')
+        if node.gate is not None:
+            executor.spin_once(timeout_sec=0)
+    node.wait_acknowledged()
+    return published, time.monotonic() - start
+
+
+def parse_arguments(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog='replay', description=__doc__.splitlines()[0])
+    parser.add_argument('bag', help='bag directory or .mcap file')
+    parser.add_argument('--topics', nargs='+', default=None, help='replay only these topics')
+    speed = parser.add_mutually_exclusive_group()
+    speed.add_argument('--rate', type=float, default=1.0, help='multiple of recorded speed')
+    speed.add_argument('--fast', action='store_true',
+                       help='as fast as the reliable subscribers acknowledge')
+    parser.add_argument('--window', type=int, default=200,
+                        help='--fast: samples between acknowledgement waits (< QoS depth)')
+    parser.add_argument('--pace-topic', default=None,
+                        help='hold sample k until this topic has answered sample k - lag')
+    parser.add_argument('--pace-lag', type=int, default=20, help='samples (see --pace-topic)')
+    parser.add_argument('--wait-for', nargs='+', default=[],
+                        help='wait until these topics have a subscriber before starting')
+    parser.add_argument('--wait-timeout', type=float, default=30.0, help='seconds')
+    parser.add_argument('--no-clock', action='store_true', help='do not publish /clock')
+    options = parser.parse_args(argv)
+    if not options.rate > 0:
+        parser.error('--rate must be positive')
+    if options.window < 1:
+        parser.error('--window must be at least 1')
+    return options
+
+
+def main(args=None):
+    argv = sys.argv if args is None else args
+    options = parse_arguments(remove_ros_args(argv)[1:])
+    try:
+        bag = read_bag(options.bag)
+        topics = replay_topics(bag, options.topics)
+        groups = list(sample_groups(bag, topics))
+        not_sent = [t for t in options.wait_for if t not in topics and t != CLOCK]
+        if not_sent:
+            raise ValueError(f'--wait-for {", ".join(not_sent)}: not a replayed topic')
+    except (BagError, ValueError) as error:
+        print(f'error: {error}', file=sys.stderr)
+        return 2
+    for note in bag.notes:
+        print(f'warning: {note}', file=sys.stderr)
+    rclpy.init(args=argv, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    stop: list = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
+    try:
+        try:
+            node = Replay(groups, {t: bag.types[t] for t in topics}, options)
+        except (ParameterError, ValueError) as error:
+            print(f'error: {error}', file=sys.stderr)
+            return 2
+        executor = make_executor()
+        executor.add_node(node)
+        try:
+            published, seconds = replay(node, executor, stop)
+            count = sum(len(g.messages) for g in groups[:published])
+            print(f'replayed {published} samples ({count} messages) of {bag.path} '
+                  f'in {seconds:.2f} s', flush=True)
+        except TimeoutError as error:
+            print(f'error: {error}', file=sys.stderr)
+            return 1
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            executor.shutdown(timeout_sec=1.0)
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,456 @@
+"""Reading a bag: the one module replay, analysis and plots read through; no rclpy.
+
+The mcap library parses the file (the summary of a closed bag; the record stream of a bag
+whose recorder was killed, up to its last complete chunk), rosbags' Jazzy type store
+deserialises. Any problem - missing, empty, truncated beyond use, foreign file - is a
+:class:`BagError` whose one-line message names the file and the problem.
+
+Per-sample JointState and AccelStamped topics are decoded in bulk (a 40 s bag holds
+~500k messages; deserialising each in Python costs ~10 us): messages of a topic that have
+the same byte length and the same bytes outside the stamp and the float64 payload have
+the same layout, which is taken from the first one and checked against rosbags'
+deserialisation of it; anything else falls back to rosbags message by message.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from rosbags.rosbag2 import Reader as Rosbag2Reader
+from rosbags.rosbag2.errors import ReaderError
+
+from sil_bag.topics import ACCEL_STAMPED, JOINT_STATE
+from sil_bag.writer import jazzy_typestore
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+METADATA_FILE = 'metadata.yaml'
+
+
+class BagError(Exception):
+    """A bag that cannot be read; ``str()`` is one line naming the file and the problem."""
+
+
+@dataclass
+class RawTopic:
+    """The serialised messages of one topic, in log-time order."""
+
+    topic: str
+    msgtype: str
+    log_time_ns: np.ndarray          # (N,) int64, the bag's time stamps
+    data: list[bytes]
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+
+@dataclass
+class Bag:
+    """What a bag holds: raw messages per topic, and whether it was closed properly."""
+
+    path: Path                       # the bag directory, or the .mcap file given
+    mcap_path: Path
+    topics: dict[str, RawTopic]
+    types: dict[str, str]            # every topic of the bag -> type, read or not
+    complete: bool                   # False: summary missing (recorder killed), salvaged
+    notes: list[str] = field(default_factory=list)
+
+    def raw(self, topic: str) -> RawTopic:
+        """The messages of ``topic``; an empty RawTopic if the bag has none."""
+        found = self.topics.get(topic)
+        if found is None:
+            return RawTopic(topic, self.types.get(topic, ''), np.zeros(0, np.int64), [])
+        return found
+
+
+def _fail(path: Path, problem: str) -> BagError:
+    return BagError(f'{path}: {problem}')
+
+
+def resolve_bag(path: Path | str) -> tuple[Path, Path]:
+    """(bag path, .mcap file) of a rosbag2 directory or of an .mcap file."""
+    path = Path(path)
+    if not path.exists():
+        raise _fail(path, 'no such file or directory')
+    if path.is_file():
+        return path, path
+    metadata = path / METADATA_FILE
+    if metadata.exists():
+        info = _read_metadata(metadata)
+        storage = info.get('storage_identifier')
+        if storage != 'mcap':
+            raise _fail(metadata, f'storage {storage!r} is not mcap')
+        files = info.get('relative_file_paths') or []
+        if len(files) != 1:
+            raise _fail(metadata, f'expected one storage file, found {len(files)}')
+        mcap_path = path / files[0]
+        if not mcap_path.exists():
+            raise _fail(mcap_path, 'listed in metadata.yaml but missing')
+        return path, mcap_path
+    candidates = sorted(path.glob('*.mcap'))
+    if len(candidates) != 1:
+        raise _fail(path, f'not a bag: no {METADATA_FILE} and {len(candidates)} .mcap files')
+    return path, candidates[0]
+
+
+def _read_metadata(metadata: Path) -> dict:
+    try:
+        document = yaml.safe_load(metadata.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
+        raise _fail(metadata, f'unreadable: {str(error).splitlines()[0]}') from None
+    if not isinstance(document, dict) or not isinstance(
+            document.get('rosbag2_bagfile_information'), dict):
+        raise _fail(metadata, 'not rosbag2 metadata (no rosbag2_bagfile_information)')
+    return document['rosbag2_bagfile_information']
+
+
+def _check_magic(mcap_path: Path) -> bool:
+    """True if the file ends with the MCAP magic (it was closed properly)."""
+    try:
+        size = mcap_path.stat().st_size
+        with mcap_path.open('rb') as stream:
+            head = stream.read(len(MCAP_MAGIC))
+            stream.seek(max(0, size - len(MCAP_MAGIC)))
+            tail = stream.read()
+    except OSError as error:
+        raise _fail(mcap_path, f'cannot read: {error.strerror}') from None
+    if size == 0:
+        raise _fail(mcap_path, 'empty file')
+    if head != MCAP_MAGIC[:len(head)] or len(head) < len(MCAP_MAGIC):
+        raise _fail(mcap_path, 'not an MCAP file (bad magic)')
+    return size >= 2 * len(MCAP_MAGIC) and tail == MCAP_MAGIC
+
+
+def read_bag(path: Path | str, topics: Iterable[str] | None = None) -> Bag:
+    """Read the messages of ``topics`` (all if None) of a bag into memory.
+
+    A bag without its summary (recorder killed) is read up to its last complete record;
+    ``Bag.complete`` is False and ``Bag.notes`` says how much was read.
+    """
+    bag_path, mcap_path = resolve_bag(path)
+    wanted = None if topics is None else set(topics)
+    complete = _check_magic(mcap_path)
+    notes: list[str] = []
+    if not (bag_path / METADATA_FILE).exists() and bag_path.is_dir():
+        notes.append(f'{bag_path}: no {METADATA_FILE} (recorder did not close the bag)')
+    if complete and bag_path.is_dir() and (bag_path / METADATA_FILE).exists():
+        return _read_rosbag2(bag_path, mcap_path, wanted)
+    try:
+        with mcap_path.open('rb') as stream:
+            if complete:
+                schemas, channels, messages = _read_indexed(stream, wanted)
+            else:
+                schemas, channels, messages, cut = _read_stream(stream, wanted)
+                notes.append(f'{mcap_path}: not closed properly (no summary); read '
+                             f'{sum(len(m[0]) for m in messages.values())} messages, '
+                             f'up to byte {cut} of the last complete chunk; '
+                             f'`recover` rewrites it as a closed bag')
+    except (McapError, OSError, ValueError, struct.error, EOFError) as error:
+        problem = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise _fail(mcap_path, f'corrupt MCAP: {problem}') from None
+    types = {}
+    for channel in channels.values():
+        schema = schemas.get(channel.schema_id)
+        if channel.message_encoding != 'cdr' or schema is None:
+            raise _fail(mcap_path, f'topic {channel.topic}: not a ROS 2 CDR channel '
+                        f'(encoding {channel.message_encoding!r})')
+        types[channel.topic] = schema.name
+    result = {}
+    for channel_id, (times, data) in messages.items():
+        channel = channels[channel_id]
+        log_time = np.asarray(times, dtype=np.int64)
+        order = np.argsort(log_time, kind='stable')
+        if np.any(order != np.arange(len(order))):
+            log_time = log_time[order]
+            data = [data[i] for i in order]
+        result[channel.topic] = RawTopic(channel.topic, types[channel.topic], log_time, data)
+    if not complete and not result and not channels:
+        raise _fail(mcap_path, 'truncated before its first message')
+    return Bag(bag_path, mcap_path, result, types, complete, notes)
+
+
+def _read_rosbag2(bag_path: Path, mcap_path: Path, wanted) -> Bag:
+    """A closed rosbag2 directory, through rosbags' reader (2.5x faster than the mcap
+    library's on a 40 s bag: 1.0 s against 2.6 s for 480k messages)."""
+    messages: dict[str, tuple[list[int], list[bytes]]] = {}
+    try:
+        with Rosbag2Reader(bag_path) as reader:
+            types = {c.topic: c.msgtype for c in reader.connections}
+            selected = [c for c in reader.connections if wanted is None or c.topic in wanted]
+            if selected:
+                for connection, log_time, data in reader.messages(connections=selected):
+                    times, payload = messages.setdefault(connection.topic, ([], []))
+                    times.append(log_time)
+                    payload.append(data)
+    except (ReaderError, OSError, ValueError, struct.error, KeyError) as error:
+        problem = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise _fail(bag_path, f'unreadable bag: {problem}') from None
+    topics = {}
+    for topic, (times, data) in messages.items():
+        log_time = np.asarray(times, dtype=np.int64)
+        if np.any(np.diff(log_time) < 0):
+            order = np.argsort(log_time, kind='stable')
+            log_time, data = log_time[order], [data[i] for i in order]
+        topics[topic] = RawTopic(topic, types[topic], log_time, data)
+    return Bag(bag_path, mcap_path, topics, types, True, [])
+
+
+def _read_indexed(stream, wanted):
+    reader = make_reader(stream)
+    summary = reader.get_summary()
+    if summary is None:
+        raise ValueError('no summary section')
+    channels = dict(summary.channels)
+    schemas = dict(summary.schemas)
+    selected = [c.topic for c in channels.values() if wanted is None or c.topic in wanted]
+    messages: dict[int, tuple[list[int], list[bytes]]] = {}
+    if selected:
+        # file order is enough: read_bag sorts each topic by log time
+        for _, channel, message in reader.iter_messages(topics=selected, log_time_order=False):
+            times, data = messages.setdefault(channel.id, ([], []))
+            times.append(message.log_time)
+            data.append(message.data)
+    return schemas, channels, messages
+
+
+def _read_stream(stream, wanted):
+    """Records of an MCAP without a summary, up to the first incomplete one."""
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    messages: dict[int, tuple[list[int], list[bytes]]] = {}
+    keep: dict[int, bool] = {}
+    cut = 0
+    records = StreamReader(stream).records
+    try:
+        for record in records:
+            if isinstance(record, Message):
+                if keep.get(record.channel_id):
+                    times, data = messages.setdefault(record.channel_id, ([], []))
+                    times.append(record.log_time)
+                    data.append(record.data)
+            elif isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+                keep[record.id] = wanted is None or record.topic in wanted
+            cut = stream.tell()
+    except (McapError, EOFError, struct.error, ValueError):
+        pass  # the cut: everything before it is kept
+    return schemas, channels, messages, cut
+
+
+def iter_time_ordered(bag: Bag, topics: Iterable[str] | None = None
+                      ) -> Iterator[tuple[int, str, bytes]]:
+    """(log_time_ns, topic, data) of the chosen topics merged in log-time order."""
+    chosen = [bag.topics[t] for t in (topics or bag.topics) if t in bag.topics]
+    if not chosen:
+        return
+    times = np.concatenate([raw.log_time_ns for raw in chosen])
+    which = np.concatenate([np.full(len(raw), i) for i, raw in enumerate(chosen)])
+    index = np.concatenate([np.arange(len(raw)) for raw in chosen])
+    for k in np.lexsort((which, times)):
+        raw = chosen[which[k]]
+        yield int(times[k]), raw.topic, raw.data[index[k]]
+
+
+# -- decoding -------------------------------------------------------------------------
+
+_TYPESTORE = None
+
+
+def typestore():
+    global _TYPESTORE  # one per process: building it costs ~0.1 s
+    if _TYPESTORE is None:
+        _TYPESTORE = jazzy_typestore()
+    return _TYPESTORE
+
+
+def deserialize(raw: RawTopic, index: int):
+    """Message ``index`` of a topic as a rosbags message object."""
+    try:
+        return typestore().deserialize_cdr(raw.data[index], raw.msgtype)
+    except Exception as error:  # rosbags raises SerdeError, struct.error, KeyError...
+        raise BagError(f'{raw.topic} message {index}: cannot deserialise as '
+                       f'{raw.msgtype}: {error}') from None
+
+
+def stamps_ns(header_or_time) -> int:
+    time = getattr(header_or_time, 'stamp', header_or_time)
+    return int(time.sec) * 1_000_000_000 + int(time.nanosec)
+
+
+@dataclass
+class JointStates:
+    """A JointState topic as arrays; rows follow the topic's messages."""
+
+    stamp_ns: np.ndarray     # (N,) int64 header stamps
+    names: list[str]         # names of the first message (all messages, if uniform)
+    position: np.ndarray     # (N, k) float64, k = 0 if the field is empty
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+_FLOAT_FIELDS = {JOINT_STATE: ('position', 'velocity', 'effort'),
+                 ACCEL_STAMPED: ('linear', 'angular')}
+
+
+def _align(position: int, size: int) -> int:
+    origin = 4  # CDR alignment counts from after the encapsulation header
+    return origin + -(-(position - origin) // size) * size
+
+
+def _float_layout(data: bytes, msgtype: str) -> dict[str, tuple[int, int]] | None:
+    """Byte offset and count of the float64 fields of a little-endian message, or None.
+
+    Only a guess to be checked: read_joint_states compares the result with rosbags.
+    """
+    if len(data) < 16 or data[:2] != b'\x00\x01':
+        return None
+    u32 = struct.Struct('<I').unpack_from
+    position = 12 + 4 + u32(data, 12)[0]          # after stamp and header.frame_id
+    fields = {}
+    if msgtype == JOINT_STATE:
+        position = _align(position, 4)
+        (count,) = u32(data, position)
+        position += 4
+        for _ in range(count):
+            position = _align(position, 4)
+            position += 4 + u32(data, position)[0]
+        for name in _FLOAT_FIELDS[msgtype]:
+            position = _align(position, 4)
+            (count,) = u32(data, position)
+            position += 4
+            if count:
+                position = _align(position, 8)
+            fields[name] = (position, count)
+            position += 8 * count
+    elif msgtype == ACCEL_STAMPED:
+        position = _align(position, 8)
+        fields['linear'] = (position, 3)
+        fields['angular'] = (position + 24, 3)
+        position += 48
+    else:
+        return None
+    if not 0 <= len(data) - position <= 3:  # CDR may pad the end to 4 bytes
+        return None
+    return fields
+
+
+def _rosbags_floats(message, msgtype: str) -> dict[str, np.ndarray]:
+    if msgtype == JOINT_STATE:
+        return {name: np.asarray(getattr(message, name), dtype=np.float64)
+                for name in _FLOAT_FIELDS[msgtype]}
+    return {name: np.array([getattr(message.accel, name).x, getattr(message.accel, name).y,
+                            getattr(message.accel, name).z]) for name in _FLOAT_FIELDS[msgtype]}
+
+
+def decode_floats(raw: RawTopic) -> tuple[np.ndarray, dict[str, np.ndarray], object]:
+    """(stamps ns (N,), {field: (N, k) float64}, first message) of a JointState or
+    AccelStamped topic, in bulk where the layout allows and message by message otherwise."""
+    n = len(raw)
+    fields = _FLOAT_FIELDS[raw.msgtype]
+    stamps = np.zeros(n, np.int64)
+    if n == 0:
+        return stamps, {name: np.zeros((0, 0)) for name in fields}, None
+    first = deserialize(raw, 0)
+    width = {name: len(value) for name, value in _rosbags_floats(first, raw.msgtype).items()}
+    values = {name: np.full((n, width[name]), np.nan) for name in fields}
+    lengths = np.fromiter((len(d) for d in raw.data), dtype=np.int64, count=n)
+    for length in np.unique(lengths):
+        rows = np.flatnonzero(lengths == length)
+        block = np.frombuffer(b''.join([raw.data[i] for i in rows]), np.uint8)
+        block = block.reshape(len(rows), int(length))
+        layout = _float_layout(raw.data[rows[0]], raw.msgtype)
+        if layout is not None and _bulk_decode(raw, rows, block, layout, width, stamps, values):
+            continue
+        for i in rows:  # irregular messages: the slow, always-right path
+            message = deserialize(raw, int(i))
+            stamp = message.header.stamp
+            stamps[i] = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+            for name, value in _rosbags_floats(message, raw.msgtype).items():
+                if len(value) != width[name]:
+                    raise BagError(f'{raw.topic} message {i}: {name} has {len(value)} '
+                                   f'values, the first message {width[name]}')
+                values[name][i] = value
+    return stamps, values, first
+
+
+def _bulk_decode(raw, rows, block, layout, width, stamps, values) -> bool:
+    """Decode rows sharing one layout; False (nothing written) if the layout is not shared
+    or does not reproduce rosbags' reading of the group's first message."""
+    static = np.ones(block.shape[1], bool)
+    static[4:12] = False
+    for offset, count in layout.values():
+        static[offset:offset + 8 * count] = False
+    if not np.array_equal(block[:, static], np.broadcast_to(block[0, static],
+                                                            (len(rows), int(static.sum())))):
+        return False
+    decoded = {name: block[:, o:o + 8 * c].copy().view('<f8') for name, (o, c) in layout.items()}
+    reference = _rosbags_floats(deserialize(raw, int(rows[0])), raw.msgtype)
+    for name, value in reference.items():
+        if decoded[name].shape[1] != width[name] or not np.array_equal(
+                decoded[name][0], value, equal_nan=True):
+            return False
+    sec = block[:, 4:8].copy().view('<i4')[:, 0].astype(np.int64)
+    nanosec = block[:, 8:12].copy().view('<u4')[:, 0].astype(np.int64)
+    stamps[rows] = sec * 1_000_000_000 + nanosec
+    for name in values:
+        values[name][rows] = decoded[name]
+    return True
+
+
+def read_joint_states(raw: RawTopic) -> JointStates:
+    if raw.msgtype and raw.msgtype != JOINT_STATE:
+        raise BagError(f'{raw.topic}: type {raw.msgtype}, expected {JOINT_STATE}')
+    stamps, values, first = decode_floats(raw) if len(raw) else (
+        np.zeros(0, np.int64), {}, None)
+    empty = np.zeros((len(raw), 0))
+    return JointStates(stamps, list(first.name) if first is not None else [],
+                       values.get('position', empty), values.get('velocity', empty),
+                       values.get('effort', empty))
+
+
+def read_accel_x(raw: RawTopic) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps ns, accel.linear.x) of an AccelStamped topic."""
+    if not len(raw):
+        return np.zeros(0, np.int64), np.zeros(0)
+    if raw.msgtype != ACCEL_STAMPED:
+        raise BagError(f'{raw.topic}: type {raw.msgtype}, expected {ACCEL_STAMPED}')
+    stamps, values, _ = decode_floats(raw)
+    return stamps, values['linear'][:, 0]
+
+
+@dataclass
+class Status:
+    """One DiagnosticStatus, as plain Python."""
+
+    level: int
+    message: str
+    values: dict[str, str]
+
+
+def read_diagnostics(raw: RawTopic) -> list[tuple[int, dict[str, Status]]]:
+    """(stamp ns, {status name: Status}) of a DiagnosticArray topic, only where the content
+    changes: periodic repeats (same bytes after the stamp) are not deserialised again."""
+    changes = []
+    previous = None
+    for i, data in enumerate(raw.data):
+        body = data[12:]
+        if body == previous:
+            continue
+        previous = body
+        message = deserialize(raw, i)
+        statuses = {s.name: Status(int.from_bytes(bytes(s.level), 'little')
+                                   if isinstance(s.level, (bytes, bytearray)) else int(s.level),
+                                   s.message, {kv.key: kv.value for kv in s.values})
+                    for s in message.status}
+        changes.append((stamps_ns(message.header), statuses))
+    return changes

@@ -1,0 +1,66 @@
+"""The topics of the interface contract and their message types (``interfaces.md``).
+
+One table for the recorder, the replay and the readers, built from the topic names of
+``building_sim.messages`` so a renamed topic changes in one place.
+"""
+
+from __future__ import annotations
+
+import importlib
+import struct
+
+from building_sim import messages
+
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
+ACCEL_STAMPED = 'geometry_msgs/msg/AccelStamped'
+CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
+
+
+def residual_topics(n_observers: int = messages.N_OBSERVERS) -> list[str]:
+    return [messages.residual_topic(i) for i in range(1, n_observers + 1)]
+
+
+def contract_topics(n_observers: int = messages.N_OBSERVERS) -> dict[str, str]:
+    """Every topic of the contract -> its fully qualified message type."""
+    topics = {
+        messages.CLOCK: CLOCK_TYPE,
+        messages.MEASUREMENT: JOINT_STATE,
+        messages.GROUND_ACCELERATION: ACCEL_STAMPED,
+        messages.STATE: JOINT_STATE,
+        messages.FAULT_TRUTH: DIAGNOSTIC_ARRAY,
+        messages.COMMAND: JOINT_STATE,
+        messages.DIAGNOSIS: DIAGNOSTIC_ARRAY,
+    }
+    topics.update({topic: JOINT_STATE for topic in residual_topics(n_observers)})
+    return topics
+
+
+def per_sample_topics(n_observers: int = messages.N_OBSERVERS) -> set[str]:
+    """Topics with one message per sample k (stamp k*Ts): the ones gaps are counted on.
+
+    ``/building/fault_truth`` and ``/fdi/diagnosis`` may be published on change only.
+    """
+    return {messages.CLOCK, messages.MEASUREMENT, messages.GROUND_ACCELERATION,
+            messages.STATE, messages.COMMAND, *residual_topics(n_observers)}
+
+
+def message_class(msgtype: str):
+    """The rclpy message class of ``pkg/msg/Name``."""
+    package, _, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), name)
+
+
+_STAMP = struct.Struct('<iI')
+_STAMP_BIG_ENDIAN = struct.Struct('>iI')
+
+
+def stamp_ns_of_cdr(data: bytes) -> int:
+    """Sample time (ns) of a serialised contract message without deserialising it.
+
+    Every contract type starts with a ``builtin_interfaces/Time`` (``header.stamp``, or
+    ``clock`` of Clock), i.e. int32 sec and uint32 nanosec right after the 4-byte CDR
+    encapsulation header; byte 1 of that header says the byte order.
+    """
+    sec, nanosec = (_STAMP if data[1] else _STAMP_BIG_ENDIAN).unpack_from(data, 4)
+    return sec * messages.NANOSECONDS_PER_SECOND + nanosec

@@ -1,0 +1,226 @@
+"""Writing a rosbag2 (format version 9, MCAP storage) from serialised messages; no rclpy.
+
+rosbags does the file format: ``metadata.yaml`` with the fields rosbag2 of Jazzy writes,
+an ``.mcap`` file with ``ros2msg`` schemas (with their dependencies) and ``cdr`` channels,
+zstd-compressed chunks of 1 MiB (``CompressionMode.STORAGE``: the compression is inside
+the MCAP chunks, so ``metadata.yaml`` says no file/message compression, as rosbag2 does).
+
+Writing runs on its own thread behind a queue: the subscription callbacks only append
+bytes, so compressing a chunk or a slow disk never stalls the executor.
+"""
+
+from __future__ import annotations
+
+import queue
+import shutil
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+ROSBAG2_VERSION = 9  # what rosbag2 of Jazzy writes
+# A closed chunk sits in the file object's buffer until flushed; flushing this often bounds
+# what a SIGKILL can lose to the open chunk plus this much.
+FLUSH_PERIOD_S = 0.2
+
+
+class BagWriteError(Exception):
+    """The bag cannot be created or written; the message names the path."""
+
+
+def jazzy_typestore():
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def sample_qos(depth: int) -> Qos:
+    """The offered QoS of the contract's publishers (SAMPLE_QOS), as metadata.yaml holds it."""
+    infinite = QosTime(sec=0, nsec=0)
+    return Qos(history=QosHistory.KEEP_LAST, depth=depth,
+               reliability=QosReliability.RELIABLE, durability=QosDurability.VOLATILE,
+               deadline=infinite, lifespan=infinite, liveliness=QosLiveliness.AUTOMATIC,
+               liveliness_lease_duration=infinite, avoid_ros_namespace_conventions=False)
+
+
+def prepare_bag_path(path: Path, overwrite: bool) -> None:
+    """Refuse an existing bag unless ``overwrite``; then the old one is removed."""
+    if path.exists():
+        if not overwrite:
+            raise BagWriteError(f'{path}: exists already; give --overwrite to replace it')
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+
+class BagWriter:
+    """A rosbag2 MCAP bag written from a background thread.
+
+    ``write(topic, log_time_ns, data)`` may be called from any thread and only enqueues;
+    ``close()`` drains the queue, writes the summary and ``metadata.yaml``.
+    """
+
+    def __init__(self, path: Path | str, topics: Mapping[str, str], *, overwrite: bool = False,
+                 qos_depth: int = 1000, custom_data: Mapping[str, str] | None = None):
+        self.path = Path(path)
+        prepare_bag_path(self.path, overwrite)
+        typestore = jazzy_typestore()
+        self._writer = Writer(self.path, version=ROSBAG2_VERSION,
+                              storage_plugin=StoragePlugin.MCAP)
+        self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        for key, value in (custom_data or {}).items():
+            self._writer.set_custom_data(key, value)
+        try:
+            self._writer.open()
+        except Exception as error:  # rosbags raises WriterError or OSError here
+            raise BagWriteError(f'{self.path}: {error}') from error
+        self._connections = {
+            topic: self._writer.add_connection(topic, msgtype, typestore=typestore,
+                                               offered_qos_profiles=[sample_qos(qos_depth)])
+            for topic, msgtype in topics.items()}
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._error: BaseException | None = None
+        self.written = 0
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name='bag-writer', daemon=True)
+        self._thread.start()
+
+    def write(self, topic: str, log_time_ns: int, data: bytes) -> None:
+        self._queue.put((topic, log_time_ns, data))
+
+    def backlog(self) -> int:
+        """Messages received but not yet handed to the file format (approximate)."""
+        return self._queue.qsize()
+
+    def _run(self) -> None:
+        connections = self._connections
+        writer = self._writer
+        next_flush = time.monotonic() + FLUSH_PERIOD_S
+        try:
+            while True:
+                try:
+                    item = self._queue.get(timeout=FLUSH_PERIOD_S)
+                except queue.Empty:
+                    item = ()
+                if item is None:  # close() sentinel: everything before it is written
+                    break
+                if item:
+                    topic, log_time_ns, data = item
+                    writer.write(connections[topic], log_time_ns, data)
+                    self.written += 1
+                now = time.monotonic()
+                if now >= next_flush:
+                    # rosbags' MCAP storage writes a chunk to its file object only when the
+                    # chunk is complete, so a flush never leaves half a chunk behind.
+                    writer.storage.bio.flush()
+                    next_flush = now + FLUSH_PERIOD_S
+        except BaseException as error:  # surfaced by close(); the thread must not die silently
+            self._error = error
+
+    def close(self) -> None:
+        """Write everything queued, the MCAP summary and metadata.yaml. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._queue.put(None)
+        self._thread.join()
+        if self._error is not None:
+            self._writer.abort()
+            raise BagWriteError(f'{self.path}: writing failed: {self._error}')
+        self._writer.close()
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+@dataclass
+class TopicGaps:
+    """Per-topic bookkeeping of stamps: counts, gaps and disorder, in samples."""
+
+    count: int = 0
+    first_ns: int | None = None
+    last_ns: int | None = None
+    missing: int = 0        # samples skipped between consecutive stamps
+    out_of_order: int = 0   # stamps not after the previous one (duplicates included)
+    gaps: list[tuple[int, int]] = field(default_factory=list)  # first few (after, before) ns
+
+
+class GapCounter:
+    """Counts missing samples by stamp on per-sample topics (stamps are exactly k*Ts)."""
+
+    MAX_GAPS_KEPT = 10
+
+    def __init__(self, sample_time_ns: int, topics):
+        self.sample_time_ns = int(sample_time_ns)
+        self.topics = {topic: TopicGaps() for topic in topics}
+
+    def add(self, topic: str, stamp_ns: int) -> None:
+        gaps = self.topics.get(topic)
+        if gaps is None:
+            return
+        gaps.count += 1
+        last = gaps.last_ns
+        if last is None:
+            gaps.first_ns = gaps.last_ns = stamp_ns
+            return
+        step = stamp_ns - last
+        if step <= 0:
+            gaps.out_of_order += 1
+            return
+        if step != self.sample_time_ns:
+            skipped = round(step / self.sample_time_ns) - 1
+            if skipped > 0:
+                gaps.missing += skipped
+                if len(gaps.gaps) < self.MAX_GAPS_KEPT:
+                    gaps.gaps.append((last, stamp_ns))
+        gaps.last_ns = stamp_ns
+
+    def total_missing(self) -> int:
+        """Gaps inside every stream plus samples a stream lacks at its start or end compared
+        with the other per-sample streams (a lost tail is a gap too)."""
+        return sum(self.missing_of(topic) for topic in self.topics)
+
+    def _span(self) -> tuple[int, int] | None:
+        seen = [g for g in self.topics.values() if g.count]
+        if not seen:
+            return None
+        return min(g.first_ns for g in seen), max(g.last_ns for g in seen)
+
+    def missing_of(self, topic: str) -> int:
+        gaps = self.topics[topic]
+        span = self._span()
+        if span is None:
+            return 0
+        if not gaps.count:
+            return (span[1] - span[0]) // self.sample_time_ns + 1
+        head = (gaps.first_ns - span[0]) // self.sample_time_ns
+        tail = (span[1] - gaps.last_ns) // self.sample_time_ns
+        return gaps.missing + head + tail
+
+    def report(self) -> list[str]:
+        """One line per per-sample topic, for the recorder's exit report."""
+        lines = []
+        for topic, gaps in sorted(self.topics.items()):
+            missing = self.missing_of(topic)
+            line = (f'{topic}: {gaps.count} messages, {missing} missing, '
+                    f'{gaps.out_of_order} out of order')
+            if gaps.gaps:
+                first = ', '.join(f'({a / 1e9:.3f}, {b / 1e9:.3f}) s' for a, b in gaps.gaps[:3])
+                line += f'; first gaps between {first}'
+            lines.append(line)
+        return lines
