@@ -8,8 +8,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from building_sim import messages
 
-LEVELS = {DiagnosticStatus.OK: 'OK', DiagnosticStatus.WARN: 'WARN',
-          DiagnosticStatus.ERROR: 'ERROR', DiagnosticStatus.STALE: 'STALE'}
+# DiagnosticStatus levels are one byte (b'\x02') in rclpy; compare them as ints
+OK, WARN, ERROR, STALE = (ord(level) for level in (DiagnosticStatus.OK, DiagnosticStatus.WARN,
+                                                   DiagnosticStatus.ERROR, DiagnosticStatus.STALE))
+LEVELS = {OK: 'OK', WARN: 'WARN', ERROR: 'ERROR', STALE: 'STALE'}
 
 
 def level_of(status: DiagnosticStatus) -> int:
@@ -33,7 +35,7 @@ class DiagnosisWatcher(Node):
         for status in msg.status:
             level = level_of(status)
             self.last[status.name] = (level, status.message)
-            if level == DiagnosticStatus.ERROR and status.name not in self.isolated \
+            if level == ERROR and status.name not in self.isolated \
                     and status.name != 'fdi':
                 values = {kv.key: kv.value for kv in status.values}
                 try:
