@@ -1,0 +1,289 @@
+"""The eight-observer bank of the paper (section IV) and the robust variant.
+
+Numbering (n stories = p sensors, m dampers; paper: n = m = 3):
+observers 1..m decoupled from actuator i, m+1 from the ground motion, m+2..m+1+p from
+sensor j (augmented state, eq. 24-25), m+p+2 the last one.
+
+``'paper'``: exactly the paper's unknown inputs; the last observer is decoupled from all
+dampers (E1 = B), which with p = m velocity outputs leaves no residual (C T = 0): it is
+blind and marked unusable. Every observer but #4 sees the ground motion.
+``'robust'``: every observer is also decoupled from the ground motion (E1 gets B_d), so a
+fault during an earthquake is isolated by the same rows. Decoupling from all dampers and
+the ground motion does not exist (rank(C [B B_d]) = 3 < 4), so the last observer is a
+plain observer (E1 empty), sensitive to everything: the only row that sees the ground
+motion, which makes the ground motion isolable too.
+
+Fault inputs and units: ``actuator_i`` an additive damper force (N) on column i of B,
+``sensor_j`` an additive error of sensor j (m/s), ``ground_motion`` the ground
+acceleration (m/s^2) through B_d. Gains are from these inputs to the residual (m/s).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from building_sim.model import DiscreteModel
+from building_sim.parameters import ParameterError, get_float, get_float_list, get_str
+from uio_bank.analysis import (
+    band_peak_gain,
+    dc_gain,
+    h2_norm,
+    series,
+    slowest_time_constant,
+    structure_matrix,
+)
+from uio_bank.design import (
+    K1_METHODS,
+    UIODesign,
+    UIODesignError,
+    augment_sensor_fault,
+    design_uio,
+)
+
+BANK_KINDS = ('paper', 'robust')
+GROUND_MOTION = 'ground_motion'
+
+
+def fault_names(n_dampers: int, n_sensors: int) -> tuple[str, ...]:
+    return (tuple(f'actuator_{i}' for i in range(1, n_dampers + 1))
+            + tuple(f'sensor_{j}' for j in range(1, n_sensors + 1)) + (GROUND_MOTION,))
+
+
+@dataclass(frozen=True)
+class DesignSettings:
+    """The ``uio.*`` parameters: bank kind, K1 method and weights, analysis settings."""
+
+    kind: str = 'robust'
+    k1_method: str = 'riccati'
+    process_weight: float = 1.0
+    noise_weight: float = 1e-2
+    bandwidth_rad_s: float = 50.0
+    structure_threshold: float = 1e-6
+    band_hz: tuple[float, float] = (0.1, 20.0)
+    measurement_noise_std_m_s: float = 1e-4
+
+    @classmethod
+    def from_parameters(cls, params: Mapping[str, Any]) -> DesignSettings:
+        band = get_float_list(params, 'uio.band_hz')
+        if len(band) != 2 or not 0 < band[0] < band[1]:
+            raise ParameterError(f'parameter uio.band_hz: need [low, high] with 0 < low < high, '
+                                 f'got {band}')
+        settings = cls(kind=get_str(params, 'uio.bank', BANK_KINDS),
+                       k1_method=get_str(params, 'uio.k1_method', K1_METHODS),
+                       process_weight=get_float(params, 'uio.k1_process_weight'),
+                       noise_weight=get_float(params, 'uio.k1_noise_weight'),
+                       bandwidth_rad_s=get_float(params, 'uio.k1_bandwidth_rad_s'),
+                       structure_threshold=get_float(params, 'uio.structure_threshold'),
+                       band_hz=(band[0], band[1]),
+                       measurement_noise_std_m_s=get_float(
+                           params, 'uio.measurement_noise_std_m_s'))
+        for key, value in (('k1_process_weight', settings.process_weight),
+                           ('k1_noise_weight', settings.noise_weight),
+                           ('k1_bandwidth_rad_s', settings.bandwidth_rad_s),
+                           ('measurement_noise_std_m_s', settings.measurement_noise_std_m_s)):
+            if value <= 0:
+                raise ParameterError(f'parameter uio.{key} must be positive, got {value}')
+        if not 0 < settings.structure_threshold < 1:
+            raise ParameterError('parameter uio.structure_threshold must be in (0, 1)')
+        return settings
+
+
+@dataclass(frozen=True)
+class Observer:
+    """One observer of the bank: number (from 1), role, inputs it is decoupled from."""
+
+    number: int
+    role: str
+    decoupled_from: tuple[str, ...]
+    design: UIODesign
+
+
+@dataclass(frozen=True)
+class BankDesign:
+    """The bank and what it can see.
+
+    ``structure[i, j]``: residual i sensitive to fault ``fault_names[j]``, decided on
+    ``peak_gain`` (max over ``band_hz`` of |G_rf(e^{jwTs})|, 2-norm over the residual
+    vector, per unit fault) against ``structure_threshold`` times the column maximum.
+    ``dc_gain`` is the same at z = 1. ``noise_gain`` is the H2 norm from white sensor
+    noise (unit variance on every channel) to the residual: residual RMS =
+    ``measurement_noise_std_m_s * noise_gain``. ``usable[i]`` is False for a blind
+    observer (sensitive to nothing).
+    """
+
+    kind: str
+    settings: DesignSettings
+    model: DiscreteModel
+    observers: tuple[Observer, ...]
+    fault_names: tuple[str, ...]
+    peak_gain: np.ndarray
+    dc_gain: np.ndarray
+    noise_gain: np.ndarray
+    noise_peak_gain: np.ndarray
+    structure: np.ndarray
+    usable: np.ndarray
+
+    @property
+    def n_observers(self) -> int:
+        return len(self.observers)
+
+    @property
+    def n_outputs(self) -> int:
+        return self.model.n_outputs
+
+    @property
+    def n_inputs(self) -> int:
+        return self.model.n_inputs
+
+    @property
+    def time_constants_s(self) -> np.ndarray:
+        return np.array([slowest_time_constant(o.design.generator.A, self.model.sample_time)
+                         for o in self.observers])
+
+    def residual_rms(self) -> np.ndarray:
+        """Residual RMS (m/s, 2-norm over the vector) from the sensor noise alone."""
+        return self.settings.measurement_noise_std_m_s * self.noise_gain
+
+    def detectable_size(self, sigmas: float = 3.0) -> np.ndarray:
+        """Smallest fault amplitude (N, m/s or m/s^2; a sinusoid at the worst band
+        frequency) whose residual peak reaches ``sigmas`` times the noise RMS; inf where
+        insensitive. A fault-to-noise figure in the physical units of each fault."""
+        floor = sigmas * self.residual_rms()[:, None]
+        with np.errstate(divide='ignore'):
+            size = floor / self.peak_gain
+        return np.where(self.structure, size, np.inf)
+
+    def fault_to_noise_ratio(self) -> np.ndarray:
+        """Varga's J2 restricted to the band: ||G_rf||_inf / ||G_rw||_inf per unit fault."""
+        return self.peak_gain / self.noise_peak_gain[:, None]
+
+
+def _fault_directions(model: DiscreteModel) -> list[tuple[str, np.ndarray | int]]:
+    """(name, state direction) for actuator/ground faults, (name, output index) for sensors."""
+    directions: list[tuple[str, np.ndarray | int]] = []
+    for i in range(model.n_inputs):
+        directions.append((f'actuator_{i + 1}', model.B[:, [i]]))
+    for j in range(model.n_outputs):
+        directions.append((f'sensor_{j + 1}', j))
+    directions.append((GROUND_MOTION, model.B_d))
+    return directions
+
+
+def _design_observers(model: DiscreteModel, settings: DesignSettings) -> list[Observer]:
+    A, B, B_d, C, Ts = model.A, model.B, model.B_d, model.C, model.sample_time
+    m, p = model.n_inputs, model.n_outputs
+    robust = settings.kind == 'robust'
+    knobs = dict(k1_method=settings.k1_method, process_weight=settings.process_weight,
+                 noise_weight=settings.noise_weight, bandwidth_rad_s=settings.bandwidth_rad_s,
+                 sample_time=Ts)
+    ground = (GROUND_MOTION,) if robust else ()
+    specs = []
+    for i in range(m):
+        E1 = np.hstack([B[:, [i]], B_d]) if robust else B[:, [i]]
+        specs.append((f'actuator {i + 1}', (f'actuator_{i + 1}',) + ground, (A, B, C, E1)))
+    specs.append(('ground motion', (GROUND_MOTION,), (A, B, C, B_d)))
+    for j in range(p):
+        A_a, B_a, C_a, E_zeta, lift = augment_sensor_fault(A, B, C, j, Ts)
+        E1 = np.hstack([lift @ B_d, E_zeta]) if robust else E_zeta
+        specs.append((f'sensor {j + 1} (augmented state, eq. 25)', (f'sensor_{j + 1}',) + ground,
+                      (A_a, B_a, C_a, E1)))
+    if robust:
+        specs.append(('detection: no decoupling (sees every fault and the ground motion)',
+                      (), (A, B, C, np.zeros((A.shape[0], 0)))))
+    else:
+        specs.append(('all actuators (paper #8)', tuple(f'actuator_{i + 1}' for i in range(m)),
+                      (A, B, C, B)))
+    observers = []
+    for number, (role, decoupled, matrices) in enumerate(specs, start=1):
+        try:
+            design = design_uio(*matrices, **knobs)
+        except UIODesignError as error:
+            raise UIODesignError(f'{settings.kind} bank, observer {number} ({role}): '
+                                 f'{error}') from None
+        observers.append(Observer(number, role, decoupled, design))
+    return observers
+
+
+def observer_gains(design: UIODesign, model: DiscreteModel, band_hz, sample_time):
+    """(peak, dc) gains of one observer from every fault input (order of fault_names)."""
+    y_part, _ = design.generator.split(model.n_outputs)
+    peaks, dcs = [], []
+    p = model.n_outputs
+    for _, direction in _fault_directions(model):
+        if isinstance(direction, int):
+            system = (y_part[0], y_part[1][:, [direction]], y_part[2], y_part[3][:, [direction]])
+        else:
+            plant = (model.A, direction, model.C, np.zeros((p, 1)))
+            system = series(plant, y_part)
+        peaks.append(band_peak_gain(system, band_hz, sample_time)[0])
+        dcs.append(float(np.linalg.norm(dc_gain(system))))
+    return np.array(peaks), np.array(dcs)
+
+
+def design_bank(discrete_model: DiscreteModel, params: Mapping[str, Any] | None = None, *,
+                settings: DesignSettings | None = None) -> BankDesign:
+    """Design the bank selected by ``uio.bank`` and compute its structure matrix.
+
+    ``params`` is the flat parameter mapping (``load_parameters()``); ``settings``
+    overrides it (for reports and tests that compare designs).
+    """
+    if settings is None:
+        if params is None:
+            raise ParameterError('design_bank needs params or settings')
+        settings = DesignSettings.from_parameters(params)
+    model = discrete_model
+    observers = _design_observers(model, settings)
+    Ts = model.sample_time
+    peak, dc, noise, noise_peak = [], [], [], []
+    for observer in observers:
+        observer_peak, observer_dc = observer_gains(observer.design, model, settings.band_hz, Ts)
+        peak.append(observer_peak)
+        dc.append(observer_dc)
+        y_part, _ = observer.design.generator.split(model.n_outputs)
+        noise.append(h2_norm(y_part))
+        noise_peak.append(float(np.max(band_peak_gain(y_part, settings.band_hz, Ts))))
+    peak, dc = np.array(peak), np.array(dc)
+    structure = structure_matrix(peak, settings.structure_threshold)
+    usable = structure.any(axis=1)
+    return BankDesign(kind=settings.kind, settings=settings, model=model,
+                      observers=tuple(observers),
+                      fault_names=fault_names(model.n_inputs, model.n_outputs),
+                      peak_gain=peak, dc_gain=dc, noise_gain=np.array(noise),
+                      noise_peak_gain=np.array(noise_peak), structure=structure, usable=usable)
+
+
+@dataclass(frozen=True)
+class Isolation:
+    """Which faults a structure matrix isolates (one fault at a time).
+
+    A fault is isolable when its signature on the usable rows is non-zero and differs
+    from every other input's; ``during_ground_motion`` uses only the rows insensitive to
+    the ground motion (the others are already active during an earthquake).
+    """
+
+    quiet: tuple[str, ...]
+    during_ground_motion: tuple[str, ...]
+
+
+def isolation(bank: BankDesign) -> Isolation:
+    names = bank.fault_names
+    ground = names.index(GROUND_MOTION)
+
+    def isolable(rows: np.ndarray, candidates) -> tuple[str, ...]:
+        signatures = bank.structure[rows]
+        found = []
+        for j in candidates:
+            column = signatures[:, j]
+            others = [signatures[:, k] for k in range(len(names)) if k != j]
+            if column.any() and not any(np.array_equal(column, o) for o in others):
+                found.append(names[j])
+        return tuple(found)
+
+    quiet = isolable(bank.usable, range(len(names)))
+    rows = bank.usable & ~bank.structure[:, ground]
+    faults = [j for j in range(len(names)) if j != ground]
+    return Isolation(quiet=quiet, during_ground_motion=isolable(rows, faults))

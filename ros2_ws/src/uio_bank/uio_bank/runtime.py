@@ -1,0 +1,124 @@
+"""Running the bank: one vectorised step per sample, or a whole record at once.
+
+Both run the observable-part residual generators of :mod:`uio_bank.design`, stacked
+block-diagonally, from zero initial state. Timing (contract): the residual at k uses y_k,
+u_k's feedthrough (none: D_u = 0) and the state built from samples < k; the update to k+1
+uses (y_k, u_k) with u_k the commanded force.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import block_diag, schur
+from scipy.signal import lfilter
+
+from uio_bank.bank import BankDesign
+
+
+class ResidualBank:
+    """All observers of ``bank`` in one state vector; ``step`` costs two mat-vecs."""
+
+    def __init__(self, bank: BankDesign):
+        generators = [o.design.generator for o in bank.observers]
+        self.n_outputs = bank.n_outputs
+        self.n_inputs = bank.n_inputs
+        self.n_observers = len(generators)
+        n_w = self.n_outputs + self.n_inputs
+        self._A = block_diag(*[g.A for g in generators]) if any(g.order for g in generators) \
+            else np.zeros((0, 0))
+        self._B = np.vstack([g.B.reshape(g.order, n_w) for g in generators])
+        self._C = block_diag(*[g.C.reshape(self.n_outputs, g.order) for g in generators])
+        self._D = np.vstack([g.D for g in generators])
+        self._state = np.zeros(self._A.shape[0])
+        self._w = np.zeros(n_w)
+
+    @property
+    def order(self) -> int:
+        return self._A.shape[0]
+
+    def reset(self) -> None:
+        """Back to the zero initial state of every observer."""
+        self._state[:] = 0.0
+
+    def step(self, y, u) -> list[np.ndarray]:
+        """Residuals r_k (one length-p array per observer, m/s) from y_k and u_k.
+
+        Raises ValueError (and keeps the state) on wrong lengths or non-finite input.
+        """
+        w = self._w
+        p = self.n_outputs
+        try:
+            w[:p] = y
+            w[p:] = u
+        except ValueError:
+            raise ValueError(f'step needs y of length {p} and u of length {self.n_inputs}, '
+                             f'got {np.shape(y)} and {np.shape(u)}') from None
+        if not np.isfinite(w).all():
+            raise ValueError('step got a non-finite measurement or command')
+        residual = self._C @ self._state + self._D @ w
+        self._state = self._A @ self._state + self._B @ w
+        return list(residual.reshape(self.n_observers, p))
+
+
+def _check_record(measurement, command, p: int, m: int):
+    measurement = np.asarray(measurement, float)
+    command = np.asarray(command, float)
+    if measurement.ndim != 2 or measurement.shape[1] != p:
+        raise ValueError(f'measurement must be (N, {p}), got {measurement.shape}')
+    if command.shape != (measurement.shape[0], m):
+        raise ValueError(f'command must be ({measurement.shape[0]}, {m}), got {command.shape}')
+    if not (np.isfinite(measurement).all() and np.isfinite(command).all()):
+        raise ValueError('measurement or command contains NaN or inf')
+    return np.hstack([measurement, command])
+
+
+def _schur_blocks(S: np.ndarray) -> list[tuple[int, int]]:
+    """(start, size) of the 1x1 and 2x2 diagonal blocks of a real Schur form."""
+    blocks, i, n = [], 0, S.shape[0]
+    while i < n:
+        size = 2 if i + 1 < n and S[i + 1, i] != 0.0 else 1
+        blocks.append((i, size))
+        i += size
+    return blocks
+
+
+def _run_generator(generator, w: np.ndarray) -> np.ndarray:
+    """Exact zero-state response of one generator to the record ``w`` (N, p+m).
+
+    Real Schur form A = Z S Z^T (orthogonal, so no conditioning loss, unlike a modal
+    form), then back-substitution over the diagonal blocks of S from the last one up;
+    each block is a first- or second-order recursion run by scipy's lfilter (C loop).
+    A state at k is built from samples < k (``xi(0) = 0``).
+    """
+    out = w @ generator.D.T
+    n = generator.order
+    if n == 0:
+        return out
+    S, Z = schur(generator.A, output='real')
+    # rows are states (contiguous in time), so the back-substitution reads whole rows
+    drive = (Z.T @ generator.B) @ w.T
+    states = np.zeros_like(drive)
+    for i, size in reversed(_schur_blocks(S)):
+        j = i + size
+        forcing = drive[i:j] + S[i:j, j:] @ states[j:] if j < n else drive[i:j]
+        if size == 1:
+            states[i] = lfilter([0.0, 1.0], [1.0, -S[i, i]], forcing[0])
+            continue
+        # A complex pair: in the eigenvector basis V of the 2x2 block the two states are
+        # conjugates, so one complex first-order recursion gives both (a second-order
+        # direct form would amplify rounding by ~1/((1 - |z|) angle) for poles near 1).
+        eigenvalues, V = np.linalg.eig(S[i:j, i:j])
+        modal = np.linalg.solve(V, forcing)[0]
+        first = lfilter([0.0, 1.0], [1.0, -eigenvalues[0]], modal)
+        states[i:j] = 2.0 * np.real(V[:, [0]] * first)
+    return out + ((generator.C @ Z) @ states).T
+
+
+def run_bank(bank: BankDesign, measurement, command) -> list[np.ndarray]:
+    """Residuals of every observer over a whole record: list of (N, p) arrays (m/s).
+
+    ``measurement`` (N, p) y_k and ``command`` (N, m) u_k; equals N calls of
+    :meth:`ResidualBank.step` from the zero state.
+    """
+    w = _check_record(measurement, command, bank.n_outputs, bank.n_inputs)
+    return [_run_generator(o.design.generator, w) for o in bank.observers]
