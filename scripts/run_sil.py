@@ -203,10 +203,13 @@ def simulator_overrides(scenario: str, mode: str, bank_nodes: int, record: bool)
     if record:
         required += [f'{messages.STATE}=1', f'{messages.GROUND_ACCELERATION}=1',
                      f'{messages.FAULT_TRUTH}=2', f'{messages.CLOCK}=1']
-    # lockstep also waits for the residuals, so no observer falls behind the plant
-    lockstep = [messages.COMMAND] + residuals
+    # lockstep also waits for the residuals, so no observer falls behind the plant (the bank
+    # node publishes residual 8 last: waiting for it alone saves seven subscriptions), and
+    # keeps the supervisor within 500 samples, half its queue depth
+    lockstep = [messages.COMMAND] + (residuals[-1:] if bank_nodes == 1 else residuals)
     return [f'simulator.scenario:={scenario}', f'simulator.mode:={mode}',
             f"simulator.lockstep_topics:=[{','.join(repr(t) for t in lockstep)}]",
+            f"simulator.lockstep_max_lag:=['{messages.DIAGNOSIS}=500']",
             f"simulator.required_subscribers:=[{','.join(repr(r) for r in required)}]"]
 
 

@@ -79,3 +79,52 @@ def test_lockstep_runs_are_identical(graph_runs):
     first, second = (as_arrays(run) for run in graph_runs)
     for a, b in zip(first[:3], second[:3], strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_lockstep_waits_for_a_lagging_stream(scenario_file):
+    """With /fdi/diagnosis=50, sample k+1 is computed only while its stamp >= t_k - 50 Ts."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    with ros_graph(f'simulator.scenario:={scenario_file}',
+                   "simulator.lockstep_max_lag:=['/fdi/diagnosis=50']",
+                   "simulator.required_subscribers:=['/building/measurement=1',"
+                   "'/control/command=1','/fdi/diagnosis=1']") as executor:
+        simulator, controller = SimulatorNode(), ControllerNode()
+        slow = controller.create_publisher(DiagnosticArray, messages.DIAGNOSIS, 10)
+        for node in (simulator, controller):
+            executor.add_node(node)
+        spin_until(executor, lambda: simulator.sim.index == 50)
+        for _ in range(100):                       # nothing more happens while it waits
+            executor.spin_once(timeout_sec=0.001)
+        assert simulator.sim.index == 50
+        diagnosis = DiagnosticArray()
+        diagnosis.header.stamp = messages.ns_to_stamp(40 * 1_000_000)
+        slow.publish(diagnosis)
+        spin_until(executor, lambda: simulator.sim.index == 91)
+        for _ in range(100):
+            executor.spin_once(timeout_sec=0.001)
+        assert simulator.sim.index == 91
+        for node in (simulator, controller):
+            node.destroy_node()
+
+
+def test_realtime_mode_publishes_every_sample_in_order(tmp_path):
+    path = tmp_path / 'short.yaml'
+    path.write_text('duration_s: 0.3\nground_motion: {kind: elcentro}\n')
+    with ros_graph(f'simulator.scenario:={path}', 'simulator.mode:=realtime',
+                   "simulator.required_subscribers:=['/building/measurement=2',"
+                   "'/control/command=1']") as executor:
+        collector = Collector({messages.MEASUREMENT: JointState})
+        simulator, controller = SimulatorNode(), ControllerNode()
+        for node in (collector, simulator, controller):
+            executor.add_node(node)
+        spin_until(executor, lambda: simulator.finished
+                   and len(collector.messages[messages.MEASUREMENT]) == 300, timeout_s=30)
+        stamps = [messages.stamp_to_ns(m.header.stamp)
+                  for m in collector.messages[messages.MEASUREMENT]]
+        assert stamps == [k * 1_000_000 for k in range(300)]
+        # every sample either used the answer to the previous one or counted it late
+        assert 0 <= simulator.late_commands <= 299
+        assert simulator.sim.index == 300
+        for node in (collector, simulator, controller):
+            node.destroy_node()

@@ -31,6 +31,7 @@
       scenario: elcentro_sensor_fault   # shipped scenario name or path to a scenario YAML
       mode: lockstep                    # lockstep | realtime
       lockstep_topics: [/control/command]   # stamps to wait for before sample k+1
+      # lockstep_max_lag: [/fdi/diagnosis=500]   # topic=samples a slower stream may lag
       lockstep_timeout_s: 10.0          # no progress this long (wall) stops the run
       required_subscribers: [/building/measurement=1]   # topic=count before sample 0
     uio:                             # unknown input observer bank (uio_bank, docs/uio.md)
@@ -50,9 +51,10 @@
       warmup_s: 0.5                  # STALE this long after start or a reset
       max_gap_samples: 10            # more missing samples than this reset the evaluation
       confirm_time_s: 0.05           # a stable pattern this long isolates a nested signature
+      required_gain_ratio: 0.0       # R_f: sensitive observers with gain >= this x the best; 0: all
       episode_timeout_s: 1.0         # no alarm this long ends an unisolated episode
       release_time_s: 0.0            # no alarm this long releases an isolated fault; 0 latches
-      ground_motion_level_m_s: 1.0e-3   # e_y above this: shaking, reported as excitation
+      ground_motion_level_m_s: 5.0e-3   # e_y above this: shaking, reported as excitation
       stale_timeout_s: 0.5           # node: no complete sample this long (wall clock) -> STALE
       # >>> calibration (written by `calibrate`, per uio.bank; do not edit by hand)
       # <<< calibration

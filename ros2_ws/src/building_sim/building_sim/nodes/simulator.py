@@ -9,6 +9,10 @@ commands of /control/command. Parameters (``simulator.*`` in the parameter file)
   ``lockstep_topics`` has delivered the message stamped t_k: as fast as the graph allows,
   bit-identical on every run) or ``realtime`` (1 kHz on the wall clock by a
   sleep-to-deadline thread, the latest command held; late commands and overruns counted).
+- ``lockstep_max_lag``: ``topic=samples`` entries (lockstep only): sample k+1 also waits
+  until that topic's latest stamp is at most ``samples`` behind t_k. For streams that are
+  not published every sample (/fdi/diagnosis: at least every 100 samples), this bounds a
+  slow subscriber's backlog below the queue depth, so nothing is lost.
 - ``required_subscribers``: ``topic=count`` entries to wait for before sample 0.
 - ``lockstep_timeout_s``: a lockstep run that makes no progress this long stops with an error.
 """
@@ -46,7 +50,10 @@ class SimulatorNode(Node):
         self.mode = get_str(params, 'simulator.mode', ('lockstep', 'realtime'))
         self.lockstep_topics = list(params.get('simulator.lockstep_topics', [messages.COMMAND]))
         self.lockstep_timeout_s = get_float(params, 'simulator.lockstep_timeout_s')
-        self.required = _parse_required(params.get('simulator.required_subscribers', []))
+        self.required = _parse_counts(params.get('simulator.required_subscribers', []),
+                                      'simulator.required_subscribers')
+        self.max_lag_ns = {topic: lag * self.sim.sample_time_ns for topic, lag in _parse_counts(
+            params.get('simulator.lockstep_max_lag', []), 'simulator.lockstep_max_lag').items()}
         self.stories = messages.story_names(self.sim.model.n_stories)
 
         self.clock_pub = self.create_publisher(Clock, messages.CLOCK, SAMPLE_QOS)
@@ -60,6 +67,11 @@ class SimulatorNode(Node):
             if topic != messages.COMMAND:
                 self.create_subscription(JointState, topic,
                                          lambda msg, t=topic: self.on_lockstep(t, msg), SAMPLE_QOS)
+        for topic in self.max_lag_ns:
+            msg_type = DiagnosticArray if topic in (messages.DIAGNOSIS, messages.FAULT_TRUTH) \
+                else JointState
+            self.create_subscription(msg_type, topic,
+                                     lambda msg, t=topic: self.on_lagging(t, msg), SAMPLE_QOS)
 
         self.lock = threading.Lock()
         self.command = np.zeros(self.sim.model.n_dampers)   # latest command (realtime)
@@ -157,8 +169,21 @@ class SimulatorNode(Node):
             self.ignored_messages += 1
             return
         self.arrived[topic] = stamp
+        self.try_advance()
+
+    def on_lagging(self, topic: str, msg) -> None:
+        stamp = messages.stamp_to_ns(msg.header.stamp)
+        self.arrived[topic] = max(self.arrived.get(topic, -1), stamp)
+        if self.mode == 'lockstep' and self.started and not self.finished:
+            self.try_advance()
+
+    def try_advance(self) -> None:
+        """Compute sample k+1 once every answer to sample k (and no lag too long) is in."""
+        expected = self.sim.index * self.sim.sample_time_ns
         if self.pending is None or any(self.arrived.get(t) != expected
                                        for t in self.lockstep_topics):
+            return
+        if any(self.arrived.get(t, -1) < expected - lag for t, lag in self.max_lag_ns.items()):
             return
         command, self.pending = self.pending, None
         self.sim.advance(command)
@@ -235,16 +260,18 @@ def fault_truth_message(stamp, truth: dict[str, bool]) -> DiagnosticArray:
     return array
 
 
-def _parse_required(entries) -> dict[str, int]:
-    required: dict[str, int] = {}
+def _parse_counts(entries, key: str) -> dict[str, int]:
+    """``['topic=3', ...]`` -> ``{'topic': 3}`` (a bare topic counts 1)."""
+    counts: dict[str, int] = {}
     for entry in entries:
+        if not str(entry).strip():
+            continue
         topic, _, count = str(entry).partition('=')
         try:
-            required[topic] = int(count or 1)
+            counts[topic] = int(count or 1)
         except ValueError:
-            raise ParameterError(f'simulator.required_subscribers: {entry!r} is not '
-                                 f'topic=count') from None
-    return required
+            raise ParameterError(f'{key}: {entry!r} is not topic=count') from None
+    return counts
 
 
 def main(args=None):
