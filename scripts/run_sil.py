@@ -157,7 +157,8 @@ def main() -> int:
                                           f'__node:=uio_observer_{i}'])
         graph.start('supervisor', executable('fdi_supervisor', 'supervisor') + ros_args)
         if record:
-            graph.start('recorder', executable('sil_bag', 'recorder') + [str(bag)] + ros_args)
+            graph.start('recorder',
+                        executable('sil_bag', 'recorder') + ['-o', str(bag)] + ros_args)
         graph.start('simulator', executable('building_sim', 'simulator') + ros_args
                     + [arg for item in sim_overrides for arg in ('-p', item)], echo=True)
         simulator = graph.processes['simulator']
@@ -231,8 +232,9 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
     watcher = watcher_class()
     nodes = [watcher, ControllerNode(), UioBankNode(), SupervisorNode()]
     if record:
-        from sil_bag.nodes.recorder import RecorderNode
-        nodes.append(RecorderNode(bag))
+        from sil_bag.nodes.recorder import Recorder
+        from sil_bag.topics import contract_topics
+        nodes.append(Recorder(bag, contract_topics(), overwrite=False))
     simulator = SimulatorNode()
     nodes.append(simulator)
     for node in nodes:
