@@ -1,0 +1,147 @@
+"""Fault isolation by matching alarm patterns against the structure matrix (no rclpy).
+
+Inputs per sample: the alarm of every observer and whether the building is shaking.
+The logic knows no observer or component by name; everything follows from
+``structure`` (True = residual i is sensitive to fault j, from the UIO design), the
+``usable`` observers and the column named ``ground_motion``:
+
+* The signature S_f of fault f is the set of usable observers sensitive to it; R_f, the
+  observers f must reach (``required``: by default S_f; the supervisor keeps those
+  whose gain is a sizeable part of the column's largest), a subset of S_f. G is the
+  signature of the ground motion.
+* Episode: starts at the first alarm (onset time = that sample), its pattern P is the
+  union of all alarms since then (alarms of a transient signature need not overlap in
+  time). It ends, when nothing is isolated, after ``episode_timeout`` with no alarm.
+* Single-fault assumption: at most one fault at a time; the ground motion is not a
+  fault and the adaptive thresholds keep it (and model mismatch) below the thresholds,
+  so an alarm pattern is read as the fault's alone.
+  If the building is shaking and P lies within G the alarms are explained by the
+  ground motion: excitation, not a fault. Otherwise f is *consistent* if P is a subset
+  of S_f (no observer decoupled from f has alarmed: the exact part of the design) and
+  *complete* if R_f is a subset of P. f is isolated when it is the only consistent
+  fault (every other fault is excluded by an alarm of an observer decoupled from it),
+  or when it is the only complete consistent fault and P has not changed for
+  ``confirm_time`` (a fault of nested signature that reached all it must reach).
+  Otherwise: "fault detected, not isolated" with the consistent faults as candidates
+  (none: no single fault explains the pattern).
+* Latching: an isolated fault stays isolated (later alarms do not change it). Release
+  rule: with ``release_time`` > 0 it is released after that long with no alarm at all;
+  with 0 (default) it stays until restart, because a fault whose signature is transient
+  (a constant damper force has zero DC gain to a velocity residual) leaves silent
+  residuals while still present.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+GROUND_MOTION = 'ground_motion'
+
+QUIET, EXCITATION, DETECTED, ISOLATED = 'quiet', 'excitation', 'detected', 'isolated'
+
+
+def _mask(bits) -> int:
+    return sum(1 << i for i, bit in enumerate(bits) if bit)
+
+
+@dataclass(frozen=True)
+class IsolationState:
+    """Decision at one sample: ``state`` one of quiet/excitation/detected/isolated."""
+
+    state: str
+    fault: str | None = None
+    candidates: tuple[str, ...] = ()
+    onset_ns: int | None = None
+    pattern: tuple[int, ...] = ()   # observers (numbered from 1) in the episode pattern
+
+
+class Isolator:
+    """Step-wise isolation; one :meth:`step` per accepted, warmed-up sample."""
+
+    def __init__(self, structure: np.ndarray, fault_names, usable, *, sample_time_ns: int,
+                 confirm_time_ns: int, episode_timeout_ns: int, release_time_ns: int = 0,
+                 required: np.ndarray | None = None):
+        structure = np.asarray(structure, dtype=bool)
+        names = list(fault_names)
+        usable = np.asarray(usable, dtype=bool)
+        if structure.shape != (usable.size, len(names)):
+            raise ValueError(f'structure must be n_observers x n_faults = '
+                             f'{usable.size} x {len(names)}, got {structure.shape}')
+        required = structure if required is None else np.asarray(required, bool) & structure
+        self.n_observers = usable.size
+        self.usable_mask = _mask(usable)
+        sensitive = structure & usable[:, None]
+        self.ground_signature = (_mask(sensitive[:, names.index(GROUND_MOTION)])
+                                 if GROUND_MOTION in names else 0)
+        # (name, S_f, R_f) per fault; an observer that is not usable never counts.
+        self.faults = [(name, _mask(sensitive[:, j]), _mask(required[:, j] & usable))
+                       for j, name in enumerate(names) if name != GROUND_MOTION]
+        self.confirm_time_ns = confirm_time_ns
+        self.episode_timeout_ns = episode_timeout_ns
+        self.release_time_ns = release_time_ns
+        self.sample_time_ns = sample_time_ns
+        self.reset()
+
+    @property
+    def fault_names(self) -> list[str]:
+        return [name for name, _, _ in self.faults]
+
+    def reset(self) -> None:
+        """Forget everything, the latched fault included (restart)."""
+        self._pattern = 0
+        self._onset_ns = None
+        self._last_alarm_ns = None
+        self._pattern_since_ns = None
+        self._isolated: str | None = None
+        self._state = IsolationState(QUIET)
+
+    @property
+    def latched_fault(self) -> str | None:
+        return self._isolated
+
+    def step(self, time_ns: int, alarms, ground_motion_present: bool) -> IsolationState:
+        alarm = _mask(alarms) & self.usable_mask
+        if alarm:
+            if self._onset_ns is None:
+                self._onset_ns = time_ns
+            self._last_alarm_ns = time_ns
+            if alarm | self._pattern != self._pattern:
+                self._pattern |= alarm
+                self._pattern_since_ns = time_ns
+        quiet_for = (None if self._last_alarm_ns is None
+                     else time_ns - self._last_alarm_ns)
+        if self._isolated is not None:
+            if (self.release_time_ns > 0 and quiet_for is not None
+                    and quiet_for >= self.release_time_ns):
+                self.reset()
+            else:
+                return self._state
+        elif quiet_for is not None and quiet_for >= self.episode_timeout_ns:
+            self._end_episode()
+        self._state = self._decide(time_ns, ground_motion_present)
+        return self._state
+
+    def _end_episode(self) -> None:
+        self._pattern = 0
+        self._onset_ns = self._last_alarm_ns = self._pattern_since_ns = None
+
+    def _decide(self, time_ns: int, ground_motion_present: bool) -> IsolationState:
+        pattern = self._pattern
+        if not pattern:
+            return IsolationState(EXCITATION if ground_motion_present else QUIET)
+        observers = tuple(i + 1 for i in range(self.n_observers) if pattern >> i & 1)
+        if ground_motion_present and pattern & ~self.ground_signature == 0:
+            return IsolationState(EXCITATION, pattern=observers)
+        consistent = [(name, required) for name, sig, required in self.faults
+                      if pattern & ~sig == 0]
+        complete = [name for name, required in consistent
+                    if required and required & ~pattern == 0]
+        stable = time_ns - self._pattern_since_ns >= self.confirm_time_ns
+        if len(consistent) == 1 or (len(complete) == 1 and stable):
+            fault = consistent[0][0] if len(consistent) == 1 else complete[0]
+            self._isolated = fault
+            return IsolationState(ISOLATED, fault, (fault,), self._onset_ns, observers)
+        return IsolationState(DETECTED, None, tuple(name for name, _ in consistent),
+                              self._onset_ns, observers)

@@ -1,0 +1,92 @@
+"""Offline runs of the whole monitor: simulator + LQR + UIO bank + supervisor (no rclpy).
+
+Used by the calibration command, the evaluation benchmark and the tests; the graph nodes
+call the same cores one sample at a time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from building_sim.model import load_model
+from building_sim.parameters import get_float, get_str
+from building_sim.simulation import SimulationRecord, simulate
+from fdi_supervisor.calibration import Calibration, Record, calibrate
+from fdi_supervisor.supervisor import DiagnosisRecord, SupervisorConfig, supervise
+
+
+def bank_kind(params: Mapping[str, Any]) -> str:
+    """The bank the parameter file selects (``uio.bank``); names the calibration too."""
+    from uio_bank.bank import BANK_KINDS
+    return get_str(params, 'uio.bank', BANK_KINDS)
+
+
+def design(params: Mapping[str, Any]):
+    """The BankDesign of the parameters (same call as the uio_bank node makes)."""
+    from uio_bank.bank import design_bank
+    _, discrete_model = load_model(params)
+    return design_bank(discrete_model, params)
+
+
+def residual_array(bank, measurement: np.ndarray, command: np.ndarray) -> np.ndarray:
+    """Residuals of every observer over a record as one (N, n_obs, p) array."""
+    from uio_bank.runtime import run_bank
+    return np.stack(run_bank(bank, measurement, command), axis=1)
+
+
+@dataclass
+class Run:
+    """A simulated record with its residuals."""
+
+    simulation: SimulationRecord
+    residuals: np.ndarray
+
+    @property
+    def time_ns(self) -> np.ndarray:
+        return np.round(self.simulation.time_s * 1e9).astype(np.int64)
+
+    def record(self) -> Record:
+        return Record(self.residuals, self.simulation.measurement, self.simulation.command)
+
+
+def run(params: Mapping[str, Any], bank, scenario) -> Run:
+    simulation = simulate(params, scenario)
+    return Run(simulation, residual_array(bank, simulation.measurement, simulation.command))
+
+
+def calibrate_bank(params: Mapping[str, Any], bank, quiet: list[Run],
+                   excited: list[Run]) -> Calibration:
+    """The calibration of ``bank`` with the ``supervisor.*`` settings of ``params``."""
+    ts = get_float(params, 'sample_time_s')
+    return calibrate([r.record() for r in quiet], [r.record() for r in excited],
+                     usable=bank.usable, sample_time_s=ts,
+                     window_samples=max(1, round(get_float(params, 'supervisor.window_s') / ts)),
+                     excitation_time_constant_s=get_float(
+                         params, 'supervisor.excitation_time_constant_s'),
+                     false_alarm_probability=get_float(
+                         params, 'supervisor.false_alarm_probability'),
+                     safety_factor=get_float(params, 'supervisor.excitation_safety_factor'),
+                     warmup_samples=round(get_float(params, 'supervisor.warmup_s') / ts))
+
+
+def calibration_parameters(calibration: Calibration, kind: str) -> dict[str, list[float]]:
+    """Flat parameter overrides ``supervisor.calibration.<kind>.*`` of a calibration."""
+    prefix = f'supervisor.calibration.{kind}.'
+    return {prefix + 'residual_covariance_m2_s2': calibration.covariance.ravel().tolist(),
+            prefix + 'noise_threshold': calibration.noise_threshold.tolist(),
+            prefix + 'output_gain_s_per_m': calibration.output_gain.tolist(),
+            prefix + 'input_gain_per_N': calibration.input_gain.tolist()}
+
+
+def supervisor_config(params: Mapping[str, Any], bank) -> SupervisorConfig:
+    return SupervisorConfig.from_parameters(params, bank, bank.kind, bank.n_outputs)
+
+
+def diagnose(params: Mapping[str, Any], bank, run_: Run) -> DiagnosisRecord:
+    sim = run_.simulation
+    return supervise(supervisor_config(params, bank), run_.time_ns, run_.residuals,
+                     sim.measurement, sim.command)
