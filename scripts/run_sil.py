@@ -17,7 +17,10 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import functools
+import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -102,6 +105,9 @@ def main() -> int:
     parser.add_argument('--no-record', action='store_true', help='do not run the recorder')
     parser.add_argument('--single-process', action='store_true',
                         help='all nodes in this process on one executor (fastest)')
+    parser.add_argument('--stats', type=Path, default=None,
+                        help='write run figures (real-time factor, late commands, latency) '
+                             'as JSON to this file; measures latency')
     args = parser.parse_args()
 
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -125,9 +131,10 @@ def main() -> int:
     sim_overrides = simulator_overrides(scenario_name, args.mode, bank_nodes, record)
 
     from summary import DiagnosisWatcher, print_summary
+    watcher_factory = functools.partial(DiagnosisWatcher, measure_latency=bool(args.stats))
     if args.single_process:
         return run_single_process(params_file, sim_overrides, record, bag, scenario,
-                                  DiagnosisWatcher, print_summary)
+                                  watcher_factory, print_summary, args.stats)
 
     log_dir = bag.parent / f'{bag.name}_logs'
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -138,7 +145,7 @@ def main() -> int:
 
     import rclpy
     rclpy.init()
-    watcher = DiagnosisWatcher()
+    watcher = watcher_factory()
     from building_sim.nodes.support import make_executor
     executor = make_executor()
     executor.add_node(watcher)
@@ -189,7 +196,28 @@ def main() -> int:
         watcher.destroy_node()
         rclpy.try_shutdown()
     print_summary(scenario, watcher, bag if record else None)
+    if args.stats:
+        match = DONE.search((log_dir / 'simulator.log').read_text())
+        figures = {name: float(value) for name, value in
+                   zip(('samples', 'simulated_s', 'wall_s', 'late_commands', 'overruns'),
+                       match.groups(), strict=True)} if match else {}
+        write_stats(args.stats, figures, watcher, exit_code)
     return exit_code
+
+
+DONE = re.compile(r'done: (\d+) samples, ([\d.]+) s simulated in ([\d.]+) s wall .*'
+                  r'late commands (\d+), overruns (\d+)')
+
+
+def write_stats(path: Path, figures: dict, watcher, exit_code: int) -> None:
+    latency = watcher.latency_percentiles_ms()
+    figures.update(exit_code=exit_code, diagnoses=watcher.count,
+                   latency_p50_ms=latency[0] if latency else None,
+                   latency_p99_ms=latency[1] if latency else None,
+                   isolated={name: found[0] for name, found in watcher.isolated.items()})
+    if figures.get('wall_s'):
+        figures['real_time_factor'] = figures['simulated_s'] / figures['wall_s']
+    path.write_text(json.dumps(figures, indent=2))
 
 
 def simulator_overrides(scenario: str, mode: str, bank_nodes: int, record: bool) -> list[str]:
@@ -215,7 +243,7 @@ def simulator_overrides(scenario: str, mode: str, bank_nodes: int, record: bool)
 
 
 def run_single_process(params_file, sim_overrides, record, bag, scenario,
-                       watcher_class, print_summary) -> int:
+                       watcher_factory, print_summary, stats_path) -> int:
     """All nodes in this process on one EventsExecutor: same topics, same results."""
     import rclpy
 
@@ -229,7 +257,7 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
         ros_args += ['-p', item]
     rclpy.init(args=ros_args)
     executor = make_executor()
-    watcher = watcher_class()
+    watcher = watcher_factory()
     nodes = [watcher, ControllerNode(), UioBankNode(), SupervisorNode()]
     if record:
         from sil_bag.nodes.recorder import Recorder
@@ -240,9 +268,14 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
     for node in nodes:
         executor.add_node(node)
     print(f'[run] scenario {scenario.name} in one process')
+    wall_s = 0.0
     try:
+        while not simulator.started:
+            executor.spin_once(timeout_sec=0.1)
+        start = time.monotonic()
         while not simulator.finished:
             executor.spin_once(timeout_sec=0.1)
+        wall_s = time.monotonic() - start
         deadline = time.monotonic() + 1.0
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
@@ -257,6 +290,11 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
         executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown()
     print_summary(scenario, watcher, bag if record else None)
+    if stats_path:
+        write_stats(stats_path, {'samples': simulator.sim.index,
+                                 'simulated_s': simulator.sim.time_s(), 'wall_s': wall_s,
+                                 'late_commands': simulator.late_commands,
+                                 'overruns': simulator.overruns}, watcher, simulator.exit_code)
     return simulator.exit_code
 
 

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import time
+
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
 
 from building_sim import messages
+from building_sim.nodes.support import SAMPLE_QOS
 
 # DiagnosticStatus levels are one byte (b'\x02') in rclpy; compare them as ints
 OK, WARN, ERROR, STALE = (ord(level) for level in (DiagnosticStatus.OK, DiagnosticStatus.WARN,
@@ -19,19 +24,42 @@ def level_of(status: DiagnosticStatus) -> int:
 
 
 class DiagnosisWatcher(Node):
-    """Keeps, per component, the first sim time it was diagnosed ERROR and its onset."""
+    """Keeps, per component, the first sim time it was diagnosed ERROR and its onset.
 
-    def __init__(self):
+    With ``measure_latency`` it also listens to the measurements and keeps, for every
+    diagnosis, the wall time from receiving the measurement of the same stamp to
+    receiving the diagnosis (both in this process).
+    """
+
+    def __init__(self, measure_latency: bool = False):
         super().__init__('run_summary')
         self.isolated: dict[str, tuple[float, float | None]] = {}   # name -> (time, onset)
         self.last: dict[str, tuple[int, str]] = {}
         self.count = 0
+        self.measured_at: dict[int, float] = {}
+        self.latency_s: list[float] = []
         self.create_subscription(DiagnosticArray, messages.DIAGNOSIS, self.on_diagnosis,
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        if measure_latency:
+            self.create_subscription(JointState, messages.MEASUREMENT, self.on_measurement,
+                                     SAMPLE_QOS)
+
+    def on_measurement(self, msg: JointState) -> None:
+        self.measured_at[messages.stamp_to_ns(msg.header.stamp)] = time.monotonic()
+
+    def latency_percentiles_ms(self) -> tuple[float, float] | None:
+        if not self.latency_s:
+            return None
+        p50, p99 = np.percentile(np.array(self.latency_s) * 1e3, [50, 99])
+        return float(p50), float(p99)
 
     def on_diagnosis(self, msg: DiagnosticArray) -> None:
         self.count += 1
-        time_s = messages.stamp_to_ns(msg.header.stamp) / 1e9
+        stamp = messages.stamp_to_ns(msg.header.stamp)
+        measured = self.measured_at.pop(stamp, None)
+        if measured is not None:
+            self.latency_s.append(time.monotonic() - measured)
+        time_s = stamp / 1e9
         for status in msg.status:
             level = level_of(status)
             self.last[status.name] = (level, status.message)
@@ -72,5 +100,9 @@ def print_summary(scenario, watcher: DiagnosisWatcher, bag) -> None:
     final = watcher.last.get('fdi')
     if final:
         print(f'final summary status: {LEVELS.get(final[0], final[0])} - {final[1]}')
+    latency = watcher.latency_percentiles_ms()
+    if latency is not None:
+        print(f'latency measurement -> diagnosis: p50 {latency[0]:.2f} ms, '
+              f'p99 {latency[1]:.2f} ms ({len(watcher.latency_s)} diagnoses)')
     if bag is not None:
         print(f'bag: {bag}')

@@ -1,0 +1,100 @@
+"""The run script as a user runs it: every node its own process, diagnosis, clean stop."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from building_sim.parameters import default_parameter_file
+
+ROOT = Path(__file__).resolve().parent.parent
+RUN = ROOT / 'scripts' / 'run_sil.py'
+SCENARIO = """\
+description: short run with the paper's sensor 1 fault
+duration_s: {duration}
+ground_motion: {{kind: none}}
+sensor_noise: {{std_m_s: 1.0e-4, seed: 21}}
+faults:
+  - {{component: sensor_1, kind: bias, start_s: 1.0, magnitude: 4.0}}
+"""
+
+
+def processes_using(marker: str) -> list[int]:
+    """PIDs whose command line mentions ``marker`` (our private copy of the params file)."""
+    found = []
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            cmdline = (entry / 'cmdline').read_bytes().replace(b'\0', b' ').decode()
+        except OSError:
+            continue
+        if marker in cmdline:
+            found.append(int(entry.name))
+    return found
+
+
+@pytest.fixture
+def run_files(tmp_path):
+    params = tmp_path / 'run_params.yaml'      # a private path: finds our processes in /proc
+    params.write_bytes(default_parameter_file().read_bytes())
+
+    def make(duration: float) -> tuple[Path, Path, Path]:
+        scenario = tmp_path / 'scenario.yaml'
+        scenario.write_text(SCENARIO.format(duration=duration))
+        return params, scenario, tmp_path / 'bag'
+    return make
+
+
+def test_run_script_diagnoses_records_and_leaves_nothing_behind(run_files):
+    params, scenario, bag = run_files(2.5)
+    result = subprocess.run([sys.executable, str(RUN), '--scenario', str(scenario),
+                             '--params', str(params), '--bag', str(bag)],
+                            capture_output=True, text=True, timeout=240)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    rows = [line for line in result.stdout.splitlines() if line.startswith('sensor_1')]
+    assert rows and rows[0].split()[-1] == 'isolated', result.stdout[-2000:]
+    injected, isolated = float(rows[0].split()[1]), float(rows[0].split()[2])
+    assert injected == 1.0 and 1.0 <= isolated < 1.1
+    assert 'FALSE ALARM' not in result.stdout
+    assert (bag / 'metadata.yaml').is_file()
+    assert f'bag: {bag}' in result.stdout
+    assert processes_using(str(params)) == []
+
+    from sil_bag.reader import read_bag, read_diagnostics
+    recorded = read_bag(bag)
+    assert len(recorded.raw('/building/measurement')) == 2500
+    diagnoses = read_diagnostics(recorded.raw('/fdi/diagnosis'))
+    levels = [statuses['sensor_1'].level for _, statuses in diagnoses if 'sensor_1' in statuses]
+    assert 2 in levels                                     # ERROR on sensor_1 is in the bag
+
+
+def test_a_node_that_dies_stops_the_run(run_files):
+    params, scenario, bag = run_files(60.0)
+    run = subprocess.Popen([sys.executable, str(RUN), '--scenario', str(scenario), '--params',
+                            str(params), '--bag', str(bag)], stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True)
+    try:
+        for line in run.stdout:                   # wait until the simulator is running
+            if 'progress' in line or 'all subscribers up' in line:
+                break
+        controllers = [pid for pid in processes_using(str(params))
+                       if b'controller' in Path(f'/proc/{pid}/cmdline').read_bytes()]
+        assert controllers
+        os.kill(controllers[0], signal.SIGKILL)
+        output, _ = run.communicate(timeout=60)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    assert run.returncode == 1
+    assert 'node controller died with exit status -9' in output
+    deadline = time.monotonic() + 5
+    while processes_using(str(params)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert processes_using(str(params)) == []
