@@ -47,7 +47,7 @@ def spin_until(executor, condition, timeout_s: float = CONDITION_TIMEOUT_S) -> N
         executor.spin_once(timeout_sec=0.05)
 
 
-def publish_samples(samples: range, topics=None, fault_from=None, ack_every: int = 50) -> dict:
+def publish_samples(samples: range, topics=None, fault_from=None, ack_every: int = 500) -> dict:
     """Publish contract messages of every sample once each topic has a subscriber.
 
     Returns {topic: {stamp_ns: message}} of what was published. Every ``ack_every``

@@ -28,7 +28,7 @@ from mcap.stream_reader import StreamReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 from rosbags.rosbag2.errors import ReaderError
 
-from sil_bag.topics import ACCEL_STAMPED, JOINT_STATE
+from sil_bag.topics import ACCEL_STAMPED, JOINT_STATE, stamp_ns_of_cdr
 from sil_bag.writer import jazzy_typestore
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
@@ -438,13 +438,17 @@ class Status:
 
 
 def read_diagnostics(raw: RawTopic) -> list[tuple[int, dict[str, Status]]]:
-    """(stamp ns, {status name: Status}) of a DiagnosticArray topic, only where the content
-    changes: periodic repeats (same bytes after the stamp) are not deserialised again."""
+    """(stamp ns, {status name: Status}) of every message of a DiagnosticArray topic.
+
+    Periodic repeats (same bytes after the stamp) are not deserialised again: they share
+    the statuses of the message they repeat, with their own stamp.
+    """
     changes = []
     previous = None
     for i, data in enumerate(raw.data):
         body = data[12:]
-        if body == previous:
+        if body == previous and changes:
+            changes.append((stamp_ns_of_cdr(data), changes[-1][1]))
             continue
         previous = body
         message = deserialize(raw, i)

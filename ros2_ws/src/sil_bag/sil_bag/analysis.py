@@ -1,0 +1,201 @@
+"""Offline analysis of a bag: recompute residuals and diagnoses with the batch cores of
+uio_bank and fdi_supervisor (no ROS graph), compare with what the bag holds, and score
+the faults injected (/building/fault_truth) against the faults diagnosed; no rclpy."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from building_sim import messages
+from sil_bag.reader import (
+    BagError,
+    read_accel_x,
+    read_bag,
+    read_diagnostics,
+    read_joint_states,
+)
+from sil_bag.topics import residual_topics
+
+NS = 1_000_000_000
+ERROR_LEVEL = 2       # diagnostic_msgs/DiagnosticStatus.ERROR
+SUMMARY_STATUS = 'fdi'
+GROUND_STATUS = 'ground_motion'
+
+
+@dataclass
+class BagRecord:
+    """A bag's per-sample streams on one time base: the samples with both y_k and u_k."""
+
+    path: Path
+    time_ns: np.ndarray                     # (N,) stamps k*Ts
+    measurement: np.ndarray                 # (N, p) m/s
+    command: np.ndarray                     # (N, m) N
+    residuals: np.ndarray                   # (N, n_obs, p) m/s as recorded, NaN if absent
+    fault_truth: list                       # [(stamp ns, {name: Status})] on change
+    diagnosis: list                         # [(stamp ns, {name: Status})] on change
+    ground_time_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    ground_acceleration: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    state_time_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    state_drift: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    dropped: int = 0                        # measurements without their command
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def time_s(self) -> np.ndarray:
+        return self.time_ns / NS
+
+
+def load_record(path: Path | str, response: bool = False) -> BagRecord:
+    """Arrays of a bag; ``response`` also reads ground motion and true drifts (plots)."""
+    topics = [messages.MEASUREMENT, messages.COMMAND, messages.FAULT_TRUTH,
+              messages.DIAGNOSIS, *residual_topics()]
+    if response:
+        topics += [messages.GROUND_ACCELERATION, messages.STATE]
+    bag = read_bag(path, topics)
+    measurement = read_joint_states(bag.raw(messages.MEASUREMENT))
+    command = read_joint_states(bag.raw(messages.COMMAND))
+    if not len(measurement.stamp_ns) or not len(command.stamp_ns):
+        raise BagError(f'{bag.path}: needs {messages.MEASUREMENT} and {messages.COMMAND}, '
+                       f'has {len(measurement.stamp_ns)} and {len(command.stamp_ns)} messages')
+    # pair y_k with u_k by equal stamp (the graph's timing convention)
+    time_ns, i_y, i_u = np.intersect1d(measurement.stamp_ns, command.stamp_ns,
+                                       assume_unique=False, return_indices=True)
+    p = measurement.velocity.shape[1]
+    residuals = np.full((len(time_ns), len(residual_topics()), p), np.nan)
+    for o, topic in enumerate(residual_topics()):
+        states = read_joint_states(bag.raw(topic))
+        if not len(states.stamp_ns):
+            continue
+        _, i_t, i_r = np.intersect1d(time_ns, states.stamp_ns, return_indices=True)
+        if states.velocity.shape[1] == p:
+            residuals[i_t, o] = states.velocity[i_r]
+    record = BagRecord(bag.path, time_ns, measurement.velocity[i_y], command.effort[i_u],
+                       residuals, read_diagnostics(bag.raw(messages.FAULT_TRUTH)),
+                       read_diagnostics(bag.raw(messages.DIAGNOSIS)),
+                       dropped=len(measurement.stamp_ns) - len(time_ns), notes=bag.notes)
+    if response:
+        record.ground_time_ns, record.ground_acceleration = read_accel_x(
+            bag.raw(messages.GROUND_ACCELERATION))
+        state = read_joint_states(bag.raw(messages.STATE))
+        record.state_time_ns, record.state_drift = state.stamp_ns, state.position
+    return record
+
+
+def fault_onsets(changes: list) -> dict[str, tuple[float, float | None]]:
+    """{component: (first ERROR time s, end time s or None)} of a fault_truth stream.
+
+    The truth is published on change and every 100 samples, so its stamps are the exact
+    onset and end samples."""
+    onsets: dict[str, tuple[float, float | None]] = {}
+    for stamp, statuses in changes:
+        for name, status in statuses.items():
+            if name == GROUND_STATUS:
+                continue
+            if status.level == ERROR_LEVEL and name not in onsets:
+                onsets[name] = (stamp / NS, None)
+            elif status.level != ERROR_LEVEL and name in onsets and onsets[name][1] is None:
+                onsets[name] = (onsets[name][0], stamp / NS)
+    return onsets
+
+
+def first_errors(changes: list) -> dict[str, float]:
+    """{component: time s of its first ERROR} of a /fdi/diagnosis stream."""
+    first: dict[str, float] = {}
+    for stamp, statuses in changes:
+        for name, status in statuses.items():
+            if name not in (SUMMARY_STATUS, GROUND_STATUS) and status.level == ERROR_LEVEL:
+                first.setdefault(name, stamp / NS)
+    return first
+
+
+@dataclass
+class Analysis:
+    record: BagRecord
+    bank_kind: str
+    bank: Any                              # uio_bank BankDesign
+    residuals: np.ndarray                  # (N, n_obs, p) recomputed
+    diagnosis: Any                         # fdi_supervisor DiagnosisRecord
+    residual_difference: np.ndarray        # (n_obs,) max |recorded - recomputed|, NaN if none
+    level_mismatches: int                  # recorded diagnosis levels != recomputed ones
+    levels_compared: int
+    injected: dict[str, tuple[float, float | None]]
+    diagnosed: dict[str, float]            # recomputed
+    diagnosed_in_bag: dict[str, float]
+
+
+def analyze(record: BagRecord, params: Mapping[str, Any]) -> Analysis:
+    """Residuals and diagnoses of the bag recomputed by the batch cores, and compared."""
+    from fdi_supervisor.offline import design, residual_array, supervisor_config
+    from fdi_supervisor.supervisor import supervise
+
+    bank = design(params)
+    residuals = residual_array(bank, record.measurement, record.command)
+    diagnosis = supervise(supervisor_config(params, bank), record.time_ns, residuals,
+                          record.measurement, record.command)
+    recorded = record.residuals
+    difference = np.full(recorded.shape[1], np.nan)
+    for o in range(min(recorded.shape[1], residuals.shape[1])):
+        present = ~np.isnan(recorded[:, o]).any(axis=1)
+        if present.any():
+            difference[o] = np.max(np.abs(recorded[present, o] - residuals[present, o]))
+    mismatches = compared = 0
+    index = {int(t): k for k, t in enumerate(record.time_ns)}
+    for stamp, statuses in record.diagnosis:
+        k = index.get(int(stamp))
+        if k is None:
+            continue
+        for name, status in statuses.items():
+            if name in diagnosis.status_names:
+                compared += 1
+                mismatches += int(diagnosis.levels[k, diagnosis.status_names.index(name)]
+                                  != status.level)
+    recomputed = {}
+    for name in diagnosis.status_names:
+        if name in (SUMMARY_STATUS, GROUND_STATUS):
+            continue
+        first = diagnosis.first_time_s(name, ERROR_LEVEL)
+        if first is not None:
+            recomputed[name] = first
+    return Analysis(record, getattr(bank, 'kind', '?'), bank, residuals, diagnosis, difference,
+                    mismatches, compared, fault_onsets(record.fault_truth), recomputed,
+                    first_errors(record.diagnosis))
+
+
+def summary_lines(analysis: Analysis) -> list[str]:
+    record = analysis.record
+    lines = [f'bag {record.path}: {len(record.time_ns)} samples, '
+             f'{record.time_s[0]:.3f}-{record.time_s[-1]:.3f} s, bank {analysis.bank_kind}'
+             + (f', {record.dropped} measurements without command' if record.dropped else '')]
+    lines += [f'note: {note}' for note in record.notes]
+    diffs = ', '.join('-' if np.isnan(d) else f'{d:.1e}' for d in analysis.residual_difference)
+    lines.append(f'residuals recomputed vs bag, max |difference| (m/s) per observer: {diffs}')
+    if analysis.levels_compared:
+        lines.append(f'diagnosis levels recomputed vs bag: {analysis.level_mismatches} of '
+                     f'{analysis.levels_compared} differ')
+    else:
+        lines.append('diagnosis levels recomputed vs bag: the bag has no /fdi/diagnosis')
+    lines.append(f'{"component":<12} {"injected (s)":>12} {"diagnosed (s)":>13} '
+                 f'{"delay (ms)":>10} {"in bag (s)":>10}')
+    names = sorted(set(analysis.injected) | set(analysis.diagnosed)
+                   | set(analysis.diagnosed_in_bag))
+    for name in names:
+        onset = analysis.injected.get(name, (None, None))[0]
+        found = analysis.diagnosed.get(name)
+        in_bag = analysis.diagnosed_in_bag.get(name)
+        delay = (f'{(found - onset) * 1e3:10.1f}' if onset is not None and found is not None
+                 else f'{"-":>10}')
+        verdict = '' if onset is not None else '  FALSE ISOLATION' if found is not None else ''
+        lines.append(f'{name:<12} {_s(onset):>12} {_s(found):>13} {delay} {_s(in_bag):>10}'
+                     + verdict)
+    if not names:
+        lines.append('no fault injected, none diagnosed')
+    return lines
+
+
+def _s(value: float | None) -> str:
+    return '-' if value is None else f'{value:.3f}'

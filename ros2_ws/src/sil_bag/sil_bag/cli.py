@@ -1,0 +1,134 @@
+"""Command lines of the offline tools: analyze, plot, recover (no ROS graph, no rclpy).
+
+    analyze BAG [--params FILE] [--bank paper|robust]
+    plot BAG [-o DIR] [--params FILE] [--bank paper|robust]
+    plot --paper-figures DIR [--params FILE]       # the paper's figures 2-5, simulated
+    recover BAG [-o OUT] [--overwrite]
+
+Every failure is one line ``error: <file>: <problem>`` and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from building_sim.parameters import ParameterError, load_parameters
+from sil_bag.reader import BagError
+from sil_bag.writer import BagWriteError
+
+# The paper's figures 2-5 and the shipped scenarios that reproduce them.
+PAPER_FIGURES = {'fig2': 'fault_free', 'fig3': 'paper_sensor_fault',
+                 'fig4': 'paper_actuator_fault', 'fig5': 'paper_sinusoid'}
+
+
+def _parameters(options, bank: str | None = None) -> dict:
+    overrides = {'uio.bank': bank or options.bank} if (bank or options.bank) else None
+    return load_parameters(options.params, overrides)
+
+
+def _run(main: Callable[[argparse.Namespace], int], parser: argparse.ArgumentParser,
+         args) -> int:
+    options = parser.parse_args(args)
+    try:
+        return main(options)
+    except (BagError, BagWriteError, ParameterError, ValueError, OSError) as error:
+        text = str(error).splitlines()[0] if str(error) else type(error).__name__
+        print(f'error: {text}', file=sys.stderr)
+        return 2
+
+
+def _common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--params', default=None,
+                        help='parameter file (default: the shipped sil_params.yaml)')
+    parser.add_argument('--bank', choices=('paper', 'robust'), default=None,
+                        help='observer bank (default: uio.bank of the parameter file)')
+
+
+def _analyze(options) -> int:
+    from sil_bag.analysis import analyze, load_record, summary_lines
+    params = _parameters(options)
+    start = time.perf_counter()
+    record = load_record(options.bag)
+    read = time.perf_counter()
+    analysis = analyze(record, params)
+    done = time.perf_counter()
+    for line in summary_lines(analysis):
+        print(line)
+    print(f'time: {done - start:.2f} s ({read - start:.2f} s reading the bag, '
+          f'{done - read:.2f} s recomputing residuals and diagnoses)')
+    return 0
+
+
+def analyze_main(args=None) -> int:
+    parser = argparse.ArgumentParser(prog='analyze', description='Recompute residuals and '
+                                     'diagnoses of a bag offline and score them.')
+    parser.add_argument('bag', help='bag directory or .mcap file')
+    _common(parser)
+    return _run(_analyze, parser, args)
+
+
+def _plot_bag(bag: str | Path, out: Path, options, stem: str | None = None) -> list[Path]:
+    from sil_bag.analysis import analyze, load_record
+    from sil_bag.plots import plot_banks, plot_residual_evaluations, plot_response
+    record = load_record(bag, response=True)
+    stem = stem or record.path.name
+    analyses = {kind: analyze(record, _parameters(options, kind))
+                for kind in ('paper', 'robust')}
+    chosen = analyses[options.bank or load_parameters(options.params)['uio.bank']]
+    return [plot_residual_evaluations(chosen, out / f'{stem}_residuals.png'),
+            plot_response(record, out / f'{stem}_response.png'),
+            plot_banks(analyses['paper'], analyses['robust'], out / f'{stem}_banks.png')]
+
+
+def _plot(options) -> int:
+    if options.paper_figures is not None:
+        from building_sim.scenario import load_scenario
+        from sil_bag.simulated_bag import write_simulated_bag
+        out = Path(options.paper_figures)
+        for figure, scenario in PAPER_FIGURES.items():
+            bag = out / 'bags' / scenario
+            write_simulated_bag(bag, _parameters(options), load_scenario(scenario),
+                                overwrite=True)
+            for path in _plot_bag(bag, out, options, stem=f'{figure}_{scenario}'):
+                print(path)
+        return 0
+    if options.bag is None:
+        raise ValueError('give a bag, or --paper-figures DIR')
+    out = Path(options.output or '.')
+    for path in _plot_bag(options.bag, out, options):
+        print(path)
+    return 0
+
+
+def plot_main(args=None) -> int:
+    parser = argparse.ArgumentParser(prog='plot', description='PNG figures of a bag.')
+    parser.add_argument('bag', nargs='?', default=None, help='bag directory or .mcap file')
+    parser.add_argument('-o', '--output', default=None, help='directory of the PNG files')
+    parser.add_argument('--paper-figures', default=None, metavar='DIR',
+                        help='simulate the scenarios of the paper\'s figures 2-5 into bags '
+                             'under DIR/bags and plot them into DIR')
+    _common(parser)
+    return _run(_plot, parser, args)
+
+
+def _recover(options) -> int:
+    from sil_bag.recovery import recover_bag
+    target, count, notes = recover_bag(options.bag, options.output, overwrite=options.overwrite)
+    for note in notes:
+        print(f'note: {note}')
+    print(f'recovered {count} messages into {target}')
+    return 0
+
+
+def recover_main(args=None) -> int:
+    parser = argparse.ArgumentParser(prog='recover', description='Rewrite a bag whose '
+                                     'recorder was killed as a closed bag.')
+    parser.add_argument('bag', help='bag directory or .mcap file')
+    parser.add_argument('-o', '--output', default=None,
+                        help='output bag (default: <bag>_recovered)')
+    parser.add_argument('--overwrite', action='store_true', help='replace the output')
+    return _run(_recover, parser, args)
