@@ -18,14 +18,20 @@ from uio_bank.bank import BankDesign
 class ResidualBank:
     """All observers of ``bank`` in one state vector; ``step`` costs two mat-vecs."""
 
-    def __init__(self, bank: BankDesign):
-        generators = [o.design.generator for o in bank.observers]
+    def __init__(self, bank: BankDesign, observers: tuple[int, ...] | None = None):
+        """``observers``: numbers (from 1) to run, all by default; ``step`` returns their
+        residuals in that order."""
+        numbers = tuple(range(1, bank.n_observers + 1)) if observers is None else observers
+        for number in numbers:
+            if not 1 <= number <= bank.n_observers:
+                raise ValueError(f'observer {number} is not in 1..{bank.n_observers}')
+        self.observers = numbers
+        generators = [bank.observers[number - 1].design.generator for number in numbers]
         self.n_outputs = bank.n_outputs
         self.n_inputs = bank.n_inputs
         self.n_observers = len(generators)
         n_w = self.n_outputs + self.n_inputs
-        self._A = block_diag(*[g.A for g in generators]) if any(g.order for g in generators) \
-            else np.zeros((0, 0))
+        self._A = block_diag(*[g.A.reshape(g.order, g.order) for g in generators])
         self._B = np.vstack([g.B.reshape(g.order, n_w) for g in generators])
         self._C = block_diag(*[g.C.reshape(self.n_outputs, g.order) for g in generators])
         self._D = np.vstack([g.D for g in generators])

@@ -38,7 +38,7 @@
       bank: robust                   # paper | robust (also decoupled from the ground motion)
       k1_method: riccati             # riccati (dual Kalman gain) | place (real poles)
       k1_process_weight: 1.0         # riccati: Q = q I on the observable part of (C, TA)
-      k1_noise_weight: 1.0e-2        # riccati: R = r I on the outputs
+      k1_noise_weight: 1.0e+6        # riccati: R = r I; large r = slow, sensitive (docs/uio.md)
       k1_bandwidth_rad_s: 50.0       # place: poles exp(-w (1 + 0.1 k) Ts)
       structure_threshold: 1.0e-6    # sensitive if band gain > this * max over observers
       band_hz: [0.1, 20.0]           # band of the structure and fault-to-noise gains

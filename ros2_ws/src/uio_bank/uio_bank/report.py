@@ -1,0 +1,178 @@
+"""Design report of the UIO bank: conditions, orders, poles, gains, structure, trade-off.
+
+``design_report(params)`` returns the report as Markdown text; ``design_report`` (the
+console script) prints it: ``ros2 run uio_bank design_report [--params-file F]
+[--bank paper|robust|both] [--no-sweep]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from building_sim.model import load_model
+from building_sim.parameters import ParameterError, load_parameters
+from uio_bank.bank import GROUND_MOTION, BankDesign, DesignSettings, design_bank, isolation
+from uio_bank.design import UIODesignError
+
+SWEEP_NOISE_WEIGHTS = (1e-2, 1.0, 1e2, 1e4, 1e6, 1e8)
+DETECTION_SIGMAS = 3.0
+
+
+def _unit(name: str) -> str:
+    if name.startswith('actuator'):
+        return 'N'
+    return 'm/s^2' if name == GROUND_MOTION else 'm/s'
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    lines = ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
+    return lines + ['| ' + ' | '.join(row) + ' |' for row in rows]
+
+
+def observer_lines(bank: BankDesign) -> list[str]:
+    """Per observer: existence conditions, orders, poles, conditioning, noise gain."""
+    sigma = bank.settings.measurement_noise_std_m_s
+    rows = []
+    for observer, tau, noise in zip(bank.observers, bank.time_constants_s, bank.residual_rms(),
+                                    strict=True):
+        d = observer.design
+        unobservable = d.detectability.unobservable_modes
+        poles = np.abs(d.generator.poles)
+        rows.append([
+            str(observer.number), observer.role,
+            ', '.join(observer.decoupled_from) or '-',
+            f'{d.rank.rank_CE1} = {d.rank.rank_E1}',
+            f'{d.rank.smallest_singular_value:.2e}',
+            f'{np.linalg.norm(d.H, 2):.3g}',
+            ', '.join(f'{z.real:.6f}' for z in unobservable) or 'none',
+            f'{d.F.shape[0]} / {d.observable_basis.shape[1]} / {d.generator.order}',
+            f'{poles.max():.5f}' if poles.size else '-',
+            f'{tau * 1e3:.1f}',
+            f'{noise * 1e6:.1f}',
+            'yes' if bank.usable[observer.number - 1] else '**no (blind)**'])
+    header = ['#', 'role', 'decoupled from', 'rank CE1 = rank E1', 'sigma_min(C E1)',
+              '||H||', 'unobservable modes of (C, TA)', 'order full / observable / run',
+              'max |pole|', 'slowest tau (ms)', f'noise RMS (um/s at {sigma:g} m/s)', 'usable']
+    return _table(header, rows)
+
+
+def gain_lines(bank: BankDesign) -> list[str]:
+    """Structure matrix with the band-peak gains, DC gains and detectable fault sizes."""
+    names = bank.fault_names
+    lo, hi = bank.settings.band_hz
+    lines = [f'Peak gain over {lo:g}-{hi:g} Hz (2-norm of the residual vector per unit '
+             f'fault sinusoid; S = sensitive: > {bank.settings.structure_threshold:g} x the '
+             f'largest gain of that fault, . = decoupled):', '']
+    header = ['#'] + [f'{n} ({_unit(n)})' for n in names]
+    rows = []
+    for i, observer in enumerate(bank.observers):
+        rows.append([str(observer.number)] + [
+            f'{"S" if bank.structure[i, j] else "."} {bank.peak_gain[i, j]:.2e}'
+            for j in range(len(names))])
+    lines += _table(header, rows)
+    lines += ['', 'DC gain (constant fault) to the residual:', '']
+    rows = [[str(o.number)] + [f'{bank.dc_gain[i, j]:.2e}' for j in range(len(names))]
+            for i, o in enumerate(bank.observers)]
+    lines += _table(header, rows)
+    sizes = bank.detectable_size(DETECTION_SIGMAS)
+    lines += ['', f'Fault-to-noise: smallest sinusoidal fault amplitude (at its worst band '
+              f'frequency) whose residual peak reaches {DETECTION_SIGMAS:g} x the noise RMS '
+              f'(inf = insensitive):', '']
+    rows = [[str(o.number)] + [f'{sizes[i, j]:.3g}' for j in range(len(names))]
+            for i, o in enumerate(bank.observers)]
+    lines += _table(['#'] + [f'{n} ({_unit(n)})' for n in names], rows)
+    iso = isolation(bank)
+    lines += ['', f'Isolable one at a time, no ground motion: {", ".join(iso.quiet) or "none"}.',
+              f'Isolable during ground motion (rows insensitive to it only): '
+              f'{", ".join(iso.during_ground_motion) or "none"}.']
+    blind = [str(o.number) for i, o in enumerate(bank.observers) if not bank.usable[i]]
+    if blind:
+        lines.append(f'Blind observer(s) {", ".join(blind)}: residual identically zero for '
+                     f'every input (order-0 generator with zero feedthrough); no isolation '
+                     f'decision uses them.')
+    return lines
+
+
+def sweep_lines(model, settings: DesignSettings) -> list[str]:
+    """Trade-off of the Riccati K1: fault-to-noise against detection speed."""
+    lines = [f'K1 trade-off ({settings.kind} bank, riccati, q = {settings.process_weight:g}, '
+             f'r swept): slower observers keep a constant sensor bias in the residual (DC '
+             f'gain towards 1) and see smaller faults, at the price of a longer transient '
+             f'and more reliance on the model.', '']
+    rows = []
+    for weight in SWEEP_NOISE_WEIGHTS:
+        variant = dataclasses.replace(settings, k1_method='riccati', noise_weight=weight)
+        try:
+            bank = design_bank(model, settings=variant)
+        except UIODesignError as error:
+            rows.append([f'{weight:g}', f'design fails: {error}', '', '', '', ''])
+            continue
+        usable = bank.usable
+        sizes = bank.detectable_size(DETECTION_SIGMAS)[usable]
+        best = np.min(sizes, axis=0)  # best observer per fault
+        names = bank.fault_names
+        sensors = [j for j, n in enumerate(names) if n.startswith('sensor')]
+        actuators = [j for j, n in enumerate(names) if n.startswith('actuator')]
+        dc = bank.dc_gain[usable][:, sensors][bank.structure[usable][:, sensors]]
+        rows.append([f'{weight:g}', f'{np.max(bank.time_constants_s[usable]) * 1e3:.0f}',
+                     f'{np.median(dc):.3g}',
+                     f'{np.max(best[sensors]) * 1e3:.3g}',
+                     f'{np.max(best[actuators]) / 1e3:.3g}',
+                     f'{np.median(bank.residual_rms()[usable]) * 1e6:.0f}'])
+    header = ['r', 'slowest tau (ms)', 'median DC gain sensor bias', 'worst sensor fault '
+              'seen (mm/s)', 'worst damper fault seen (kN)', 'median noise RMS (um/s)']
+    return lines + _table(header, rows)
+
+
+def design_report(params: Mapping[str, Any], kinds: tuple[str, ...] | None = None,
+                  sweep: bool = True) -> str:
+    """The report as Markdown for the bank(s) of ``params`` (``uio.bank`` by default)."""
+    _, model = load_model(params)
+    settings = DesignSettings.from_parameters(params)
+    kinds = kinds or (settings.kind,)
+    lines = ['# UIO bank design report', '',
+             f'Model: n = {model.n_outputs} velocity outputs, m = {model.n_inputs} dampers, '
+             f'Ts = {model.sample_time:g} s. K1: {settings.k1_method}'
+             + (f' (q = {settings.process_weight:g}, r = {settings.noise_weight:g})'
+                if settings.k1_method == 'riccati'
+                else f' (bandwidth {settings.bandwidth_rad_s:g} rad/s)') + '.', '']
+    for kind in kinds:
+        bank = design_bank(model, settings=dataclasses.replace(settings, kind=kind))
+        lines += [f'## {kind} bank', '']
+        lines += observer_lines(bank) + ['']
+        for observer in bank.observers:
+            for note in observer.design.notes:
+                lines.append(f'- observer {observer.number}: {note}')
+        lines += [''] + gain_lines(bank) + ['']
+        if sweep:
+            lines += sweep_lines(model, dataclasses.replace(settings, kind=kind)) + ['']
+    return '\n'.join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description='Print the UIO bank design report.')
+    parser.add_argument('--params-file', default=None, help='ROS parameter file '
+                        '(default: the shipped sil_params.yaml)')
+    parser.add_argument('--bank', choices=('paper', 'robust', 'both'), default=None,
+                        help='bank(s) to report (default: uio.bank of the parameters)')
+    parser.add_argument('--no-sweep', action='store_true', help='skip the K1 trade-off sweep')
+    args = parser.parse_args(argv)
+    try:
+        params = load_parameters(args.params_file)
+        kinds = None if args.bank is None else (
+            ('paper', 'robust') if args.bank == 'both' else (args.bank,))
+        print(design_report(params, kinds, sweep=not args.no_sweep))
+    except (ParameterError, UIODesignError) as error:
+        print(f'error: {error}', file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
