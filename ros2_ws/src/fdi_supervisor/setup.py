@@ -24,6 +24,7 @@ setup(
     entry_points={
         'console_scripts': [
             'supervisor = fdi_supervisor.nodes.supervisor:main',
+            'calibrate = fdi_supervisor.calibrate_command:main',
         ],
     },
 )

@@ -2,8 +2,8 @@
 
 * Quiet fault-free records (sensor noise only) give, per observer, the residual
   covariance Sigma_i (-> whitening W_i) and the noise threshold theta_i: the fault-free
-  J_i^2 is fitted by scale * chi2_nu / nu (moment matching, exact for a white residual)
-  and theta_i is its (1 - alpha) quantile.
+  J_i^2 is fitted by g chi2_nu + h (first three moments matched, exact for a white
+  residual) and theta_i is the square root of its (1 - alpha) quantile.
 * Excited fault-free records (earthquake, stiffness mismatch) give the gains a_i, b_i of
   the adaptive part: the least (a, b) >= 0, by a linear programme, with
   J_i(k) <= theta_i + a e_y(k) + b e_u(k) on every calibration sample, minimising the
@@ -34,9 +34,6 @@ from fdi_supervisor.evaluation import (
 
 BEGIN_MARK = '# >>> calibration'
 END_MARK = '# <<< calibration'
-# Excited samples used by the linear programme: the largest excess of J over theta in each
-# block of this many samples (the others add constraints that are never active).
-LP_BLOCK_SAMPLES = 10
 
 
 @dataclass(frozen=True)
@@ -57,7 +54,7 @@ class Calibration:
     output_gain: np.ndarray      # a_i, s/m
     input_gain: np.ndarray       # b_i, 1/N
     degrees_of_freedom: np.ndarray   # nu_i of the moment-matched chi-square
-    scale: np.ndarray                # mean of J_i^2 under noise
+    scale: np.ndarray                # g_i: J_i^2 ~ g_i chi2_nu_i + h_i under noise
     quiet_samples: int
     excited_samples: int
 
@@ -80,25 +77,28 @@ def residual_covariance(records: Sequence[Record], skip: int) -> np.ndarray:
 
 def excitation_gains(evaluation: np.ndarray, noise_threshold: float, output_excitation,
                      input_excitation) -> tuple[float, float]:
-    """Least (a, b) >= 0 with J <= theta + a e_y + b e_u on all samples (see module doc)."""
-    excess = np.asarray(evaluation) - noise_threshold
-    e_y, e_u = np.asarray(output_excitation), np.asarray(input_excitation)
-    n_blocks = excess.size // LP_BLOCK_SAMPLES
-    if n_blocks:
-        blocks = excess[:n_blocks * LP_BLOCK_SAMPLES].reshape(n_blocks, -1)
-        pick = blocks.argmax(axis=1) + np.arange(n_blocks) * LP_BLOCK_SAMPLES
-        pick = np.concatenate([pick, np.arange(n_blocks * LP_BLOCK_SAMPLES, excess.size)])
-    else:
-        pick = np.arange(excess.size)
-    pick = pick[excess[pick] > 0]
-    if pick.size == 0:
+    """Least (a, b) >= 0 with J <= theta + a e_y + b e_u on all samples (see module doc).
+
+    Only samples with J > theta constrain; with x = e_y / excess and z = e_u / excess each
+    reads a x + b z >= 1, and only the Pareto-minimal (x, z) points can bind, so the
+    programme gets those alone (exact, and a few hundred rows instead of 10^5).
+    """
+    excess = np.asarray(evaluation, dtype=float) - noise_threshold
+    e_y, e_u = np.asarray(output_excitation, float), np.asarray(input_excitation, float)
+    positive = excess > 0
+    if not positive.any():
         return 0.0, 0.0
-    # Scale both excitations to mean 1 so the programme is well conditioned.
-    y_ref = max(float(np.mean(e_y)), 1e-300)
+    y_ref = max(float(np.mean(e_y)), 1e-300)   # scaled to mean 1: well conditioned
     u_ref = max(float(np.mean(e_u)), 1e-300)
-    a_matrix = -np.column_stack([e_y[pick] / y_ref, e_u[pick] / u_ref])
-    result = linprog(c=[1.0, 1.0], A_ub=a_matrix, b_ub=-excess[pick],
-                     bounds=[(0, None), (0, None)], method='highs')
+    x = e_y[positive] / y_ref / excess[positive]
+    z = e_u[positive] / u_ref / excess[positive]
+    order = np.lexsort((z, x))
+    x, z = x[order], z[order]
+    running_min = np.minimum.accumulate(z)
+    keep = np.concatenate([[True], z[1:] < running_min[:-1]])
+    result = linprog(c=[1.0, 1.0], A_ub=-np.column_stack([x[keep], z[keep]]),
+                     b_ub=-np.ones(int(keep.sum())), bounds=[(0, None), (0, None)],
+                     method='highs')
     if not result.success:
         raise ValueError(f'excitation gains: linear programme failed ({result.message}); '
                          f'the residual grows where the excitation is zero')
@@ -126,8 +126,8 @@ def calibrate(quiet: Sequence[Record], excited: Sequence[Record], *, usable,
     for i in range(n_obs):
         if not usable[i] or constants.whitening[i].shape[0] == 0:
             continue   # a blind observer never alarms; its theta is irrelevant
-        dof[i], scale[i] = moment_matched_chi2(squared[:, i])
-        theta[i] = chi2_noise_threshold(dof[i], false_alarm_probability, scale[i])
+        dof[i], scale[i], shift = moment_matched_chi2(squared[:, i])
+        theta[i] = chi2_noise_threshold(dof[i], false_alarm_probability, scale[i], shift)
     output_gain, input_gain = np.zeros(n_obs), np.zeros(n_obs)
     excited_samples = 0
     if excited:

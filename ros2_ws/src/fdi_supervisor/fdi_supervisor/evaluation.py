@@ -166,25 +166,33 @@ def evaluate_segment(constants: EvaluationConstants, residuals: np.ndarray,
 
 
 def chi2_noise_threshold(degrees_of_freedom: float, false_alarm_probability: float,
-                         scale: float = 1.0) -> float:
-    """theta with P(J > theta) = alpha when J^2 = scale * chi2_nu / nu.
+                         scale: float | None = None, shift: float = 0.0) -> float:
+    """theta with P(J > theta) = alpha when J^2 = scale * chi2_nu + shift.
 
-    For a white Gaussian residual nu = N_w rho and scale = 1 exactly; for a coloured one
-    nu and scale come from :func:`moment_matched_chi2` of fault-free data.
+    For a white Gaussian residual nu = N_w rho, scale = 1 / nu, shift = 0 exactly (the
+    default); for a coloured one nu, scale, shift come from :func:`moment_matched_chi2`.
     """
     if not 0 < false_alarm_probability < 1:
         raise ValueError('false_alarm_probability must lie in (0, 1)')
     nu = float(degrees_of_freedom)
-    return float(np.sqrt(scale * stats.chi2.isf(false_alarm_probability, nu) / nu))
+    scale = 1.0 / nu if scale is None else scale
+    return float(np.sqrt(scale * stats.chi2.isf(false_alarm_probability, nu) + shift))
 
 
-def moment_matched_chi2(squared_evaluation: np.ndarray) -> tuple[float, float]:
-    """(nu, scale) of scale * chi2_nu / nu with the sample mean and variance of J^2.
+def moment_matched_chi2(squared_evaluation: np.ndarray) -> tuple[float, float, float]:
+    """(nu, g, h) of g chi2_nu + h with the sample mean, variance and skewness of J^2.
 
-    Satterthwaite's approximation: mean = scale, variance = 2 scale^2 / nu.
+    A windowed sum of a coloured Gaussian residual is a weighted sum of chi-squares;
+    matching three cumulants (mean g nu + h, variance 2 g^2 nu, skewness sqrt(8 / nu))
+    follows its upper tail far better than matching two (Satterthwaite).
     """
     values = np.asarray(squared_evaluation, dtype=float)
     mean, variance = float(values.mean()), float(values.var())
     if not mean > 0 or not variance > 0:
         raise ValueError('fault-free evaluation has no noise: cannot calibrate a threshold')
-    return 2 * mean ** 2 / variance, mean
+    skewness = float(stats.skew(values))
+    if not skewness > 0:
+        raise ValueError('fault-free evaluation is not right-skewed: not a noise residual')
+    nu = 8.0 / skewness ** 2
+    g = np.sqrt(variance / (2 * nu))
+    return nu, float(g), mean - g * nu

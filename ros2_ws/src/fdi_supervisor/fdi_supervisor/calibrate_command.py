@@ -1,0 +1,88 @@
+"""``calibrate``: compute the supervisor's constants from fault-free runs, write them.
+
+    calibrate [--params-file FILE] [--output FILE] [--bank paper robust] [--runs 3]
+
+Runs, for each bank, ``--runs`` quiet fault-free records (scenario ``fault_free``) and
+``--runs`` El Centro records at each stiffness scale of ``--stiffness`` (default 0.95,
+1.0, 1.05), with noise seeds from 1000 up (the benchmark uses others), and writes
+``supervisor.calibration.<bank>.*`` between the calibration markers of the output file
+(default: the parameter file itself).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import warnings
+
+import numpy as np
+
+from building_sim.parameters import ParameterError, default_parameter_file, load_parameters
+from building_sim.scenario import ScenarioError, load_scenario
+from fdi_supervisor import offline
+from fdi_supervisor.calibration import write_calibration
+
+CALIBRATION_SEED = 1000
+
+
+def quiet_and_excited(params, bank, runs: int, stiffness: list[float], duration_s=None):
+    quiet_base, excited_base = load_scenario('fault_free'), load_scenario('elcentro')
+    if duration_s:
+        quiet_base = quiet_base.replace(duration_s=duration_s)
+        excited_base = excited_base.replace(duration_s=duration_s)
+    seed = CALIBRATION_SEED
+    quiet, excited = [], []
+    for _ in range(runs):
+        noise = dataclasses.replace(quiet_base.sensor_noise, seed=seed)
+        quiet.append(offline.run(params, bank, quiet_base.replace(sensor_noise=noise)))
+        seed += 1
+        for scale in stiffness:
+            noise = dataclasses.replace(excited_base.sensor_noise, seed=seed)
+            mismatch = dataclasses.replace(excited_base.model_mismatch, stiffness_scale=scale)
+            excited.append(offline.run(params, bank, excited_base.replace(
+                sensor_noise=noise, model_mismatch=mismatch)))
+            seed += 1
+    return quiet, excited
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog='calibrate', description=__doc__.split('\n')[0])
+    parser.add_argument('--params-file', default=str(default_parameter_file()))
+    parser.add_argument('--output', help='parameter file to write (default: --params-file)')
+    parser.add_argument('--bank', nargs='+', default=['paper', 'robust'])
+    parser.add_argument('--runs', type=int, default=3)
+    parser.add_argument('--stiffness', type=float, nargs='+', default=[0.95, 1.0, 1.05])
+    parser.add_argument('--duration-s', type=float, default=None)
+    args = parser.parse_args(argv)
+    warnings.filterwarnings('ignore', module='scipy')
+    try:
+        base = load_parameters(args.params_file)
+        calibrations, keep = {}, {}
+        for kind in ('paper', 'robust'):
+            prefix = f'supervisor.calibration.{kind}.'
+            values = {k[len(prefix):]: v for k, v in base.items() if k.startswith(prefix)}
+            if values:
+                keep[kind] = values
+        for kind in args.bank:
+            params = dict(base, **{'uio.bank': kind})
+            bank = offline.design(params)
+            quiet, excited = quiet_and_excited(params, bank, args.runs, args.stiffness,
+                                               args.duration_s)
+            cal = offline.calibrate_bank(params, bank, quiet, excited)
+            calibrations[kind] = cal
+            np.set_printoptions(precision=4, linewidth=120)
+            print(f'{kind}: theta {cal.noise_threshold}  nu {cal.degrees_of_freedom}\n'
+                  f'  a (s/m) {cal.output_gain}\n  b (1/N) {cal.input_gain}\n'
+                  f'  from {cal.quiet_samples} quiet and {cal.excited_samples} excited samples')
+        write_calibration(args.output or args.params_file, calibrations, keep)
+    except (ParameterError, ScenarioError, ValueError, OSError) as error:
+        print(f'calibrate: error: {error}', file=sys.stderr)
+        return 2
+    print(f'wrote supervisor.calibration.{{{",".join(args.bank)}}} to '
+          f'{args.output or args.params_file}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

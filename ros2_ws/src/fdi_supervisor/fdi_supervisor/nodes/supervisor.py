@@ -1,0 +1,103 @@
+"""Supervisor node: /uio/residual_1..8 + /building/measurement + /control/command ->
+/fdi/diagnosis (interfaces.md). One core call per sample: ``Supervisor.step``.
+
+Publishes at once on every change of decision, every 100 samples otherwise (10 Hz of
+sim time at 1 kHz), and, from a wall-clock watchdog, STALE when data stops.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from building_sim.messages import (
+    COMMAND,
+    DIAGNOSIS,
+    MEASUREMENT,
+    ns_to_stamp,
+    residual_topic,
+    stamp_to_ns,
+)
+from building_sim.nodes.support import SAMPLE_QOS, node_parameters, run_node
+from building_sim.parameters import get_float
+from fdi_supervisor import offline
+from fdi_supervisor.supervisor import Diagnosis, Supervisor
+from fdi_supervisor.synchroniser import Synchroniser
+
+PERIODIC_SAMPLES = 100        # publish at least every 100 samples (10 Hz of sim time)
+WATCHDOG_PERIOD_S = 0.1       # wall clock
+
+
+def to_message(diagnosis: Diagnosis) -> DiagnosticArray:
+    message = DiagnosticArray()
+    message.header.stamp = ns_to_stamp(diagnosis.time_ns)
+    for status in diagnosis.statuses:
+        values = diagnosis.summary_values() if status.name == 'fdi' else status.values
+        message.status.append(DiagnosticStatus(
+            level=bytes([status.level]), name=status.name, message=status.message,
+            hardware_id=status.name, values=[KeyValue(key=k, value=v) for k, v in values]))
+    return message
+
+
+class SupervisorNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__('supervisor', automatically_declare_parameters_from_overrides=True,
+                         **kwargs)
+        params = node_parameters(self)
+        bank = offline.design(params)
+        self.supervisor = Supervisor(offline.supervisor_config(params, bank))
+        self.stale_timeout_s = get_float(params, 'supervisor.stale_timeout_s')
+        n = len(bank.usable)
+        self.topics = [residual_topic(i) for i in range(1, n + 1)] + [MEASUREMENT, COMMAND]
+        self.sync = Synchroniser(self.topics)
+        self.publisher = self.create_publisher(DiagnosticArray, DIAGNOSIS, SAMPLE_QOS)
+        for topic in self.topics:
+            field = 'effort' if topic == COMMAND else 'velocity'
+            self.create_subscription(JointState, topic,
+                                     lambda msg, t=topic, f=field: self.on_message(t, f, msg),
+                                     SAMPLE_QOS)
+        self.samples = 0
+        self.last_sample_wall = None
+        self.last_time_ns = 0
+        self.create_timer(WATCHDOG_PERIOD_S, self.watchdog,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def on_message(self, topic: str, field: str, message: JointState) -> None:
+        stamp = stamp_to_ns(message.header.stamp)
+        for time_ns, parts in self.sync.add(topic, stamp, np.asarray(getattr(message, field))):
+            residuals = [parts[t] for t in self.topics[:-2]]
+            if len({r.shape for r in residuals}) != 1:
+                residuals = np.full((len(residuals), 0), np.nan)   # sizes differ: STALE
+            diagnosis = self.supervisor.step(time_ns, residuals, parts[MEASUREMENT],
+                                             parts[COMMAND])
+            self.samples += 1
+            self.last_sample_wall = time.monotonic()
+            self.last_time_ns = max(self.last_time_ns, time_ns)
+            if diagnosis.changed or self.samples % PERIODIC_SAMPLES == 0:
+                self.publisher.publish(to_message(diagnosis))
+
+    def watchdog(self) -> None:
+        now = time.monotonic()
+        if self.last_sample_wall is None:
+            reason = 'waiting for data'
+        elif now - self.last_sample_wall > self.stale_timeout_s:
+            reason = f'no complete sample for {now - self.last_sample_wall:.1f} s'
+        else:
+            return
+        missing = self.sync.pending_streams()
+        if missing:
+            reason += f' (missing: {", ".join(missing)})'
+        self.publisher.publish(to_message(self.supervisor.stale(self.last_time_ns, reason)))
+
+
+def main(args=None):
+    return run_node(SupervisorNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
