@@ -1,0 +1,116 @@
+"""The supervisor node in-process gives the batch core's decisions, sample by sample."""
+
+import os
+import time
+
+import numpy as np
+import pytest
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from building_sim.faults import Fault  # noqa: E402
+from building_sim.messages import (  # noqa: E402
+    COMMAND,
+    DIAGNOSIS,
+    MEASUREMENT,
+    damper_names,
+    joint_state,
+    residual_topic,
+    stamp_to_ns,
+    story_names,
+)
+from building_sim.nodes.support import SAMPLE_QOS, make_executor  # noqa: E402
+from building_sim.parameters import load_parameters  # noqa: E402
+from building_sim.scenario import load_scenario  # noqa: E402
+from fdi_supervisor import offline  # noqa: E402
+from fdi_supervisor.nodes.supervisor import SupervisorNode  # noqa: E402
+from fdi_supervisor.supervisor import STALE, supervise  # noqa: E402
+
+WALL_DEADLINE_S = 120.0
+
+
+@pytest.fixture(scope='module')
+def record():
+    params = load_parameters()
+    bank = offline.design(params)
+    scenario = load_scenario('fault_free').replace(
+        duration_s=1.6, faults=(Fault('actuator_2', 'additive', 1.0, 5.0e5),))
+    run = offline.run(params, bank, scenario)
+    residuals = run.residuals.copy()
+    residuals[700, 2, 0] = np.nan          # one bad sample: STALE, then warm-up again
+    config = offline.supervisor_config(params, bank)
+    sim = run.simulation
+    batch = supervise(config, run.time_ns, residuals, sim.measurement, sim.command)
+    return run, residuals, batch
+
+
+@pytest.fixture()
+def ros():
+    rclpy.init()
+    yield
+    rclpy.try_shutdown()
+
+
+def test_node_publishes_the_batch_decisions(record, ros):
+    run, residuals, batch = record
+    sim = run.simulation
+    node = SupervisorNode(parameter_overrides=[
+        Parameter('supervisor.stale_timeout_s', value=0.3)])
+    source = rclpy.create_node('supervisor_test_source')
+    received = []
+    source.create_subscription(DiagnosticArray, DIAGNOSIS, received.append, SAMPLE_QOS)
+    n_obs = residuals.shape[1]
+    pubs = {t: source.create_publisher(JointState, t, SAMPLE_QOS)
+            for t in [residual_topic(i) for i in range(1, n_obs + 1)] + [MEASUREMENT, COMMAND]}
+    executor = make_executor()
+    executor.add_node(node)
+    executor.add_node(source)
+    deadline = time.monotonic() + WALL_DEADLINE_S
+    while not all(p.get_subscription_count() for p in pubs.values()) or \
+            source.count_publishers(DIAGNOSIS) == 0:
+        executor.spin_once(timeout_sec=0.05)
+        assert time.monotonic() < deadline
+    stories, dampers = story_names(3), damper_names(3)
+    times = run.time_ns
+    for k, t in enumerate(times):
+        for i in range(n_obs):
+            pubs[residual_topic(i + 1)].publish(joint_state(int(t), stories,
+                                                            velocity=residuals[k, i]))
+        pubs[COMMAND].publish(joint_state(int(t), dampers, effort=sim.command[k]))
+        pubs[MEASUREMENT].publish(joint_state(int(t), stories, velocity=sim.measurement[k]))
+        while node.samples < k + 1:   # the node has processed sample k
+            executor.spin_once(timeout_sec=0.05)
+            assert time.monotonic() < deadline, f'node stuck at sample {k}'
+    while not received or stamp_to_ns(received[-1].header.stamp) < times[-1]:
+        executor.spin_once(timeout_sec=0.05)
+        assert time.monotonic() < deadline
+    index = {int(t): k for k, t in enumerate(times)}
+    stamps = []
+    for message in received:
+        k = index[stamp_to_ns(message.header.stamp)]
+        stamps.append(k)
+        expected = batch.statuses_at(k)
+        got = [(s.name, s.level[0], s.message) for s in message.status]
+        assert got == [(s.name, s.level, s.message) for s in expected], k
+        values = {kv.key: kv.value for kv in message.status[-1].values}
+        assert float(values['J_1']) == pytest.approx(batch.evaluation[k, 0], rel=1e-5) \
+            or np.isnan(batch.evaluation[k, 0])
+    # published at once on every change of decision, and at least every 100 samples
+    assert {k for k, _ in batch.changes} <= set(stamps)
+    assert max(np.diff(stamps)) <= 100
+    final = {s.name: s for s in received[-1].status}
+    assert final['actuator_2'].level[0] == 2 or final['fdi'].level[0] == 1
+    # data stops: the wall-clock watchdog publishes STALE
+    count = len(received)
+    while len(received) == count or received[-1].status[-1].level[0] != STALE:
+        executor.spin_once(timeout_sec=0.05)
+        assert time.monotonic() < deadline
+    assert 'no complete sample' in received[-1].status[-1].message
+    executor.shutdown(timeout_sec=1.0)
+    node.destroy_node()
+    source.destroy_node()
