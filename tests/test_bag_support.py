@@ -103,3 +103,29 @@ def fields_of(message) -> dict:
         result['status'] = [(level(s.level), s.name, s.message, s.hardware_id,
                              [(kv.key, kv.value) for kv in s.values]) for s in message.status]
     return result
+
+
+def write_synthetic_bag(path: Path, samples: range, overwrite: bool = False) -> dict:
+    """A bag written without ROS: per-sample JointState topics (measurement, command,
+    residuals) and /clock with values_of(topic, k); returns {topic: {stamp: values}}."""
+    from sil_bag.simulated_bag import ContractSerializer
+    from sil_bag.synthetic import values_of
+    from sil_bag.topics import residual_topics
+    from sil_bag.writer import BagWriter
+
+    serializer = ContractSerializer()
+    joint_topics = ['/building/measurement', '/control/command', *residual_topics()]
+    types = {'/clock': 'rosgraph_msgs/msg/Clock',
+             **{t: 'sensor_msgs/msg/JointState' for t in joint_topics}}
+    written: dict[str, dict[int, list[float]]] = {t: {} for t in types}
+    with BagWriter(path, types, overwrite=overwrite) as writer:
+        for k in samples:
+            t = k * SAMPLE_TIME_NS
+            writer.write('/clock', t, serializer.clock(t))
+            written['/clock'][t] = []
+            for topic in joint_topics:
+                values = values_of(topic, k, 3)
+                writer.write(topic, t, serializer.joint_state(
+                    t, ['story_1', 'story_2', 'story_3'], velocity=values))
+                written[topic][t] = list(values)
+    return written

@@ -30,7 +30,9 @@ DIAGNOSIS_EVERY_SAMPLES = 100  # the contract: on change and at least 10 Hz
 ERROR, OK, WARN = 2, 0, 1
 
 
-class _Serializer:
+class ContractSerializer:
+    """rosbags serialisation (CDR) of the contract messages from plain values."""
+
     def __init__(self):
         self.store = typestore()
         self.types = self.store.types
@@ -94,7 +96,7 @@ def write_simulated_bag(path: Path | str, params: Mapping[str, Any], scenario, *
     sim = closed_loop.simulation
     n, m = sim.measurement.shape[1], sim.command.shape[1]
     stories, dampers = messages.story_names(n), messages.damper_names(m)
-    serializer = _Serializer()
+    serializer = ContractSerializer()
     changes = {k: statuses for k, statuses in diagnosis.changes}
     current = None
     last_truth = None
