@@ -98,6 +98,11 @@ class Isolator:
         self._state = IsolationState(QUIET)
 
     @property
+    def episode_open(self) -> bool:
+        """An episode has started and nothing is isolated yet."""
+        return self._onset_ns is not None and self._isolated is None
+
+    @property
     def latched_fault(self) -> str | None:
         return self._isolated
 

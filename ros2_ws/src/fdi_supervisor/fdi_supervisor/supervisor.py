@@ -30,6 +30,7 @@ from fdi_supervisor.evaluation import (
     evaluate_segment,
     whitening_matrix,
 )
+from fdi_supervisor.evaluation import threshold as evaluation_threshold
 from fdi_supervisor.isolation import (
     DETECTED,
     EXCITATION,
@@ -209,6 +210,7 @@ class Supervisor:
                                  release_time_ns=c.release_time_ns,
                                  required=c.required)
         self._previous_excitation = 0.0
+        self._held = (0.0, 0.0)
         self.intake = _Intake()
         self._n_outputs = c.evaluation.whitening[0].shape[1] if c.evaluation.whitening else 0
         self._previous: tuple[ComponentStatus, ...] | None = None
@@ -264,11 +266,23 @@ class Supervisor:
         names = self.config.status_names
         return tuple(ComponentStatus(name, STALE, reason + note) for name in names)
 
-    def _decide(self, time_ns: int, evaluation, threshold, output_excitation):
+    def _decide(self, time_ns: int, evaluation, output_excitation, input_excitation):
+        """(statuses, Th used) of an accepted sample.
+
+        While an episode is open the excitation of the threshold is held at its value
+        before the onset (it may fall, not rise): a fault moves y and u, and must not
+        raise its own threshold before it is isolated.
+        """
         c = self.config
+        if not self.isolator.episode_open:
+            self._held = (output_excitation, input_excitation)
+        e_y = min(output_excitation, self._held[0])
+        e_u = min(input_excitation, self._held[1])
+        self._held = (e_y, e_u)
+        threshold = evaluation_threshold(c.evaluation, e_y, e_u)
         if self.intake.accepted <= c.warmup_samples:
             detail = self.intake.problem
-            return self._stale(f'warming up ({detail})' if detail else 'warming up')
+            return self._stale(f'warming up ({detail})' if detail else 'warming up'), threshold
         self.intake.problem = ''
         alarms = c.evaluation.usable & (evaluation > threshold)
         # Shaking is judged on e_y up to the previous sample: a sensor fault that jumps y
@@ -283,7 +297,7 @@ class Supervisor:
             if len(self._cache) > 256:   # bounded: keys repeat, but never grow without end
                 self._cache.clear()
             self._cache[key] = statuses
-        return statuses
+        return statuses, threshold
 
     def _statuses(self, state: IsolationState, shaking: bool) -> tuple[ComponentStatus, ...]:
         c = self.config
@@ -342,9 +356,9 @@ class Supervisor:
             return self._emit(time_ns, self._stale(reason), nan, nan)
         if kind == _RESTART:
             self.evaluator.reset()
-        evaluation, threshold, e_y, _ = self.evaluator.step(*arrays)
-        return self._emit(time_ns, self._decide(int(time_ns), evaluation, threshold, e_y),
-                          evaluation, threshold)
+        evaluation, _, e_y, e_u = self.evaluator.step(*arrays)
+        statuses, threshold = self._decide(int(time_ns), evaluation, e_y, e_u)
+        return self._emit(time_ns, statuses, evaluation, threshold)
 
     def stale(self, time_ns: int, reason: str) -> Diagnosis:
         """A STALE diagnosis for the node's wall-clock watchdog (data stopped)."""
@@ -402,13 +416,14 @@ def supervise(config: SupervisorConfig, time_ns: Sequence[int], residuals: np.nd
     evaluation = np.full((n, n_obs), np.nan)
     threshold = np.full((n, n_obs), np.nan)
     e_y = np.full(n, np.nan)
+    e_u = np.full(n, np.nan)
     accepted = [k for k, (kind, _, arrays) in enumerate(checks) if arrays is not None]
     starts = [i for i, k in enumerate(accepted) if checks[k][0] == _RESTART] + [len(accepted)]
     for a, b in zip(starts[:-1], starts[1:], strict=True):
         idx = np.array(accepted[a:b])
-        j, th, ey, _ = evaluate_segment(config.evaluation, residuals[idx], measurement[idx],
+        j, _, ey, eu = evaluate_segment(config.evaluation, residuals[idx], measurement[idx],
                                         command[idx])
-        evaluation[idx], threshold[idx], e_y[idx] = j, th, ey
+        evaluation[idx], e_y[idx], e_u[idx] = j, ey, eu
     # Pass 3: the shared decision logic.
     names = config.status_names
     levels = np.zeros((n, len(names)), dtype=np.int8)
@@ -419,7 +434,7 @@ def supervise(config: SupervisorConfig, time_ns: Sequence[int], residuals: np.nd
         if arrays is None:
             statuses = supervisor._stale(reason)
         else:
-            statuses = supervisor._decide(t, evaluation[k], threshold[k], e_y[k])
+            statuses, threshold[k] = supervisor._decide(t, evaluation[k], e_y[k], e_u[k])
         if statuses != previous:
             changes.append((k, statuses))
             levels_now = np.array([s.level for s in statuses], dtype=np.int8)
