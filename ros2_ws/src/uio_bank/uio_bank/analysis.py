@@ -74,12 +74,16 @@ def rank_condition(C: np.ndarray, E1: np.ndarray, tol: float = RANK_TOL) -> Rank
 def observable_basis(A: np.ndarray, C: np.ndarray, tol: float = RANK_TOL) -> np.ndarray:
     """Orthonormal basis (columns) of the observable subspace of (C, A).
 
-    Orthogonal Krylov staircase on (A^T, C^T) (the dual of the controllability
-    staircase): no powers of A are formed, so eigenvalues clustered near z = 1 (fast
-    sampling) do not destroy the rank decisions the way the observability matrix does.
+    Orthogonal Krylov staircase on (M^T, C^T) with M = (A - I) / ||A - I|| (the dual of
+    the controllability staircase). The shift does not change the Krylov subspace, but at
+    fast sampling A = I + O(w Ts): the raw powers of A would add directions of size
+    (w Ts)^k ~ 1e-3^k, which a relative tolerance cannot tell from rounding.
     """
     n = A.shape[0]
-    scale = max(np.linalg.norm(A, 2), np.linalg.norm(C, 2), 1.0)
+    shifted = A - np.eye(n)
+    norm = np.linalg.norm(shifted, 2)
+    shifted = shifted / norm if norm > 0 else shifted
+    scale = max(np.linalg.norm(C, 2), 1.0)
     basis = np.zeros((n, 0))
     new = C.T
     while basis.shape[1] < n:
@@ -91,8 +95,11 @@ def observable_basis(A: np.ndarray, C: np.ndarray, tol: float = RANK_TOL) -> np.
         k = int(np.sum(s > tol * scale))
         if k == 0:
             break
-        basis = np.hstack([basis, u[:, :k]])
-        new = A.T @ u[:, :k]
+        # QR keeps the basis orthonormal to rounding: directions found late are ~1e-6 of
+        # the vectors they came from, and 1e-12 of non-orthogonality makes V^T F V a
+        # non-similar map (a 1e-10 leak of a decoupled fault, measured)
+        basis = np.linalg.qr(np.hstack([basis, u[:, :k]]))[0]
+        new = shifted.T @ u[:, :k]
     return basis
 
 

@@ -8,10 +8,11 @@ sensor j (augmented state, eq. 24-25), m+p+2 the last one.
 dampers (E1 = B), which with p = m velocity outputs leaves no residual (C T = 0): it is
 blind and marked unusable. Every observer but #4 sees the ground motion.
 ``'robust'``: every observer is also decoupled from the ground motion (E1 gets B_d), so a
-fault during an earthquake is isolated by the same rows. Decoupling from all dampers and
-the ground motion does not exist (rank(C [B B_d]) = 3 < 4), so the last observer is a
-plain observer (E1 empty), sensitive to everything: the only row that sees the ground
-motion, which makes the ground motion isolable too.
+fault during an earthquake is isolated by the same rows. The ground acceleration acts
+exactly like damper forces (B_d = B L_u^-1 M 1: 1 m/s^2 = (-18, -12, -6) kN on the paper's
+building), so decoupling from all dampers already decouples from it and is blind either
+way; the robust bank's last observer is a plain observer (E1 empty) instead, sensitive
+to everything: the only row that sees the ground motion, which makes it isolable too.
 
 Fault inputs and units: ``actuator_i`` an additive damper force (N) on column i of B,
 ``sensor_j`` an additive error of sensor j (m/s), ``ground_motion`` the ground

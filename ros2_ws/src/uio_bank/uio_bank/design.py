@@ -193,9 +193,12 @@ def design_uio(A: np.ndarray, B: np.ndarray, C: np.ndarray, E1: np.ndarray, *,
     if radius >= 1:
         raise UIODesignError(f'K1 ({k1_method}) leaves the residual generator unstable: '
                              f'spectral radius {radius:.9f} >= 1')
-    # Balanced minimal form of what runs: y counts in m/s, u in its effect ||B_i|| on x.
-    input_scale = np.concatenate([np.ones(p), np.linalg.norm(B, axis=0)])
-    input_scale[input_scale == 0] = 1.0
+    # Balanced minimal form of what runs, with each input at a typical size: y at 1 m/s,
+    # u_i at the force that moves the state by 1 (m, m/s) per sample, 1 / ||B_i||
+    # (2.5e6 N here), so a truncated state can cost neither y nor u any accuracy.
+    column_norms = np.linalg.norm(B, axis=0)
+    input_scale = np.concatenate([np.ones(p), 1.0 / np.where(column_norms > 0,
+                                                             column_norms, 1.0)])
     A_b, B_b, C_b, D_b, hankel = balanced_realisation(A_r, basis.T @ B_w, -C @ basis, D_w,
                                                       input_scale)
     generator = ResidualGenerator(A_b, B_b, C_b, D_b)
