@@ -1,0 +1,110 @@
+"""The uio_bank and uio_observer nodes in this process: their topics equal the batch
+computation sample by sample, with NaN, out-of-order and unpaired samples skipped and
+counted. An EventsExecutor is spun by the test with a finite timeout; no sleeps."""
+
+import numpy as np
+import pytest
+from rclpy.node import Node
+from ros_harness import Collector, ros_graph, spin_until
+from sensor_msgs.msg import JointState
+
+from building_sim import messages
+from building_sim.faults import Fault
+from building_sim.nodes.support import SAMPLE_QOS
+from building_sim.parameters import ParameterError, load_parameters
+from building_sim.scenario import load_scenario
+from building_sim.simulation import simulate
+from uio_bank.runtime import run_bank
+
+N_SAMPLES = 400
+NAN_SAMPLE, MISSING_COMMAND, REPEATED = 100, 200, 50
+
+
+@pytest.fixture(scope='module')
+def record():
+    scenario = load_scenario('elcentro').replace(
+        duration_s=N_SAMPLES * 1e-3, faults=(Fault('sensor_2', 'bias', 0.1, 1e-2),))
+    return simulate(load_parameters(), scenario)
+
+
+class Feeder(Node):
+    def __init__(self):
+        super().__init__('uio_test_feeder')
+        self.measurement = self.create_publisher(JointState, messages.MEASUREMENT, SAMPLE_QOS)
+        self.command = self.create_publisher(JointState, messages.COMMAND, SAMPLE_QOS)
+
+    def feed(self, record) -> list[int]:
+        """Publish the record with three defects; returns the samples that can pair."""
+        ts_ns = 1_000_000
+        stories, dampers = messages.story_names(3), messages.damper_names(3)
+        for k in range(N_SAMPLES):
+            y = record.measurement[k].copy()
+            if k == NAN_SAMPLE:
+                y[1] = np.nan
+            self.measurement.publish(messages.joint_state(k * ts_ns, stories, velocity=y))
+            if k != MISSING_COMMAND:
+                self.command.publish(messages.joint_state(k * ts_ns, dampers,
+                                                          effort=record.command[k]))
+            if k == REPEATED + 10:   # a stale duplicate, after later samples were paired
+                self.measurement.publish(messages.joint_state(
+                    REPEATED * ts_ns, stories, velocity=record.measurement[REPEATED]))
+        return [k for k in range(N_SAMPLES) if k not in (NAN_SAMPLE, MISSING_COMMAND)]
+
+
+def run_graph(node_factory, topics, record, *parameter_args):
+    with ros_graph(*parameter_args) as executor:
+        node = node_factory()
+        feeder = Feeder()
+        collector = Collector({topic: JointState for topic in topics}, 'uio_test_collector')
+        for n in (node, feeder, collector):
+            executor.add_node(n)
+        spin_until(executor, lambda: feeder.measurement.get_subscription_count() >= 1
+                   and feeder.command.get_subscription_count() >= 1
+                   and all(collector.count_publishers(t) >= 1 for t in topics))
+        valid = feeder.feed(record)
+        spin_until(executor, lambda: all(len(collector.messages[t]) >= len(valid)
+                                         for t in topics))
+        counters = node.pairer.counters
+        design = node.design
+        received = {t: list(collector.messages[t]) for t in topics}
+        for n in (collector, feeder, node):
+            n.destroy_node()
+    return design, counters, valid, received
+
+
+def check_equal_to_batch(design, observers, valid, received, record):
+    expected = run_bank(design, record.measurement[valid], record.command[valid])
+    for number in observers:
+        msgs = received[messages.residual_topic(number)]
+        assert [messages.stamp_to_ns(m.header.stamp) for m in msgs] == \
+            [k * 1_000_000 for k in valid]
+        assert all(list(m.name) == messages.story_names(3) for m in msgs)
+        got = np.array([m.velocity for m in msgs])
+        scale = max(np.abs(expected[number - 1]).max(), 1e-300)
+        assert np.max(np.abs(got - expected[number - 1])) <= 1e-10 * scale, number
+
+
+def test_bank_node_equals_batch(record):
+    from uio_bank.nodes.bank import UioBankNode
+    topics = [messages.residual_topic(i) for i in range(1, 9)]
+    design, counters, valid, received = run_graph(UioBankNode, topics, record)
+    check_equal_to_batch(design, range(1, 9), valid, received, record)
+    assert counters.invalid == 1            # the NaN measurement
+    assert counters.unpaired == 2           # its command, and the measurement without one
+    assert counters.out_of_order == 1       # the stale duplicate
+    assert counters.released == len(valid)
+
+
+def test_observer_node_equals_batch(record):
+    from uio_bank.nodes.observer import UioObserverNode
+    topic = messages.residual_topic(5)
+    design, _, valid, received = run_graph(UioObserverNode, [topic], record, 'observer:=5')
+    check_equal_to_batch(design, [5], valid, received, record)
+
+
+@pytest.mark.parametrize('value', ['9', '2.5'])
+def test_observer_parameter_is_checked(value):
+    from uio_bank.nodes.observer import UioObserverNode
+    with ros_graph(f'observer:={value}'):
+        with pytest.raises(ParameterError, match='parameter observer: need an integer in 1..8'):
+            UioObserverNode()

@@ -1,0 +1,123 @@
+"""Runtime: the per-sample bank and the batch agree sample by sample; bad input is refused;
+stamp pairing never mixes k and k-1 and counts what it drops."""
+
+import numpy as np
+import pytest
+
+from building_sim.faults import Fault
+from building_sim.model import load_model
+from building_sim.parameters import load_parameters
+from building_sim.scenario import load_scenario
+from building_sim.simulation import simulate
+from uio_bank.bank import design_bank
+from uio_bank.pairing import StampPairer
+from uio_bank.runtime import ResidualBank, run_bank
+
+
+@pytest.fixture(scope='module', params=['paper', 'robust'])
+def bank(request):
+    params = load_parameters()
+    return design_bank(load_model(params)[1], dict(params, **{'uio.bank': request.param}))
+
+
+@pytest.fixture(scope='module')
+def record():
+    """Closed loop, El Centro, sensor noise and a damper fault: everything excited."""
+    scenario = load_scenario('elcentro').replace(
+        duration_s=4.0, faults=(Fault('actuator_2', 'additive', 2.0, 5e4),))
+    return simulate(load_parameters(), scenario)
+
+
+def stepped(bank, measurement, command, observers=None):
+    runner = ResidualBank(bank, observers)
+    return np.array([runner.step(y, u) for y, u in zip(measurement, command, strict=True)])
+
+
+def test_step_equals_batch_sample_by_sample(bank, record):
+    batch = run_bank(bank, record.measurement, record.command)
+    steps = stepped(bank, record.measurement, record.command)
+    assert steps.shape == (record.measurement.shape[0], bank.n_observers, 3)
+    for i in range(bank.n_observers):
+        scale = max(np.max(np.abs(batch[i])), 1e-300)
+        assert np.max(np.abs(steps[:, i] - batch[i])) <= 1e-10 * scale, i + 1
+
+
+def test_batch_equals_plain_state_space_loop(bank, record):
+    """Second code path: each generator stepped with its own (A, B, C, D)."""
+    w = np.hstack([record.measurement, record.command])[:2000]
+    batch = run_bank(bank, record.measurement[:2000], record.command[:2000])
+    for observer, residual in zip(bank.observers, batch, strict=True):
+        g = observer.design.generator
+        xi = np.zeros(g.order)
+        expected = np.empty((w.shape[0], 3))
+        for k, wk in enumerate(w):
+            expected[k] = g.C @ xi + g.D @ wk
+            xi = g.A @ xi + g.B @ wk
+        assert np.allclose(residual, expected, rtol=0,
+                           atol=1e-10 * max(np.abs(expected).max(), 1e-300))
+
+
+def test_selected_observers_and_reset(bank, record):
+    y, u = record.measurement[:500], record.command[:500]
+    every = stepped(bank, y, u)
+    some = stepped(bank, y, u, observers=(5, 2))
+    scale = np.abs(every).max()   # a smaller block-diagonal sums in another order
+    assert np.allclose(some[:, 0], every[:, 4], rtol=0, atol=1e-12 * scale)
+    assert np.allclose(some[:, 1], every[:, 1], rtol=0, atol=1e-12 * scale)
+    runner = ResidualBank(bank)
+    for yk, uk in zip(y, u, strict=True):
+        runner.step(yk, uk)
+    runner.reset()
+    again = np.array([runner.step(yk, uk) for yk, uk in zip(y, u, strict=True)])
+    assert np.array_equal(again, every)
+
+
+def test_bad_input_is_refused_with_a_message(bank):
+    runner = ResidualBank(bank)
+    with pytest.raises(ValueError, match='non-finite'):
+        runner.step([np.nan, 0.0, 0.0], [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match='y of length 3'):
+        runner.step([0.0, 0.0], [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match=r'measurement must be \(N, 3\)'):
+        run_bank(bank, np.zeros((10, 2)), np.zeros((10, 3)))
+    with pytest.raises(ValueError, match=r'command must be \(10, 3\)'):
+        run_bank(bank, np.zeros((10, 3)), np.zeros((9, 3)))
+    with pytest.raises(ValueError, match='NaN or inf'):
+        run_bank(bank, np.full((10, 3), np.inf), np.zeros((10, 3)))
+    with pytest.raises(ValueError, match='observer 9 is not in 1..8'):
+        ResidualBank(bank, (9,))
+
+
+def test_long_run_stays_bounded(bank):
+    """Poles strictly inside: 200 s of random data does not drift (no z = 1 mode runs)."""
+    rng = np.random.default_rng(3)
+    n = 200_000
+    residual = run_bank(bank, 1e-2 * rng.standard_normal((n, 3)),
+                        1e4 * rng.standard_normal((n, 3)))
+    for r in residual:
+        first, last = np.abs(r[: n // 10]).max(), np.abs(r[-n // 10:]).max()
+        assert last <= 2 * first + 1e-300
+
+
+def test_pairing_never_mixes_samples():
+    pairer = StampPairer(3, 3)
+    y = {k: np.full(3, float(k)) for k in range(5)}
+    u = {k: np.full(3, 10.0 * k) for k in range(5)}
+    released = []
+    # realtime order: y_{k+1} may come before u_k
+    released += pairer.add_measurement(0, y[0])
+    released += pairer.add_measurement(1, y[1])
+    released += pairer.add_command(0, u[0])
+    released += pairer.add_command(1, u[1])
+    released += pairer.add_command(2, u[2])      # y_2 lost
+    released += pairer.add_measurement(3, y[3])
+    released += pairer.add_command(3, u[3])      # completes 3: u_2 can never pair
+    assert [s for s, _, _ in released] == [0, 1, 3]
+    for stamp, yk, uk in released:
+        assert np.array_equal(yk, y[stamp]) and np.array_equal(uk, u[stamp])
+    assert pairer.counters.unpaired == 1 and pairer.counters.released == 3
+    assert pairer.add_measurement(2, y[2]) == []            # late: out of order
+    assert pairer.add_command(4, [np.nan, 0, 0]) == []      # NaN
+    assert pairer.add_command(4, [0.0, 0.0]) == []          # wrong length
+    assert pairer.counters.out_of_order == 1 and pairer.counters.invalid == 2
+    assert 'NaN' not in pairer.last_problem and 'values' in pairer.last_problem
