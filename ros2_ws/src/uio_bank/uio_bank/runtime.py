@@ -8,6 +8,8 @@ uses (y_k, u_k) with u_k the commanded force.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.linalg import block_diag, schur
 from scipy.signal import lfilter
@@ -88,36 +90,71 @@ def _schur_blocks(S: np.ndarray) -> list[tuple[int, int]]:
     return blocks
 
 
+@dataclass(frozen=True)
+class _Prepared:
+    """A generator in real Schur coordinates, ready for the batch recursion."""
+
+    S: np.ndarray                 # real Schur form of A
+    drive: np.ndarray             # Z^T B (n x (p+m))
+    output: np.ndarray            # C Z (p x n)
+    feedthrough: np.ndarray       # D
+    blocks: tuple                 # (start, size, eigenvalue, eigenvectors or None)
+
+
+_PREPARED: dict[int, tuple[object, _Prepared]] = {}
+
+
+def _prepare(generator) -> _Prepared:
+    """Schur form and block eigenvectors of one generator, computed once per generator."""
+    cached = _PREPARED.get(id(generator))
+    if cached is not None and cached[0] is generator:
+        return cached[1]
+    n = generator.order
+    S, Z = schur(generator.A, output='real') if n else (np.zeros((0, 0)), np.zeros((0, 0)))
+    blocks = []
+    for i, size in _schur_blocks(S):
+        if size == 1:
+            blocks.append((i, 1, S[i, i], None))
+        else:
+            eigenvalues, V = np.linalg.eig(S[i:i + 2, i:i + 2])
+            blocks.append((i, 2, eigenvalues[0], (V, np.linalg.inv(V))))
+    prepared = _Prepared(S, Z.T @ generator.B, generator.C @ Z, generator.D, tuple(blocks))
+    if len(_PREPARED) > 64:
+        _PREPARED.clear()
+    _PREPARED[id(generator)] = (generator, prepared)
+    return prepared
+
+
 def _run_generator(generator, w: np.ndarray) -> np.ndarray:
     """Exact zero-state response of one generator to the record ``w`` (N, p+m).
 
     Real Schur form A = Z S Z^T (orthogonal, so no conditioning loss, unlike a modal
-    form), then back-substitution over the diagonal blocks of S from the last one up;
-    each block is a first- or second-order recursion run by scipy's lfilter (C loop).
-    A state at k is built from samples < k (``xi(0) = 0``).
+    form of the whole generator), then back-substitution over the diagonal blocks of S
+    from the last one up; each block is one first-order recursion run by scipy's lfilter
+    (a C loop): a real pole directly, a complex pair in the eigenvector basis of its 2x2
+    block, where its two states are conjugates (a second-order direct form would
+    amplify rounding by ~1/((1 - |z|) angle) for poles near 1). The state at k is built
+    from samples < k (``xi(0) = 0``).
     """
-    out = w @ generator.D.T
+    prepared = _prepare(generator)
+    wt = np.ascontiguousarray(w.T)
+    out = prepared.feedthrough @ wt
     n = generator.order
     if n == 0:
-        return out
-    S, Z = schur(generator.A, output='real')
-    # rows are states (contiguous in time), so the back-substitution reads whole rows
-    drive = (Z.T @ generator.B) @ w.T
+        return out.T
+    S = prepared.S
+    drive = prepared.drive @ wt   # rows are states, contiguous in time
     states = np.zeros_like(drive)
-    for i, size in reversed(_schur_blocks(S)):
+    for i, size, eigenvalue, vectors in reversed(prepared.blocks):
         j = i + size
         forcing = drive[i:j] + S[i:j, j:] @ states[j:] if j < n else drive[i:j]
-        if size == 1:
-            states[i] = lfilter([0.0, 1.0], [1.0, -S[i, i]], forcing[0])
+        if vectors is None:
+            states[i] = lfilter([0.0, 1.0], [1.0, -eigenvalue], forcing[0])
             continue
-        # A complex pair: in the eigenvector basis V of the 2x2 block the two states are
-        # conjugates, so one complex first-order recursion gives both (a second-order
-        # direct form would amplify rounding by ~1/((1 - |z|) angle) for poles near 1).
-        eigenvalues, V = np.linalg.eig(S[i:j, i:j])
-        modal = np.linalg.solve(V, forcing)[0]
-        first = lfilter([0.0, 1.0], [1.0, -eigenvalues[0]], modal)
+        V, V_inv = vectors
+        first = lfilter([0.0, 1.0], [1.0, -eigenvalue], V_inv[0] @ forcing)
         states[i:j] = 2.0 * np.real(V[:, [0]] * first)
-    return out + ((generator.C @ Z) @ states).T
+    return (out + prepared.output @ states).T
 
 
 def run_bank(bank: BankDesign, measurement, command) -> list[np.ndarray]:
