@@ -2,7 +2,8 @@
 
 ``design_report(params)`` returns the report as Markdown text; ``design_report`` (the
 console script) prints it: ``ros2 run uio_bank design_report [--params-file F]
-[--bank paper|robust|both] [--no-sweep]``.
+[--bank paper|robust|both] [--no-sweep] [--figures DIR]`` (``--figures``: residual plots
+of the paper's scenarios, ``plot_residuals``).
 """
 
 from __future__ import annotations
@@ -155,6 +156,44 @@ def design_report(params: Mapping[str, Any], kinds: tuple[str, ...] | None = Non
     return '\n'.join(lines)
 
 
+FIGURE_SCENARIOS = ('fault_free', 'paper_sensor_fault', 'paper_actuator_fault',
+                    'paper_sinusoid', 'elcentro_sensor_fault')
+
+
+def plot_residuals(params: Mapping[str, Any], kind: str, path: str) -> str:
+    """Residual norms |r_i(k)| of every observer on the paper's scenarios (closed loop,
+    LQR, sensor noise as in each scenario file): one PNG, observers in rows."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    from building_sim.scenario import load_scenario
+    from building_sim.simulation import simulate
+    from uio_bank.runtime import run_bank
+    _, model = load_model(params)
+    bank = design_bank(model, dict(params, **{'uio.bank': kind}))
+    figure, axes = plt.subplots(bank.n_observers, len(FIGURE_SCENARIOS), sharex='col',
+                                figsize=(3.2 * len(FIGURE_SCENARIOS), 1.3 * bank.n_observers))
+    for column, name in enumerate(FIGURE_SCENARIOS):
+        record = simulate(params, load_scenario(name))
+        residuals = run_bank(bank, record.measurement, record.command)
+        for row, residual in enumerate(residuals):
+            ax = axes[row, column]
+            ax.plot(record.time_s, np.linalg.norm(residual, axis=1) * 1e3, lw=0.6)
+            ax.tick_params(labelsize=6)
+            if column == 0:
+                ax.set_ylabel(f'#{row + 1} (mm/s)', fontsize=7)
+            if row == 0:
+                ax.set_title(name, fontsize=8)
+        axes[-1, column].set_xlabel('t (s)', fontsize=7)
+    figure.suptitle(f'{kind} bank: |r_i| (K1 {bank.settings.k1_method}, '
+                    f'r = {bank.settings.noise_weight:g})', fontsize=9)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description='Print the UIO bank design report.')
     parser.add_argument('--params-file', default=None, help='ROS parameter file '
@@ -162,12 +201,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--bank', choices=('paper', 'robust', 'both'), default=None,
                         help='bank(s) to report (default: uio.bank of the parameters)')
     parser.add_argument('--no-sweep', action='store_true', help='skip the K1 trade-off sweep')
+    parser.add_argument('--figures', metavar='DIR', default=None,
+                        help='also write residual plots of the paper scenarios to DIR')
     args = parser.parse_args(argv)
     try:
         params = load_parameters(args.params_file)
         kinds = None if args.bank is None else (
             ('paper', 'robust') if args.bank == 'both' else (args.bank,))
         print(design_report(params, kinds, sweep=not args.no_sweep))
+        if args.figures:
+            for kind in kinds or (DesignSettings.from_parameters(params).kind,):
+                path = plot_residuals(params, kind, f'{args.figures}/uio_residuals_{kind}.png')
+                print(f'wrote {path}', file=sys.stderr)
     except (ParameterError, UIODesignError) as error:
         print(f'error: {error}', file=sys.stderr)
         return 2
