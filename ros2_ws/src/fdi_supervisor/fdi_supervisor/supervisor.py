@@ -209,7 +209,7 @@ class Supervisor:
                                  episode_timeout_ns=c.episode_timeout_ns,
                                  release_time_ns=c.release_time_ns,
                                  required=c.required)
-        self._previous_excitation = 0.0
+        self._previous_excitation = (0.0, 0.0)
         self._held = (0.0, 0.0)
         self.intake = _Intake()
         self._n_outputs = c.evaluation.whitening[0].shape[1] if c.evaluation.whitening else 0
@@ -269,15 +269,18 @@ class Supervisor:
     def _decide(self, time_ns: int, evaluation, output_excitation, input_excitation):
         """(statuses, Th used) of an accepted sample.
 
-        While an episode is open the excitation of the threshold is held at its value
-        before the onset (it may fall, not rise): a fault moves y and u, and must not
-        raise its own threshold before it is isolated.
+        The threshold uses the excitation up to the previous sample: the controller
+        answers y_k with u_k at once, so a sensor fault at k would otherwise raise its own
+        threshold at its first sample. While an episode is open the excitation is held at
+        its pre-onset value (it may fall, not rise), for the same reason.
         """
         c = self.config
+        previous_y, previous_u = self._previous_excitation
+        self._previous_excitation = (output_excitation, input_excitation)
         if not self.isolator.episode_open:
-            self._held = (output_excitation, input_excitation)
-        e_y = min(output_excitation, self._held[0])
-        e_u = min(input_excitation, self._held[1])
+            self._held = (previous_y, previous_u)
+        e_y = min(previous_y, self._held[0])
+        e_u = min(previous_u, self._held[1])
         self._held = (e_y, e_u)
         threshold = evaluation_threshold(c.evaluation, e_y, e_u)
         if self.intake.accepted <= c.warmup_samples:
@@ -285,10 +288,9 @@ class Supervisor:
             return self._stale(f'warming up ({detail})' if detail else 'warming up'), threshold
         self.intake.problem = ''
         alarms = c.evaluation.usable & (evaluation > threshold)
-        # Shaking is judged on e_y up to the previous sample: a sensor fault that jumps y
-        # at this sample must not make its own first alarm look like ground motion.
-        shaking = bool(self._previous_excitation > c.ground_motion_level_m_s)
-        self._previous_excitation = output_excitation
+        # Shaking is judged on e_y up to the previous sample as well: a sensor fault that
+        # jumps y must not make its own first alarm look like ground motion.
+        shaking = bool(previous_y > c.ground_motion_level_m_s)
         state = self.isolator.step(time_ns, alarms, shaking)
         key = (state, shaking)
         statuses = self._cache.get(key)
