@@ -68,6 +68,18 @@ class Graph:
                     print(f'[{name}] {line.rstrip()}', flush=True)
         log.close()
 
+    def cpu_seconds(self) -> dict[str, float]:
+        """User + system CPU time of each live node process so far (Linux /proc)."""
+        ticks = os.sysconf('SC_CLK_TCK')
+        used = {}
+        for name, process in self.processes.items():
+            try:
+                fields = Path(f'/proc/{process.pid}/stat').read_text().rsplit(')', 1)[1].split()
+            except OSError:
+                continue
+            used[name] = (int(fields[11]) + int(fields[12])) / ticks   # utime + stime
+        return used
+
     def dead(self) -> list[tuple[str, int]]:
         return [(name, p.returncode) for name, p in self.processes.items()
                 if p.poll() is not None]
@@ -153,6 +165,7 @@ def main() -> int:
     signal.signal(signal.SIGINT, lambda *_: interrupted.append(True))
     signal.signal(signal.SIGTERM, lambda *_: interrupted.append(True))
     exit_code = 0
+    cpu: dict[str, float] = {}
     try:
         graph.start('controller', executable('lqr_controller', 'controller') + ros_args)
         if bank_nodes == 1:
@@ -190,6 +203,7 @@ def main() -> int:
             deadline = time.monotonic() + 1.0
             while time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.05)
+        cpu = graph.cpu_seconds()
     finally:
         graph.stop()
         executor.shutdown(timeout_sec=1.0)
@@ -201,7 +215,10 @@ def main() -> int:
         figures = {name: float(value) for name, value in
                    zip(('samples', 'simulated_s', 'wall_s', 'late_commands', 'overruns'),
                        match.groups(), strict=True)} if match else {}
+        figures['cpu_s'] = cpu
         write_stats(args.stats, figures, watcher, exit_code)
+    if cpu:
+        print('CPU seconds per node: ' + ', '.join(f'{n} {c:.1f}' for n, c in cpu.items()))
     return exit_code
 
 
@@ -231,7 +248,7 @@ def simulator_overrides(scenario: str, mode: str, bank_nodes: int, record: bool)
                 f'{messages.DIAGNOSIS}=1'] + [f'{topic}=1' for topic in residuals]
     if record:
         required += [f'{messages.STATE}=1', f'{messages.GROUND_ACCELERATION}=1',
-                     f'{messages.FAULT_TRUTH}=2', f'{messages.CLOCK}=1']
+                     f'{messages.FAULT_TRUTH}=1', f'{messages.CLOCK}=1']
     # lockstep also waits for the residuals, so no observer falls behind the plant (the bank
     # node publishes residual 8 last: waiting for it alone saves seven subscriptions), and
     # keeps the supervisor within 500 samples, half its queue depth

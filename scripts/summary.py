@@ -7,7 +7,6 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from building_sim import messages
@@ -39,7 +38,7 @@ class DiagnosisWatcher(Node):
         self.measured_at: dict[int, float] = {}
         self.latency_s: list[float] = []
         self.create_subscription(DiagnosticArray, messages.DIAGNOSIS, self.on_diagnosis,
-                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+                                 SAMPLE_QOS)
         if measure_latency:
             self.create_subscription(JointState, messages.MEASUREMENT, self.on_measurement,
                                      SAMPLE_QOS)

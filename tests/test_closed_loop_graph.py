@@ -7,6 +7,7 @@ from sensor_msgs.msg import JointState
 
 from building_sim import messages
 from building_sim.nodes.simulator import SimulatorNode
+from building_sim.nodes.support import SAMPLE_QOS
 from building_sim.parameters import load_parameters
 from building_sim.scenario import load_scenario
 from building_sim.simulation import simulate
@@ -90,7 +91,7 @@ def test_lockstep_waits_for_a_lagging_stream(scenario_file):
                    "simulator.required_subscribers:=['/building/measurement=1',"
                    "'/control/command=1','/fdi/diagnosis=1']") as executor:
         simulator, controller = SimulatorNode(), ControllerNode()
-        slow = controller.create_publisher(DiagnosticArray, messages.DIAGNOSIS, 10)
+        slow = controller.create_publisher(DiagnosticArray, messages.DIAGNOSIS, SAMPLE_QOS)
         for node in (simulator, controller):
             executor.add_node(node)
         spin_until(executor, lambda: simulator.sim.index == 50)

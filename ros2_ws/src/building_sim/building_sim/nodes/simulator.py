@@ -37,6 +37,7 @@ from building_sim.simulation import BuildingSimulator, Sample
 
 TRUTH_EVERY_SAMPLES = 100
 LINGER_S = 0.5
+WAIT_REPORT_S = 5.0                 # say what is missing while waiting this long
 PROGRESS_EVERY_SAMPLES = 5000      # a progress line every 5 s of simulated time
 
 
@@ -93,24 +94,30 @@ class SimulatorNode(Node):
         self.create_timer(0.05, self.on_watchdog)
 
     # -- readiness and supervision ------------------------------------------------------
-    def ready(self) -> bool:
+    def unmet(self) -> list[str]:
+        """The required_subscribers entries not met yet, as 'topic (have/need)'."""
         publishers = {messages.CLOCK: self.clock_pub, messages.MEASUREMENT: self.measurement_pub,
                       messages.GROUND_ACCELERATION: self.ground_pub,
                       messages.STATE: self.state_pub, messages.FAULT_TRUTH: self.truth_pub}
+        missing = []
         for topic, count in self.required.items():
             publisher = publishers.get(topic)
             matched = (publisher.get_subscription_count() if publisher is not None
                        else self.count_publishers(topic))
             if matched < count:
-                return False
-        return True
+                missing.append(f'{topic} ({matched}/{count})')
+        return missing
 
     def on_watchdog(self) -> None:
         if self.finished:
             return
         if not self.started:
-            if self.ready():
+            missing = self.unmet()
+            if not missing:
                 self.start()
+            elif time.monotonic() - self.last_progress > WAIT_REPORT_S:
+                self.last_progress = time.monotonic()
+                self.get_logger().info(f'still waiting for {", ".join(missing)}')
             return
         if self.mode == 'lockstep' and \
                 time.monotonic() - self.last_progress > self.lockstep_timeout_s:

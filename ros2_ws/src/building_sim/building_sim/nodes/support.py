@@ -10,14 +10,18 @@ from typing import Any
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from building_sim.parameters import ParameterError, load_parameters
 
 # Per-sample streams at 1 kHz: reliable and deep enough for a second of backlog, so a
-# slow subscriber delays the graph instead of losing samples.
+# slow subscriber delays the graph instead of losing samples. Transient local: discovery
+# is not symmetric, a publisher may count a subscriber as matched before that subscriber
+# accepts its data (the recorder lost the first ~80 samples so); a late-joining reader
+# then still gets the samples it missed from the writer's history.
 SAMPLE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                        history=HistoryPolicy.KEEP_LAST)
+                        history=HistoryPolicy.KEEP_LAST,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # How long an EventsExecutor spin may block: it must have a finite timeout, else its
 # timers never fire and it ignores SIGTERM.
 SPIN_TIMEOUT_S = 0.1
