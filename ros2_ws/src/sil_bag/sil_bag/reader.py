@@ -21,12 +21,10 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
-from rosbags.rosbag2.errors import ReaderError
 
 from sil_bag.topics import ACCEL_STAMPED, JOINT_STATE, stamp_ns_of_cdr
 from sil_bag.writer import jazzy_typestore
@@ -153,7 +151,7 @@ def read_bag(path: Path | str, topics: Iterable[str] | None = None) -> Bag:
                              f'{sum(len(m[0]) for m in messages.values())} messages, '
                              f'up to byte {cut} of the last complete chunk; '
                              f'`recover` rewrites it as a closed bag')
-    except (McapError, OSError, ValueError, struct.error, EOFError) as error:
+    except Exception as error:  # noqa: BLE001 - mcap, zstd, struct... errors: one line
         problem = str(error).splitlines()[0] if str(error) else type(error).__name__
         raise _fail(mcap_path, f'corrupt MCAP: {problem}') from None
     types = {}
@@ -190,7 +188,7 @@ def _read_rosbag2(bag_path: Path, mcap_path: Path, wanted) -> Bag:
                     times, payload = messages.setdefault(connection.topic, ([], []))
                     times.append(log_time)
                     payload.append(data)
-    except (ReaderError, OSError, ValueError, struct.error, KeyError) as error:
+    except Exception as error:  # noqa: BLE001 - any failure of a foreign file is one line
         problem = str(error).splitlines()[0] if str(error) else type(error).__name__
         raise _fail(bag_path, f'unreadable bag: {problem}') from None
     topics = {}
@@ -242,8 +240,8 @@ def _read_stream(stream, wanted):
                 channels[record.id] = record
                 keep[record.id] = wanted is None or record.topic in wanted
             cut = stream.tell()
-    except (McapError, EOFError, struct.error, ValueError):
-        pass  # the cut: everything before it is kept
+    except Exception:  # noqa: BLE001 - whatever the cut breaks, what precedes it is kept
+        pass
     return schemas, channels, messages, cut
 
 

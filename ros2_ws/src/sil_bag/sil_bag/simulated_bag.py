@@ -51,8 +51,8 @@ class ContractSerializer:
     def joint_state(self, time_ns, names, position=(), velocity=(), effort=()) -> bytes:
         message = self.types[JOINT_STATE](
             header=self.header(time_ns), name=list(names),
-            position=np.asarray(position, float), velocity=np.asarray(velocity, float),
-            effort=np.asarray(effort, float))
+            position=np.array(position, float), velocity=np.array(velocity, float),
+            effort=np.array(effort, float))  # contiguous copies: rosbags needs them
         return bytes(self.store.serialize_cdr(message, JOINT_STATE))
 
     def accel(self, time_ns: int, x: float) -> bytes:

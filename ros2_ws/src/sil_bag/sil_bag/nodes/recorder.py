@@ -40,13 +40,8 @@ class Recorder(Node):
         for topic, msgtype in topics.items():
             self.create_subscription(message_class(msgtype), topic,
                                      partial(self.on_message, topic), SAMPLE_QOS, raw=True)
-        # On SIGINT/SIGTERM keep spinning until the DDS queues are drained (no message
-        # for DRAIN_IDLE_S), so samples already acknowledged to publishers are not lost;
-        # these replace run_node's handlers, which would stop the executor at once.
         self.stop_requested_at: float | None = None
         self.last_message_at = time.monotonic()
-        signal.signal(signal.SIGINT, self.request_stop)
-        signal.signal(signal.SIGTERM, self.request_stop)
         print(f'recording {len(topics)} topics to {output}', flush=True)
 
     def request_stop(self, *_) -> None:
@@ -72,7 +67,10 @@ class Recorder(Node):
         for line in self.gaps.report():
             print('  ' + line)
         missing = self.gaps.total_missing()
-        print(f'gaps: {missing} samples missing' if missing else 'gaps: none', flush=True)
+        if not any(g.count for g in self.gaps.topics.values()):
+            print('gaps: no per-sample message received', flush=True)
+        else:
+            print(f'gaps: {missing} samples missing' if missing else 'gaps: none', flush=True)
 
 
 def default_bag_path() -> Path:
@@ -105,8 +103,16 @@ def main(args=None):
               file=sys.stderr)
         return 2
     topics = {t: available[t] for t in chosen}
-    return run_node(lambda: Recorder(output, topics, options.overwrite), args=argv,
-                    done=Recorder.drained)
+    def make_recorder() -> Recorder:
+        recorder = Recorder(output, topics, options.overwrite)
+        # On SIGINT/SIGTERM keep spinning until the DDS queues are drained (no message
+        # for DRAIN_IDLE_S), so samples already acknowledged to publishers are not lost;
+        # these replace run_node's handlers, which would stop the executor at once.
+        signal.signal(signal.SIGINT, recorder.request_stop)
+        signal.signal(signal.SIGTERM, recorder.request_stop)
+        return recorder
+
+    return run_node(make_recorder, args=argv, done=Recorder.drained)
 
 
 if __name__ == '__main__':

@@ -88,6 +88,7 @@ def replay(node: Replay, executor, stop: list) -> tuple[int, float]:
     first_ns = groups[0].time_ns if groups else 0
     start = time.monotonic()
     published = 0
+    blocked_since = None
     while published < len(groups) and not stop:
         group = groups[published]
         if not options.fast:
@@ -97,11 +98,21 @@ def replay(node: Replay, executor, stop: list) -> tuple[int, float]:
             if pause > 0:
                 time.sleep(pause)
         if node.gate is not None and not node.gate.may_publish(group.time_ns, first_ns):
+            if blocked_since is None:
+                blocked_since = time.monotonic()
+            elif time.monotonic() - blocked_since > options.pace_timeout:
+                raise TimeoutError(f'{options.pace_topic} has not answered sample '
+                                   f'{(group.time_ns - node.gate.lag_ns) / 1e9:.3f} s for '
+                                   f'{options.pace_timeout:g} s')
             executor.spin_once(timeout_sec=0.005)
             continue
+        blocked_since = None
         node.publish_group(group)
         published += 1
-        if options.fast and published % options.window == 0 and not node.wait_acknowledged():
+        # acknowledgement windows only without a pace topic: the pace answer is the
+        # stronger flow control, and an acknowledgement can take a heartbeat (~3 s here)
+        if (options.fast and node.gate is None and published % options.window == 0
+                and not node.wait_acknowledged()):
             raise TimeoutError('subscribers stopped acknowledging')
         if node.gate is not None:
             executor.spin_once(timeout_sec=0)
@@ -117,11 +128,13 @@ def parse_arguments(argv: list[str]) -> argparse.Namespace:
     speed.add_argument('--rate', type=float, default=1.0, help='multiple of recorded speed')
     speed.add_argument('--fast', action='store_true',
                        help='as fast as the reliable subscribers acknowledge')
-    parser.add_argument('--window', type=int, default=200,
+    parser.add_argument('--window', type=int, default=500,
                         help='--fast: samples between acknowledgement waits (< QoS depth)')
     parser.add_argument('--pace-topic', default=None,
                         help='hold sample k until this topic has answered sample k - lag')
     parser.add_argument('--pace-lag', type=int, default=20, help='samples (see --pace-topic)')
+    parser.add_argument('--pace-timeout', type=float, default=10.0,
+                        help='seconds without an answer on --pace-topic before giving up')
     parser.add_argument('--wait-for', nargs='+', default=[],
                         help='wait until these topics have a subscriber before starting')
     parser.add_argument('--wait-timeout', type=float, default=30.0, help='seconds')

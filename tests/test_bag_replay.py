@@ -1,0 +1,205 @@
+"""Replay: a bag replayed (a subprocess) into subscribers of this process arrives whole
+and unchanged, with a /clock tick per sample; replayed through the uio_bank and
+supervisor nodes, a closed-loop bag's residuals and diagnoses are reproduced sample for
+sample."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+from functools import partial
+
+import numpy as np
+import pytest
+import rclpy
+from test_bag_support import (
+    SAMPLE_TIME_NS,
+    spin_until,
+    stop_process,
+    write_synthetic_bag,
+)
+
+from building_sim import messages
+from building_sim.nodes.support import SAMPLE_QOS, make_executor
+from building_sim.parameters import default_parameter_file, load_parameters
+from building_sim.scenario import load_scenario
+from sil_bag.analysis import load_record
+from sil_bag.reader import RawTopic, read_bag, read_diagnostics, read_joint_states
+from sil_bag.simulated_bag import write_simulated_bag
+from sil_bag.topics import message_class, residual_topics, stamp_ns_of_cdr
+
+SAMPLES = range(0, 300)
+INSTALL = os.path.join(os.path.dirname(__file__), '..', 'ros2_ws', 'install')
+
+
+def _env():
+    return dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+
+
+def _replay(bag, *options) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, '-m', 'sil_bag.nodes.replay', str(bag), *options],
+                            env=_env(), text=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT)
+
+
+class Collector:
+    """Raw subscriptions on the given topics: {topic: [bytes, ...]} in arrival order."""
+
+    def __init__(self, topics: dict[str, str]):
+        self.node = rclpy.create_node('bag_test_collector')
+        self.received = {topic: [] for topic in topics}
+        for topic, msgtype in topics.items():
+            self.node.create_subscription(message_class(msgtype), topic,
+                                          partial(self._on, topic), SAMPLE_QOS, raw=True)
+        self.executor = make_executor()
+        self.executor.add_node(self.node)
+
+    def _on(self, topic, data):
+        self.received[topic].append(data)
+
+    def close(self):
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+
+
+@pytest.fixture()
+def ros():
+    rclpy.init()
+    yield
+    rclpy.shutdown()
+
+
+@pytest.fixture(scope='module')
+def synthetic_bag(tmp_path_factory):
+    path = tmp_path_factory.mktemp('replay') / 'synthetic'
+    write_synthetic_bag(path, SAMPLES)
+    return path
+
+
+@pytest.mark.parametrize('speed', [['--rate', '2'], ['--fast']], ids=['rate', 'fast'])
+def test_replay_delivers_every_message_unchanged(ros, synthetic_bag, speed):
+    bag = read_bag(synthetic_bag)
+    topics = dict(bag.types)
+    collector = Collector(topics)
+    try:
+        replay = _replay(synthetic_bag, *speed, '--wait-for', *topics)
+        expected = {t: len(bag.raw(t)) for t in topics}
+        spin_until(collector.executor, lambda: all(
+            len(collector.received[t]) >= n for t, n in expected.items()))
+        output, _ = replay.communicate(timeout=30)
+        assert replay.returncode == 0, output
+    finally:
+        collector.close()
+    for topic in topics:
+        got = collector.received[topic]
+        if topic == messages.CLOCK:  # the replay's own tick per sample, in time order
+            assert [stamp_ns_of_cdr(d) for d in got] == [k * SAMPLE_TIME_NS for k in SAMPLES]
+        else:
+            assert got == bag.raw(topic).data, topic
+
+
+def test_replay_of_chosen_topics_only(ros, synthetic_bag):
+    chosen = [messages.MEASUREMENT, messages.COMMAND]
+    bag = read_bag(synthetic_bag)
+    collector = Collector(dict(bag.types))
+    try:
+        replay = _replay(synthetic_bag, '--fast', '--topics', *chosen, '--wait-for', *chosen,
+                         messages.CLOCK)
+        spin_until(collector.executor, lambda: all(
+            len(collector.received[t]) >= len(SAMPLES) for t in chosen))
+        output, _ = replay.communicate(timeout=30)
+        assert replay.returncode == 0, output
+        # drain: nothing else may arrive (bounded spin, then look)
+        for _ in range(20):
+            collector.executor.spin_once(timeout_sec=0.01)
+    finally:
+        collector.close()
+    for topic in chosen:
+        assert collector.received[topic] == bag.raw(topic).data
+    assert len(collector.received[messages.CLOCK]) == len(SAMPLES)
+    assert all(not collector.received[t] for t in residual_topics())
+
+
+def _node(package: str, executable: str) -> subprocess.Popen:
+    path = os.path.join(INSTALL, package, 'lib', package, executable)
+    return subprocess.Popen([path, '--ros-args', '--params-file', str(default_parameter_file())],
+                            env=_env(), text=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT)
+
+
+WATCHDOG_REASONS = ('waiting for data', 'no complete sample')
+
+
+def _diagnoses(received: list[bytes]):
+    return read_diagnostics(RawTopic(messages.DIAGNOSIS, 'diagnostic_msgs/msg/DiagnosticArray',
+                                     np.zeros(len(received), np.int64), received))
+
+
+def _watchdog_after_data(received: list[bytes]) -> bool:
+    """True once a 'no complete sample' STALE follows decisions on data."""
+    if not received or stamp_ns_of_cdr(received[-1]) == 0:
+        return False
+    return _diagnoses(received[-1:])[0][1]['fdi'].message.startswith(WATCHDOG_REASONS[1])
+
+
+def test_replay_through_the_monitor_reproduces_residuals_and_diagnoses(ros, tmp_path):
+    """A closed-loop bag (El Centro with a sensor fault, from the offline cores) replayed
+    as measurement + command through the uio_bank and supervisor nodes."""
+    params = load_parameters()
+    shipped = load_scenario('elcentro_sensor_fault')
+    scenario = dataclasses.replace(shipped, duration_s=3.0, faults=tuple(
+        dataclasses.replace(f, start_s=1.5) for f in shipped.faults))
+    bag_path = write_simulated_bag(tmp_path / 'closed_loop', params, scenario)
+    record = load_record(bag_path)
+    bag = read_bag(bag_path)
+    outputs = {**{t: 'sensor_msgs/msg/JointState' for t in residual_topics()},
+               messages.DIAGNOSIS: 'diagnostic_msgs/msg/DiagnosticArray'}
+    collector = Collector(outputs)
+    nodes = [_node('uio_bank', 'uio_bank'), _node('fdi_supervisor', 'supervisor')]
+    try:
+        replay = _replay(bag_path, '--fast', '--topics', messages.MEASUREMENT, messages.COMMAND,
+                         '--pace-topic', residual_topics()[-1],
+                         '--wait-for', messages.MEASUREMENT, messages.COMMAND,
+                         '--wait-timeout', '60')
+        spin_until(collector.executor, lambda: all(
+            len(collector.received[t]) >= len(record.time_ns) for t in residual_topics()),
+            timeout_s=120)
+        # the end: the supervisor's watchdog says no sample came for its stale timeout
+        spin_until(collector.executor, lambda: _watchdog_after_data(
+            collector.received[messages.DIAGNOSIS]), timeout_s=60)
+        output, _ = replay.communicate(timeout=60)
+        assert replay.returncode == 0, output
+    finally:
+        for node in nodes:
+            stop_process(node)
+        collector.close()
+    index = {int(t): k for k, t in enumerate(record.time_ns)}
+    for o, topic in enumerate(residual_topics()):
+        received = collector.received[topic]
+        stamps = [stamp_ns_of_cdr(d) for d in received]
+        assert stamps == [int(t) for t in record.time_ns], topic
+        values = read_joint_states(RawTopic(topic, 'sensor_msgs/msg/JointState',
+                                            np.array(stamps), received)).velocity
+        recorded = record.residuals[[index[s] for s in stamps], o]
+        # the node steps one sample at a time, the batch core runs the whole record:
+        # equal to rounding, relative to the residual's size
+        scale = np.abs(recorded).max()
+        np.testing.assert_allclose(values, recorded, rtol=1e-9, atol=1e-9 * scale,
+                                   err_msg=topic)
+    # diagnoses: every decision the node published equals the bag's decision then
+    bag_changes = read_diagnostics(bag.raw(messages.DIAGNOSIS))
+    bag_stamps = np.array([s for s, _ in bag_changes])
+    node_messages = _diagnoses(collector.received[messages.DIAGNOSIS])
+    compared = 0
+    for stamp, statuses in node_messages:
+        if statuses['fdi'].message.startswith(WATCHDOG_REASONS):
+            continue
+        at = np.searchsorted(bag_stamps, stamp, side='right') - 1
+        assert at >= 0
+        expected = bag_changes[at][1]
+        assert {n: s.level for n, s in statuses.items()} == \
+            {n: s.level for n, s in expected.items()}, stamp / 1e9
+        compared += 1
+    assert compared >= len(record.time_ns) // 100
