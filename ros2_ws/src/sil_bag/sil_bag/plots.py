@@ -52,8 +52,11 @@ def plot_residual_evaluations(analysis: Analysis, path: Path | str, title: str =
                                 squeeze=False)
     for o in range(n_obs):
         axis = axes[o // 2][o % 2]
-        axis.semilogy(t, diagnosis.evaluation[:, o], linewidth=0.8, label='J_i')
-        axis.semilogy(t, diagnosis.threshold[:, o], linewidth=0.8, color='k', label='Th_i')
+        if _plottable(diagnosis.evaluation[:, o]):
+            axis.semilogy(t, diagnosis.evaluation[:, o], linewidth=0.8, label='J_i')
+            axis.semilogy(t, diagnosis.threshold[:, o], linewidth=0.8, color='k', label='Th_i')
+        else:
+            _not_evaluated(axis)
         _mark_events(axis, analysis, diagnosis.alarms[:, o])
         axis.set_title(_observer_title(analysis, o), fontsize=8)
         axis.tick_params(labelsize=7)
@@ -105,8 +108,11 @@ def plot_banks(paper: Analysis, robust: Analysis, path: Path | str, title: str =
             ratio = diagnosis.evaluation / diagnosis.threshold
         for o in range(n_obs):
             axis = axes[o][column]
-            axis.semilogy(t, ratio[:, o], linewidth=0.7)
-            axis.axhline(1.0, color='k', linewidth=0.8)
+            if _plottable(ratio[:, o]):
+                axis.semilogy(t, ratio[:, o], linewidth=0.7)
+                axis.axhline(1.0, color='k', linewidth=0.8)
+            else:
+                _not_evaluated(axis)
             _mark_events(axis, analysis, diagnosis.alarms[:, o])
             axis.set_title(f'{analysis.bank_kind}: ' + _observer_title(analysis, o),
                            fontsize=7)
@@ -116,6 +122,16 @@ def plot_banks(paper: Analysis, robust: Analysis, path: Path | str, title: str =
                     'beside robust bank (right)', fontsize=10)
     figure.tight_layout()
     return _save(figure, path)
+
+
+def _plottable(values: np.ndarray) -> bool:
+    """Something to draw on a log axis (a blind observer is never evaluated: all NaN)."""
+    return bool(np.any(np.isfinite(values) & (values > 0)))
+
+
+def _not_evaluated(axis) -> None:
+    axis.text(0.5, 0.5, 'not evaluated (blind observer)', ha='center', va='center',
+              transform=axis.transAxes, fontsize=8, color='gray')
 
 
 def _save(figure, path: Path | str) -> Path:

@@ -1,0 +1,104 @@
+"""Offline analysis and plots of a closed-loop bag: the residuals and diagnoses recomputed
+from the bag equal a second code path (the sample-by-sample ResidualBank, the batch run
+on the simulation before it was serialised), tampering is found, faults are scored."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import matplotlib.image
+import numpy as np
+import pytest
+
+from building_sim import messages
+from building_sim.parameters import load_parameters
+from building_sim.scenario import load_scenario
+from sil_bag.analysis import analyze, load_record, summary_lines
+from sil_bag.cli import analyze_main, plot_main
+from sil_bag.reader import iter_time_ordered, read_bag
+from sil_bag.simulated_bag import ContractSerializer, write_simulated_bag
+from sil_bag.writer import BagWriter
+
+FAULT_START_S = 1.5
+
+
+@pytest.fixture(scope='module')
+def closed_loop(tmp_path_factory):
+    params = load_parameters()
+    shipped = load_scenario('elcentro_sensor_fault')
+    scenario = dataclasses.replace(shipped, duration_s=3.0, faults=tuple(
+        dataclasses.replace(f, start_s=FAULT_START_S) for f in shipped.faults))
+    path = write_simulated_bag(tmp_path_factory.mktemp('analysis') / 'closed_loop', params,
+                               scenario)
+    return path, params, scenario
+
+
+def test_recomputed_residuals_equal_the_step_by_step_bank(closed_loop):
+    from fdi_supervisor.offline import design
+    from uio_bank.runtime import ResidualBank
+    path, params, _ = closed_loop
+    analysis = analyze(load_record(path), params)
+    bank = ResidualBank(design(params))
+    record = analysis.record
+    stepped = np.array([bank.step(y, u) for y, u in zip(record.measurement, record.command,
+                                                        strict=True)])
+    scale = np.abs(stepped).max()
+    np.testing.assert_allclose(analysis.residuals, stepped, rtol=1e-9, atol=1e-9 * scale)
+    # and the bag holds what the monitor computed: the analysis finds no difference
+    assert np.all(analysis.residual_difference <= 1e-9 * scale)
+    assert analysis.levels_compared > 0 and analysis.level_mismatches == 0
+
+
+def test_faults_injected_and_diagnosed_are_scored(closed_loop):
+    from fdi_supervisor.offline import design, diagnose, run
+    path, params, scenario = closed_loop
+    analysis = analyze(load_record(path), params)
+    (fault,) = scenario.faults
+    assert list(analysis.injected) == [fault.component]
+    assert analysis.injected[fault.component][0] == pytest.approx(FAULT_START_S, abs=1e-9)
+    # second path: the batch monitor on the simulation itself, never serialised
+    bank = design(params)
+    direct = diagnose(params, bank, run(params, bank, scenario))
+    for name in direct.status_names:
+        if name in ('fdi', 'ground_motion'):
+            continue
+        assert analysis.diagnosed.get(name) == direct.first_time_s(name, 2), name
+    lines = summary_lines(analysis)
+    assert any(line.startswith(fault.component) and '1.500' in line for line in lines)
+
+
+def test_a_tampered_residual_is_found(closed_loop, tmp_path):
+    """Observer 3's residual rewritten with an offset: only observer 3 differs, by it."""
+    path, params, _ = closed_loop
+    bag = read_bag(path)
+    serializer = ContractSerializer()
+    record = load_record(path)
+    offset = 1e-6
+    tampered = tmp_path / 'tampered'
+    index = {int(t): k for k, t in enumerate(record.time_ns)}
+    with BagWriter(tampered, bag.types) as writer:
+        for time_ns, topic, data in iter_time_ordered(bag):
+            if topic == messages.residual_topic(3):
+                data = serializer.joint_state(time_ns, messages.story_names(3),
+                                              velocity=record.residuals[index[time_ns], 2]
+                                              + offset)
+            writer.write(topic, time_ns, data)
+    analysis = analyze(load_record(tampered), params)
+    difference = analysis.residual_difference
+    assert difference[2] == pytest.approx(offset, rel=1e-6)
+    assert np.all(np.delete(difference, 2) < 1e-12)
+
+
+def test_analyze_cli_prints_the_summary(closed_loop, capsys):
+    path, _, _ = closed_loop
+    assert analyze_main([str(path)]) == 0
+    out = capsys.readouterr().out
+    assert 'residuals recomputed vs bag' in out and 'sensor_2' in out and 'time:' in out
+
+
+def test_plot_cli_writes_the_three_figures(closed_loop, tmp_path, capsys):
+    path, _, _ = closed_loop
+    assert plot_main([str(path), '-o', str(tmp_path)]) == 0
+    for kind in ('residuals', 'response', 'banks'):
+        image = matplotlib.image.imread(tmp_path / f'closed_loop_{kind}.png')
+        assert image.ndim == 3 and image.shape[0] > 300 and image.std() > 0, kind
