@@ -148,6 +148,10 @@ def design_report(params: Mapping[str, Any], kinds: tuple[str, ...] | None = Non
         lines += [f'## {kind} bank', '']
         lines += observer_lines(bank) + ['']
         for observer in bank.observers:
+            poles = observer.design.generator.poles
+            listed = ', '.join(f'{z.real:.5f}{z.imag:+.5f}j' for z in poles if z.imag >= 0)
+            lines.append(f'- observer {observer.number} poles (one of each conjugate pair): '
+                         f'{listed or "none (static)"}')
             for note in observer.design.notes:
                 lines.append(f'- observer {observer.number}: {note}')
         lines += [''] + gain_lines(bank) + ['']
