@@ -100,10 +100,14 @@ class EvaluationConstants:
 
 
 def whitened_energy(constants: EvaluationConstants, residuals: np.ndarray) -> np.ndarray:
-    """|W_i r_i|^2 / rho_i of (..., n_obs, p) residuals -> (..., n_obs); 0 where rho_i = 0."""
+    """|W_i r_i|^2 / rho_i of (..., n_obs, p) residuals -> (..., n_obs).
+
+    0 where rho_i = 0 or the observer is not usable: a blind observer's residual is
+    numerical noise, and whitening it would only amplify that noise.
+    """
     out = np.zeros(residuals.shape[:-1])
     for i, w in enumerate(constants.whitening):
-        if w.shape[0]:
+        if w.shape[0] and constants.usable[i]:
             out[..., i] = np.sum((residuals[..., i, :] @ w.T) ** 2, axis=-1) / w.shape[0]
     return out
 
@@ -184,7 +188,9 @@ def moment_matched_chi2(squared_evaluation: np.ndarray) -> tuple[float, float, f
 
     A windowed sum of a coloured Gaussian residual is a weighted sum of chi-squares;
     matching three cumulants (mean g nu + h, variance 2 g^2 nu, skewness sqrt(8 / nu))
-    follows its upper tail far better than matching two (Satterthwaite).
+    follows its upper tail far better than matching two (Satterthwaite: h = 0,
+    nu = 2 mean^2 / variance), which is the fallback when the sample skewness of a short
+    record is not positive.
     """
     values = np.asarray(squared_evaluation, dtype=float)
     mean, variance = float(values.mean()), float(values.var())
@@ -192,7 +198,8 @@ def moment_matched_chi2(squared_evaluation: np.ndarray) -> tuple[float, float, f
         raise ValueError('fault-free evaluation has no noise: cannot calibrate a threshold')
     skewness = float(stats.skew(values))
     if not skewness > 0:
-        raise ValueError('fault-free evaluation is not right-skewed: not a noise residual')
+        nu = 2 * mean ** 2 / variance
+        return nu, mean / nu, 0.0
     nu = 8.0 / skewness ** 2
     g = np.sqrt(variance / (2 * nu))
     return nu, float(g), mean - g * nu
