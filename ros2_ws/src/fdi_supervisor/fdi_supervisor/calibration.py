@@ -57,6 +57,8 @@ class Calibration:
     scale: np.ndarray                # g_i: J_i^2 ~ g_i chi2_nu_i + h_i under noise
     quiet_samples: int
     excited_samples: int
+    # H2 noise gains of the bank's observers: identifies the design the constants belong to
+    bank_noise_gain: np.ndarray | None = None
 
     def constants(self, usable, window_samples: int, excitation_time_constant_s: float,
                   sample_time_s: float) -> EvaluationConstants:
@@ -108,7 +110,7 @@ def excitation_gains(evaluation: np.ndarray, noise_threshold: float, output_exci
 def calibrate(quiet: Sequence[Record], excited: Sequence[Record], *, usable,
               sample_time_s: float, window_samples: int, excitation_time_constant_s: float,
               false_alarm_probability: float, safety_factor: float,
-              warmup_samples: int) -> Calibration:
+              warmup_samples: int, bank_noise_gain=None) -> Calibration:
     """Constants of J_i and Th_i from fault-free quiet and excited records."""
     if not quiet:
         raise ValueError('calibration needs at least one quiet fault-free record')
@@ -142,7 +144,8 @@ def calibrate(quiet: Sequence[Record], excited: Sequence[Record], *, usable,
                 a, b = excitation_gains(evaluation[:, i], theta[i], e_y, e_u)
                 output_gain[i], input_gain[i] = safety_factor * a, safety_factor * b
     return Calibration(covariance, theta, output_gain, input_gain, dof, scale,
-                       squared.shape[0], excited_samples)
+                       squared.shape[0], excited_samples,
+                       None if bank_noise_gain is None else np.asarray(bank_noise_gain, float))
 
 
 def _flow_list(values) -> str:
@@ -158,6 +161,8 @@ def calibration_yaml(calibrations: dict[str, Calibration], indent: str) -> str:
                   f'{indent}    noise_threshold: {_flow_list(cal.noise_threshold)}',
                   f'{indent}    output_gain_s_per_m: {_flow_list(cal.output_gain)}',
                   f'{indent}    input_gain_per_N: {_flow_list(cal.input_gain)}']
+        if cal.bank_noise_gain is not None:
+            lines.append(f'{indent}    bank_noise_gain: {_flow_list(cal.bank_noise_gain)}')
     return '\n'.join(lines) + '\n'
 
 

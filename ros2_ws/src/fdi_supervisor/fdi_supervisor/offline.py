@@ -70,13 +70,16 @@ def calibrate_bank(params: Mapping[str, Any], bank, quiet: list[Run],
                      false_alarm_probability=get_float(
                          params, 'supervisor.false_alarm_probability'),
                      safety_factor=get_float(params, 'supervisor.excitation_safety_factor'),
-                     warmup_samples=round(get_float(params, 'supervisor.warmup_s') / ts))
+                     warmup_samples=round(get_float(params, 'supervisor.warmup_s') / ts),
+                     bank_noise_gain=bank.noise_gain)
 
 
 def calibration_parameters(calibration: Calibration, kind: str) -> dict[str, list[float]]:
     """Flat parameter overrides ``supervisor.calibration.<kind>.*`` of a calibration."""
     prefix = f'supervisor.calibration.{kind}.'
-    return {prefix + 'residual_covariance_m2_s2': calibration.covariance.ravel().tolist(),
+    extra = {} if calibration.bank_noise_gain is None else {
+        prefix + 'bank_noise_gain': calibration.bank_noise_gain.tolist()}
+    return extra | {prefix + 'residual_covariance_m2_s2': calibration.covariance.ravel().tolist(),
             prefix + 'noise_threshold': calibration.noise_threshold.tolist(),
             prefix + 'output_gain_s_per_m': calibration.output_gain.tolist(),
             prefix + 'input_gain_per_N': calibration.input_gain.tolist()}

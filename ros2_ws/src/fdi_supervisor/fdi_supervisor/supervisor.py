@@ -121,6 +121,14 @@ class SupervisorConfig:
         if prefix + 'noise_threshold' not in params:
             raise ParameterError(f'parameter {prefix}noise_threshold is missing: run '
                                  f'`calibrate` for the {bank_name} bank')
+        if prefix + 'bank_noise_gain' in params:
+            recorded = np.array(get_float_list(params, prefix + 'bank_noise_gain'))
+            current = np.asarray(bank.noise_gain, dtype=float)
+            if recorded.shape != current.shape or not np.allclose(recorded, current,
+                                                                  rtol=1e-6, atol=0.0):
+                raise ParameterError(f'parameter {prefix}bank_noise_gain: the calibration was '
+                                     f'made for another {bank_name} bank design: run '
+                                     f'`calibrate` again')
         sample_time_s = get_float(params, 'sample_time_s')
         covariance = np.array(get_float_list(params, prefix + 'residual_covariance_m2_s2'))
         if covariance.size != n_obs * n_outputs ** 2:
