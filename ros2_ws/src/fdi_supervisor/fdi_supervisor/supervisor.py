@@ -225,30 +225,42 @@ class Supervisor:
         self._cache: dict[Any, tuple[ComponentStatus, ...]] = {}
 
     # ---- data checks -------------------------------------------------------------------
-    def _check(self, time_ns: int, residuals, measurement, command):
-        """Classify one sample; returns (kind, arrays or None) and updates the intake."""
-        intake = self.intake
-        if intake.last_time_ns is not None and time_ns <= intake.last_time_ns:
-            intake.counts[_OUT_OF_ORDER] += 1
-            return _OUT_OF_ORDER, f'out-of-order sample at {time_ns / NS:.3f} s ignored', None
-        problem = None
+    def _validate(self, residuals, measurement, command):
+        """(problem or None, (r, y, u) as float arrays or None) of one sample's data."""
         try:
             r = np.asarray(residuals, dtype=float)
             y = np.asarray(measurement, dtype=float)
             u = np.asarray(command, dtype=float)
-            n_obs = self.config.evaluation.n_observers
-            if r.shape != (n_obs, self._n_outputs) or y.shape != (self._n_outputs,) or u.ndim != 1:
-                problem = (f'wrong sizes (residuals {r.shape}, measurement {y.shape}, '
-                           f'command {u.shape})')
-            elif not np.all(np.isfinite(r)):
-                bad = sorted({i + 1 for i in np.nonzero(~np.isfinite(r))[0]})
-                problem = f'non-finite residual of observer {", ".join(map(str, bad))}'
-            elif not np.all(np.isfinite(y)):
-                problem = 'non-finite measurement'
-            elif not np.all(np.isfinite(u)):
-                problem = 'non-finite command'
         except (TypeError, ValueError):
-            problem = 'malformed sample'
+            return 'malformed sample', None
+        n_obs = self.config.evaluation.n_observers
+        if r.shape != (n_obs, self._n_outputs) or y.shape != (self._n_outputs,) or u.ndim != 1:
+            return (f'wrong sizes (residuals {r.shape}, measurement {y.shape}, '
+                    f'command {u.shape})'), None
+        if not np.all(np.isfinite(r)):
+            bad = sorted({i + 1 for i in np.nonzero(~np.isfinite(r))[0]})
+            return f'non-finite residual of observer {", ".join(map(str, bad))}', None
+        if not np.all(np.isfinite(y)):
+            return 'non-finite measurement', None
+        if not np.all(np.isfinite(u)):
+            return 'non-finite command', None
+        return None, (r, y, u)
+
+    def _check(self, time_ns: int, residuals, measurement, command):
+        """Classify one sample: (kind, reason, arrays or None); updates the intake."""
+        if self.intake.last_time_ns is not None and time_ns <= self.intake.last_time_ns:
+            kind, reason = self._classify(time_ns, None)
+            return kind, reason, None
+        problem, arrays = self._validate(residuals, measurement, command)
+        kind, reason = self._classify(time_ns, problem)
+        return kind, reason, arrays
+
+    def _classify(self, time_ns: int, problem: str | None):
+        """The intake's state machine given a sample's validity (shared by step and batch)."""
+        intake = self.intake
+        if intake.last_time_ns is not None and time_ns <= intake.last_time_ns:
+            intake.counts[_OUT_OF_ORDER] += 1
+            return _OUT_OF_ORDER, f'out-of-order sample at {time_ns / NS:.3f} s ignored'
         gap = (intake.last_time_ns is not None and time_ns - intake.last_time_ns
                > (self.config.max_gap_samples + 1) * self.config.sample_time_ns)
         intake.last_time_ns = time_ns
@@ -256,7 +268,7 @@ class Supervisor:
             intake.counts[_INVALID] += 1
             intake.accepted = 0
             intake.problem = f'{problem} at {time_ns / NS:.3f} s'
-            return _INVALID, intake.problem, None
+            return _INVALID, intake.problem
         kind = _ACCEPT
         if gap or intake.accepted == 0:
             if gap:
@@ -265,7 +277,7 @@ class Supervisor:
             kind = _RESTART
             intake.accepted = 0
         intake.accepted += 1
-        return kind, None, (r, y, u)
+        return kind, None
 
     # ---- decisions ---------------------------------------------------------------------
     def _stale(self, reason: str) -> tuple[ComponentStatus, ...]:
@@ -418,17 +430,27 @@ def supervise(config: SupervisorConfig, time_ns: Sequence[int], residuals: np.nd
     measurement = np.asarray(measurement, dtype=float)
     command = np.asarray(command, dtype=float)
     n, n_obs = len(times), config.evaluation.n_observers
-    # Pass 1: the same data checks as step(), sample by sample.
-    checks = [supervisor._check(t, residuals[k], measurement[k], command[k])
-              for k, t in enumerate(times)]
+    # Pass 1: the same data checks as step(): validity vectorised (rows with a non-finite
+    # value get the message step() would give), then the shared state machine.
+    finite = (np.isfinite(residuals).all(axis=(1, 2)) & np.isfinite(measurement).all(axis=1)
+              & np.isfinite(command).all(axis=1))
+    shape_problem, _ = supervisor._validate(residuals[0], measurement[0], command[0]) \
+        if n else (None, None)
+    if shape_problem is not None and shape_problem.startswith('wrong sizes'):
+        problems = [shape_problem] * n
+    else:
+        problems = [None if finite[k] else
+                    supervisor._validate(residuals[k], measurement[k], command[k])[0]
+                    for k in range(n)]
+    kinds = [supervisor._classify(t, problems[k])[0] for k, t in enumerate(times)]
     supervisor.intake = _Intake()   # pass 3 replays the intake from the start
     # Pass 2: vectorised evaluation on each run of accepted samples between resets.
     evaluation = np.full((n, n_obs), np.nan)
     threshold = np.full((n, n_obs), np.nan)
     e_y = np.full(n, np.nan)
     e_u = np.full(n, np.nan)
-    accepted = [k for k, (kind, _, arrays) in enumerate(checks) if arrays is not None]
-    starts = [i for i, k in enumerate(accepted) if checks[k][0] == _RESTART] + [len(accepted)]
+    accepted = [k for k, kind in enumerate(kinds) if kind in (_ACCEPT, _RESTART)]
+    starts = [i for i, k in enumerate(accepted) if kinds[k] == _RESTART] + [len(accepted)]
     for a, b in zip(starts[:-1], starts[1:], strict=True):
         idx = np.array(accepted[a:b])
         j, _, ey, eu = evaluate_segment(config.evaluation, residuals[idx], measurement[idx],
@@ -440,8 +462,8 @@ def supervise(config: SupervisorConfig, time_ns: Sequence[int], residuals: np.nd
     changes = []
     previous = None
     for k, t in enumerate(times):
-        kind, reason, arrays = supervisor._check(t, residuals[k], measurement[k], command[k])
-        if arrays is None:
+        kind, reason = supervisor._classify(t, problems[k])
+        if kind in (_INVALID, _OUT_OF_ORDER):
             statuses = supervisor._stale(reason)
         else:
             statuses, threshold[k] = supervisor._decide(t, evaluation[k], e_y[k], e_u[k])
