@@ -28,7 +28,7 @@ from building_sim.scenario import load_scenario
 from sil_bag.analysis import load_record
 from sil_bag.reader import RawTopic, read_bag, read_diagnostics, read_joint_states
 from sil_bag.simulated_bag import write_simulated_bag
-from sil_bag.topics import message_class, residual_topics, stamp_ns_of_cdr
+from sil_bag.topics import message_class, per_sample_topics, residual_topics, stamp_ns_of_cdr
 
 SAMPLES = range(0, 300)
 INSTALL = os.path.join(os.path.dirname(__file__), '..', 'ros2_ws', 'install')
@@ -144,16 +144,22 @@ def _watchdog_after_data(received: list[bytes]) -> bool:
     return _diagnoses(received[-1:])[0][1]['fdi'].message.startswith(WATCHDOG_REASONS[1])
 
 
-def test_replay_through_the_monitor_reproduces_residuals_and_diagnoses(ros, tmp_path):
-    """A closed-loop bag (El Centro with a sensor fault, from the offline cores) replayed
-    as measurement + command through the uio_bank and supervisor nodes."""
-    params = load_parameters()
-    shipped = load_scenario('elcentro_sensor_fault')
-    scenario = dataclasses.replace(shipped, duration_s=3.0, faults=tuple(
-        dataclasses.replace(f, start_s=1.5) for f in shipped.faults))
-    bag_path = write_simulated_bag(tmp_path / 'closed_loop', params, scenario)
+def _decisions(changes) -> list:
+    """(stamp, {name: level}) of the decisions on samples: the supervisor's wall-clock
+    watchdog messages (waiting for data, no complete sample) are left out."""
+    result, last = [], -1
+    for stamp, statuses in changes:
+        if statuses['fdi'].message.startswith(WATCHDOG_REASONS) or stamp <= last:
+            continue
+        result.append((stamp, {n: s.level for n, s in statuses.items()}))
+        last = stamp
+    return result
+
+
+def _replay_through_monitor(bag_path):
+    """Replay measurement + command of a bag through uio_bank and supervisor nodes; the
+    residual and diagnosis messages they publish."""
     record = load_record(bag_path)
-    bag = read_bag(bag_path)
     outputs = {**{t: 'sensor_msgs/msg/JointState' for t in residual_topics()},
                messages.DIAGNOSIS: 'diagnostic_msgs/msg/DiagnosticArray'}
     collector = Collector(outputs)
@@ -175,31 +181,69 @@ def test_replay_through_the_monitor_reproduces_residuals_and_diagnoses(ros, tmp_
         for node in nodes:
             stop_process(node)
         collector.close()
+    return record, collector.received
+
+
+def _assert_monitor_reproduces(bag_path):
+    record, received = _replay_through_monitor(bag_path)
     index = {int(t): k for k, t in enumerate(record.time_ns)}
     for o, topic in enumerate(residual_topics()):
-        received = collector.received[topic]
-        stamps = [stamp_ns_of_cdr(d) for d in received]
+        stamps = [stamp_ns_of_cdr(d) for d in received[topic]]
         assert stamps == [int(t) for t in record.time_ns], topic
         values = read_joint_states(RawTopic(topic, 'sensor_msgs/msg/JointState',
-                                            np.array(stamps), received)).velocity
+                                            np.array(stamps), received[topic])).velocity
         recorded = record.residuals[[index[s] for s in stamps], o]
-        # the node steps one sample at a time, the batch core runs the whole record:
-        # equal to rounding, relative to the residual's size
+        # the node steps one sample at a time, the bag's residuals came from the batch
+        # core or another run of the node: equal to rounding, relative to their size
         scale = np.abs(recorded).max()
         np.testing.assert_allclose(values, recorded, rtol=1e-9, atol=1e-9 * scale,
                                    err_msg=topic)
     # diagnoses: every decision the node published equals the bag's decision then
-    bag_changes = read_diagnostics(bag.raw(messages.DIAGNOSIS))
-    bag_stamps = np.array([s for s, _ in bag_changes])
-    node_messages = _diagnoses(collector.received[messages.DIAGNOSIS])
-    compared = 0
-    for stamp, statuses in node_messages:
-        if statuses['fdi'].message.startswith(WATCHDOG_REASONS):
-            continue
+    in_bag = _decisions(record.diagnosis)
+    bag_stamps = np.array([s for s, _ in in_bag])
+    replayed = _decisions(_diagnoses(received[messages.DIAGNOSIS]))
+    for stamp, levels in replayed:
         at = np.searchsorted(bag_stamps, stamp, side='right') - 1
-        assert at >= 0
-        expected = bag_changes[at][1]
-        assert {n: s.level for n, s in statuses.items()} == \
-            {n: s.level for n, s in expected.items()}, stamp / 1e9
-        compared += 1
-    assert compared >= len(record.time_ns) // 100
+        assert at >= 0 and levels == in_bag[at][1], stamp / 1e9
+    assert len(replayed) >= len(record.time_ns) // 100
+    return record
+
+
+def test_replay_through_the_monitor_reproduces_an_offline_closed_loop_bag(ros, tmp_path):
+    """A closed-loop bag from the offline cores (El Centro, sensor fault at 1.5 s)."""
+    params = load_parameters()
+    shipped = load_scenario('elcentro_sensor_fault')
+    scenario = dataclasses.replace(shipped, duration_s=3.0, faults=tuple(
+        dataclasses.replace(f, start_s=1.5) for f in shipped.faults))
+    _assert_monitor_reproduces(write_simulated_bag(tmp_path / 'closed_loop', params, scenario))
+
+
+SHORT_SCENARIO = """\
+description: El Centro with a sensor 2 bias of 0.05 m/s from 1.5 s (bag test)
+duration_s: 3.0
+ground_motion: {kind: elcentro, peak_m_s2: 1.0}
+sensor_noise: {std_m_s: 1.0e-4, seed: 6}
+faults:
+  - {component: sensor_2, kind: bias, start_s: 1.5, magnitude: 0.05}
+"""
+
+
+def test_a_bag_recorded_from_the_graph_is_complete_and_replays_through_the_monitor(
+        ros, tmp_path):
+    """scripts/run_sil.py runs the node graph (simulator, controller, uio_bank,
+    supervisor, recorder as processes) on a short scenario; the recorded bag has every
+    sample of every per-sample topic, and replaying it reproduces residuals and
+    diagnoses."""
+    root = os.path.join(os.path.dirname(__file__), '..')
+    (tmp_path / 'short.yaml').write_text(SHORT_SCENARIO)
+    bag_path = tmp_path / 'graph'
+    run = subprocess.run([sys.executable, os.path.join(root, 'scripts', 'run_sil.py'),
+                          '--scenario', str(tmp_path / 'short.yaml'), '--bag', str(bag_path)],
+                         env=_env(), text=True, capture_output=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr
+    bag = read_bag(bag_path)
+    for topic in per_sample_topics():
+        stamps = sorted(stamp_ns_of_cdr(d) for d in bag.raw(topic).data)
+        assert stamps == [k * SAMPLE_TIME_NS for k in range(3000)], topic
+    record = _assert_monitor_reproduces(bag_path)
+    assert record.fault_truth and record.diagnosis

@@ -126,6 +126,7 @@ class Analysis:
     injected: dict[str, tuple[float, float | None]]
     diagnosed: dict[str, float]            # recomputed
     diagnosed_in_bag: dict[str, float]
+    watchdog_repeats: int = 0              # diagnosis messages repeating a stamp: skipped
 
 
 def analyze(record: BagRecord, params: Mapping[str, Any]) -> Analysis:
@@ -143,10 +144,17 @@ def analyze(record: BagRecord, params: Mapping[str, Any]) -> Analysis:
         present = ~np.isnan(recorded[:, o]).any(axis=1)
         if present.any():
             difference[o] = np.max(np.abs(recorded[present, o] - residuals[present, o]))
-    mismatches = compared = 0
+    mismatches = compared = repeats = 0
     index = {int(t): k for k, t in enumerate(record.time_ns)}
+    last_stamp = -1
     for stamp, statuses in record.diagnosis:
         k = index.get(int(stamp))
+        if stamp <= last_stamp:
+            # same stamp again: the supervisor's wall-clock watchdog (no new sample, e.g.
+            # STALE after the run ended), not a decision on a sample
+            repeats += 1
+            continue
+        last_stamp = stamp
         if k is None:
             continue
         for name, status in statuses.items():
@@ -163,7 +171,7 @@ def analyze(record: BagRecord, params: Mapping[str, Any]) -> Analysis:
             recomputed[name] = first
     return Analysis(record, getattr(bank, 'kind', '?'), bank, residuals, diagnosis, difference,
                     mismatches, compared, fault_onsets(record.fault_truth), recomputed,
-                    first_errors(record.diagnosis))
+                    first_errors(record.diagnosis), repeats)
 
 
 def summary_lines(analysis: Analysis) -> list[str]:
@@ -176,7 +184,9 @@ def summary_lines(analysis: Analysis) -> list[str]:
     lines.append(f'residuals recomputed vs bag, max |difference| (m/s) per observer: {diffs}')
     if analysis.levels_compared:
         lines.append(f'diagnosis levels recomputed vs bag: {analysis.level_mismatches} of '
-                     f'{analysis.levels_compared} differ')
+                     f'{analysis.levels_compared} differ'
+                     + (f' ({analysis.watchdog_repeats} watchdog messages repeating a stamp '
+                        'not compared)' if analysis.watchdog_repeats else ''))
     else:
         lines.append('diagnosis levels recomputed vs bag: the bag has no /fdi/diagnosis')
     lines.append(f'{"component":<12} {"injected (s)":>12} {"diagnosed (s)":>13} '

@@ -2,7 +2,7 @@
 
     analyze BAG [--params FILE] [--bank paper|robust]
     plot BAG [-o DIR] [--params FILE] [--bank paper|robust]
-    plot --paper-figures DIR [--params FILE]       # the paper's figures 2-5, simulated
+    plot --paper-figures DIR [--bags DIR] [--params FILE]   # the paper's figures 2-5
     recover BAG [-o OUT] [--overwrite]
 
 Every failure is one line ``error: <file>: <problem>`` and exit status 2.
@@ -11,6 +11,7 @@ Every failure is one line ``error: <file>: <problem>`` and exit status 2.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -89,8 +90,9 @@ def _plot(options) -> int:
         from building_sim.scenario import load_scenario
         from sil_bag.simulated_bag import write_simulated_bag
         out = Path(options.paper_figures)
+        bags = Path(options.bags or Path(os.environ.get('SIL_ROOT', '.')) / 'bags')
         for figure, scenario in PAPER_FIGURES.items():
-            bag = out / 'bags' / scenario
+            bag = bags / f'paper_{figure}_{scenario}'
             write_simulated_bag(bag, _parameters(options), load_scenario(scenario),
                                 overwrite=True)
             for path in _plot_bag(bag, out, options, stem=f'{figure}_{scenario}'):
@@ -110,7 +112,9 @@ def plot_main(args=None) -> int:
     parser.add_argument('-o', '--output', default=None, help='directory of the PNG files')
     parser.add_argument('--paper-figures', default=None, metavar='DIR',
                         help='simulate the scenarios of the paper\'s figures 2-5 into bags '
-                             'under DIR/bags and plot them into DIR')
+                             '(see --bags) and plot them into DIR')
+    parser.add_argument('--bags', default=None,
+                        help='--paper-figures: directory of the bags (default bags/)')
     _common(parser)
     return _run(_plot, parser, args)
 
