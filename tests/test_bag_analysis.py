@@ -102,3 +102,15 @@ def test_plot_cli_writes_the_three_figures(closed_loop, tmp_path, capsys):
     for kind in ('residuals', 'response', 'banks'):
         image = matplotlib.image.imread(tmp_path / f'closed_loop_{kind}.png')
         assert image.ndim == 3 and image.shape[0] > 300 and image.std() > 0, kind
+
+
+def test_reading_in_two_processes_gives_the_same_record(closed_loop):
+    path, _, _ = closed_loop
+    one = load_record(path, response=True)
+    two = load_record(path, response=True, workers=2, min_parallel_span_s=0.0)
+    for field in ('time_ns', 'measurement', 'command', 'residuals', 'ground_time_ns',
+                  'ground_acceleration', 'state_time_ns', 'state_drift'):
+        assert np.array_equal(getattr(one, field), getattr(two, field), equal_nan=True), field
+    assert [(s, {n: v.level for n, v in d.items()}) for s, d in one.diagnosis] == \
+        [(s, {n: v.level for n, v in d.items()}) for s, d in two.diagnosis]
+    assert len(one.fault_truth) == len(two.fault_truth)

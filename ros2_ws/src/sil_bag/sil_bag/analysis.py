@@ -4,7 +4,10 @@ the faults injected (/building/fault_truth) against the faults diagnosed; no rcl
 
 from __future__ import annotations
 
+import multiprocessing
+import time
 from collections.abc import Mapping
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -14,12 +17,15 @@ import numpy as np
 from building_sim import messages
 from sil_bag.reader import (
     BagError,
+    JointStates,
+    RawTopic,
+    bag_time_range,
     read_accel_x,
     read_bag,
     read_diagnostics,
     read_joint_states,
 )
-from sil_bag.topics import residual_topics
+from sil_bag.topics import ACCEL_STAMPED, JOINT_STATE, contract_topics, residual_topics
 
 NS = 1_000_000_000
 ERROR_LEVEL = 2       # diagnostic_msgs/DiagnosticStatus.ERROR
@@ -50,40 +56,124 @@ class BagRecord:
         return self.time_ns / NS
 
 
-def load_record(path: Path | str, response: bool = False) -> BagRecord:
-    """Arrays of a bag; ``response`` also reads ground motion and true drifts (plots)."""
-    topics = [messages.MEASUREMENT, messages.COMMAND, messages.FAULT_TRUTH,
-              messages.DIAGNOSIS, *residual_topics()]
-    if response:
-        topics += [messages.GROUND_ACCELERATION, messages.STATE]
-    bag = read_bag(path, topics)
-    measurement = read_joint_states(bag.raw(messages.MEASUREMENT))
-    command = read_joint_states(bag.raw(messages.COMMAND))
+MONITOR_TOPICS = [messages.MEASUREMENT, messages.COMMAND, messages.FAULT_TRUTH,
+                  messages.DIAGNOSIS, *residual_topics()]
+RESPONSE_TOPICS = [messages.GROUND_ACCELERATION, messages.STATE]
+# Reading is split over processes only for bags long enough to pay for the fork.
+PARALLEL_MIN_SPAN_NS = 5 * NS
+
+
+def _decode_part(path, topics: list[str], time_range) -> dict:
+    """Read (part of) a bag and decode its per-sample topics to arrays (runs in a worker)."""
+    bag = read_bag(path, topics, time_range)
+    part: dict[str, Any] = {'notes': bag.notes, 'path': bag.path}
+    types = contract_topics()
+    for topic in topics:
+        raw = bag.raw(topic)  # empty if the bag lacks it; a wrong type is a BagError
+        if types[topic] == JOINT_STATE:
+            part[topic] = read_joint_states(raw)
+        elif types[topic] == ACCEL_STAMPED:
+            part[topic] = read_accel_x(raw)
+        else:  # DiagnosticArray: few distinct messages, decoded once merged
+            part[topic] = raw
+    return part
+
+
+def _merge(parts: list[dict], topics: list[str]) -> dict:
+    merged = {'notes': parts[0]['notes'], 'path': parts[0]['path']}
+    for topic in topics:
+        pieces = [p[topic] for p in parts]
+        first = pieces[0]
+        if isinstance(first, JointStates):
+            full = [s for s in pieces if len(s.stamp_ns)] or pieces[:1]
+            merged[topic] = JointStates(
+                np.concatenate([s.stamp_ns for s in full]), full[0].names,
+                *(np.concatenate([getattr(s, f) for s in full])
+                  for f in ('position', 'velocity', 'effort')))
+        elif isinstance(first, tuple):
+            merged[topic] = tuple(np.concatenate([p[i] for p in pieces]) for i in range(2))
+        else:
+            merged[topic] = RawTopic(topic, first.msgtype,
+                                     np.concatenate([r.log_time_ns for r in pieces]),
+                                     [d for r in pieces for d in r.data])
+    return merged
+
+
+def _start_reading(path, topics: list[str], workers: int,
+                   min_span_ns: int = PARALLEL_MIN_SPAN_NS):
+    """Futures of the bag's parts: split by time over ``workers`` processes when it pays."""
+    span = bag_time_range(path) if workers > 1 else None
+    if span is None or span[1] - span[0] < min_span_ns:
+        return None, [_decode_part(path, topics, None)]
+    bounds = np.linspace(span[0], span[1] + 1, workers + 1).astype(np.int64)
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context('fork'))
+    futures = [pool.submit(_decode_part, path, topics, (int(a), int(b)))
+               for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    return pool, futures
+
+
+def _finish_reading(pool, futures, topics: list[str]) -> dict:
+    if pool is None:
+        return _merge(futures, topics)
+    try:
+        return _merge([f.result() for f in futures], topics)
+    finally:
+        pool.shutdown()
+
+
+def load_record(path: Path | str, response: bool = False, workers: int = 1,
+                min_parallel_span_s: float = PARALLEL_MIN_SPAN_NS / NS) -> BagRecord:
+    """Arrays of a bag; ``response`` also reads ground motion and true drifts (plots).
+
+    With ``workers`` > 1 a closed bag spanning at least ``min_parallel_span_s`` is read
+    by that many processes, each a time slice (measured on the loaded 2-core machine
+    here it did not pay: 1.3-1.5 s with one process, 1.6-1.7 s with two)."""
+    topics = MONITOR_TOPICS + (RESPONSE_TOPICS if response else [])
+    pool, futures = _start_reading(path, topics, workers, int(min_parallel_span_s * NS))
+    return _build_record(_finish_reading(pool, futures, topics), response)
+
+
+def _build_record(parts: dict, response: bool) -> BagRecord:
+    path = parts['path']
+    measurement, command = parts[messages.MEASUREMENT], parts[messages.COMMAND]
     if not len(measurement.stamp_ns) or not len(command.stamp_ns):
-        raise BagError(f'{bag.path}: needs {messages.MEASUREMENT} and {messages.COMMAND}, '
+        raise BagError(f'{path}: needs {messages.MEASUREMENT} and {messages.COMMAND}, '
                        f'has {len(measurement.stamp_ns)} and {len(command.stamp_ns)} messages')
     # pair y_k with u_k by equal stamp (the graph's timing convention)
     time_ns, i_y, i_u = np.intersect1d(measurement.stamp_ns, command.stamp_ns,
-                                       assume_unique=False, return_indices=True)
+                                       return_indices=True)
     p = measurement.velocity.shape[1]
     residuals = np.full((len(time_ns), len(residual_topics()), p), np.nan)
     for o, topic in enumerate(residual_topics()):
-        states = read_joint_states(bag.raw(topic))
+        states = parts[topic]
         if not len(states.stamp_ns):
             continue
         _, i_t, i_r = np.intersect1d(time_ns, states.stamp_ns, return_indices=True)
         if states.velocity.shape[1] == p:
             residuals[i_t, o] = states.velocity[i_r]
-    record = BagRecord(bag.path, time_ns, measurement.velocity[i_y], command.effort[i_u],
-                       residuals, read_diagnostics(bag.raw(messages.FAULT_TRUTH)),
-                       read_diagnostics(bag.raw(messages.DIAGNOSIS)),
-                       dropped=len(measurement.stamp_ns) - len(time_ns), notes=bag.notes)
+    record = BagRecord(path, time_ns, measurement.velocity[i_y], command.effort[i_u],
+                       residuals, read_diagnostics(parts[messages.FAULT_TRUTH]),
+                       read_diagnostics(parts[messages.DIAGNOSIS]),
+                       dropped=len(measurement.stamp_ns) - len(time_ns), notes=parts['notes'])
     if response:
-        record.ground_time_ns, record.ground_acceleration = read_accel_x(
-            bag.raw(messages.GROUND_ACCELERATION))
-        state = read_joint_states(bag.raw(messages.STATE))
+        record.ground_time_ns, record.ground_acceleration = parts[messages.GROUND_ACCELERATION]
+        state = parts[messages.STATE]
         record.state_time_ns, record.state_drift = state.stamp_ns, state.position
     return record
+
+
+def analyze_bag(path: Path | str, params: Mapping[str, Any], workers: int = 1
+                ) -> tuple[Analysis, float]:
+    """load_record + analyze, with the bank designed while the workers read the bag.
+
+    Returns the analysis and the seconds spent waiting for the bag's data."""
+    from fdi_supervisor.offline import design
+    topics = MONITOR_TOPICS
+    pool, futures = _start_reading(path, topics, workers)
+    bank = design(params)
+    start = time.perf_counter()
+    record = _build_record(_finish_reading(pool, futures, topics), False)
+    return analyze(record, params, bank), time.perf_counter() - start
 
 
 def fault_onsets(changes: list) -> dict[str, tuple[float, float | None]]:
@@ -129,12 +219,13 @@ class Analysis:
     watchdog_repeats: int = 0              # diagnosis messages repeating a stamp: skipped
 
 
-def analyze(record: BagRecord, params: Mapping[str, Any]) -> Analysis:
-    """Residuals and diagnoses of the bag recomputed by the batch cores, and compared."""
+def analyze(record: BagRecord, params: Mapping[str, Any], bank=None) -> Analysis:
+    """Residuals and diagnoses of the bag recomputed by the batch cores, and compared;
+    ``bank``: the uio_bank design of ``params`` if already made."""
     from fdi_supervisor.offline import design, residual_array, supervisor_config
     from fdi_supervisor.supervisor import supervise
 
-    bank = design(params)
+    bank = bank if bank is not None else design(params)
     residuals = residual_array(bank, record.measurement, record.command)
     diagnosis = supervise(supervisor_config(params, bank), record.time_ns, residuals,
                           record.measurement, record.command)

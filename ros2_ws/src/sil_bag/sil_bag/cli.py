@@ -50,17 +50,15 @@ def _common(parser: argparse.ArgumentParser) -> None:
 
 
 def _analyze(options) -> int:
-    from sil_bag.analysis import analyze, load_record, summary_lines
+    from sil_bag.analysis import analyze_bag, summary_lines
     params = _parameters(options)
     start = time.perf_counter()
-    record = load_record(options.bag)
-    read = time.perf_counter()
-    analysis = analyze(record, params)
+    analysis, waited = analyze_bag(options.bag, params, workers=options.workers)
     done = time.perf_counter()
     for line in summary_lines(analysis):
         print(line)
-    print(f'time: {done - start:.2f} s ({read - start:.2f} s reading the bag, '
-          f'{done - read:.2f} s recomputing residuals and diagnoses)')
+    print(f'time: {done - start:.2f} s (the bag read by {options.workers} process(es) while '
+          f'the bank is designed; {waited:.2f} s from then to the end)')
     return 0
 
 
@@ -68,6 +66,8 @@ def analyze_main(args=None) -> int:
     parser = argparse.ArgumentParser(prog='analyze', description='Recompute residuals and '
                                      'diagnoses of a bag offline and score them.')
     parser.add_argument('bag', help='bag directory or .mcap file')
+    parser.add_argument('--workers', type=int, default=1,
+                        help='processes reading a closed bag longer than 5 s (default 1)')
     _common(parser)
     return _run(_analyze, parser, args)
 

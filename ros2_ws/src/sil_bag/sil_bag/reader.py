@@ -127,11 +127,29 @@ def _check_magic(mcap_path: Path) -> bool:
     return size >= 2 * len(MCAP_MAGIC) and tail == MCAP_MAGIC
 
 
-def read_bag(path: Path | str, topics: Iterable[str] | None = None) -> Bag:
+def bag_time_range(path: Path | str) -> tuple[int, int] | None:
+    """(first, last) bag time stamp (ns) of a closed rosbag2 bag from its index, or None
+    (not closed, or not a rosbag2 directory): lets callers split the reading."""
+    bag_path, mcap_path = resolve_bag(path)
+    if not (bag_path.is_dir() and (bag_path / METADATA_FILE).exists()
+            and _check_magic(mcap_path)):
+        return None
+    try:
+        with Rosbag2Reader(bag_path) as reader:
+            if not reader.message_count:
+                return None
+            return int(reader.start_time), int(reader.end_time) - 1
+    except Exception as error:  # noqa: BLE001 - a foreign file: one line
+        raise _fail(bag_path, f'unreadable bag: {str(error).splitlines()[0]}') from None
+
+
+def read_bag(path: Path | str, topics: Iterable[str] | None = None,
+             time_range: tuple[int, int] | None = None) -> Bag:
     """Read the messages of ``topics`` (all if None) of a bag into memory.
 
     A bag without its summary (recorder killed) is read up to its last complete record;
-    ``Bag.complete`` is False and ``Bag.notes`` says how much was read.
+    ``Bag.complete`` is False and ``Bag.notes`` says how much was read. ``time_range``
+    (start, stop) ns, stop excluded, reads part of a closed rosbag2 bag (bag_time_range).
     """
     bag_path, mcap_path = resolve_bag(path)
     wanted = None if topics is None else set(topics)
@@ -140,7 +158,7 @@ def read_bag(path: Path | str, topics: Iterable[str] | None = None) -> Bag:
     if not (bag_path / METADATA_FILE).exists() and bag_path.is_dir():
         notes.append(f'{bag_path}: no {METADATA_FILE} (recorder did not close the bag)')
     if complete and bag_path.is_dir() and (bag_path / METADATA_FILE).exists():
-        return _read_rosbag2(bag_path, mcap_path, wanted)
+        return _read_rosbag2(bag_path, mcap_path, wanted, time_range)
     try:
         with mcap_path.open('rb') as stream:
             if complete:
@@ -175,7 +193,7 @@ def read_bag(path: Path | str, topics: Iterable[str] | None = None) -> Bag:
     return Bag(bag_path, mcap_path, result, types, complete, notes)
 
 
-def _read_rosbag2(bag_path: Path, mcap_path: Path, wanted) -> Bag:
+def _read_rosbag2(bag_path: Path, mcap_path: Path, wanted, time_range=None) -> Bag:
     """A closed rosbag2 directory, through rosbags' reader (2.5x faster than the mcap
     library's on a 40 s bag: 1.0 s against 2.6 s for 480k messages)."""
     messages: dict[str, tuple[list[int], list[bytes]]] = {}
@@ -184,7 +202,9 @@ def _read_rosbag2(bag_path: Path, mcap_path: Path, wanted) -> Bag:
             types = {c.topic: c.msgtype for c in reader.connections}
             selected = [c for c in reader.connections if wanted is None or c.topic in wanted]
             if selected:
-                for connection, log_time, data in reader.messages(connections=selected):
+                start, stop = time_range if time_range is not None else (None, None)
+                for connection, log_time, data in reader.messages(connections=selected,
+                                                                  start=start, stop=stop):
                     times, payload = messages.setdefault(connection.topic, ([], []))
                     times.append(log_time)
                     payload.append(data)
