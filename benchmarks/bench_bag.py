@@ -96,7 +96,8 @@ def bench_recorder(rate: int, seconds: float, workdir: Path) -> dict:
 def bench_analysis(workdir: Path) -> dict:
     from building_sim.parameters import load_parameters
     from building_sim.scenario import load_scenario
-    from sil_bag.analysis import analyze, load_record
+    from fdi_supervisor.offline import design
+    from sil_bag.analysis import analyze, analyze_bag, load_record
     from sil_bag.reader import read_bag
     from sil_bag.simulated_bag import write_simulated_bag
 
@@ -114,12 +115,18 @@ def bench_analysis(workdir: Path) -> dict:
     record = load_record(bag)
     loaded = time.perf_counter() - start
     start = time.perf_counter()
-    analyze(record, params)
+    bank = design(params)
+    designed = time.perf_counter() - start
+    start = time.perf_counter()
+    analyze(record, params, bank)
     analysed = time.perf_counter() - start
+    start = time.perf_counter()
+    analyze_bag(bag, params)
+    whole = time.perf_counter() - start
     return {'samples': len(record.time_ns),
             'messages': sum(len(t) for t in raw.topics.values()),
             'write': written, 'read_all_topics': file_read, 'load_record': loaded,
-            'analyze': analysed, 'total': loaded + analysed}
+            'design': designed, 'analyze': analysed, 'total': whole}
 
 
 def main() -> int:
@@ -156,10 +163,13 @@ def main() -> int:
             a = bench_analysis(workdir)
             print(f'\noffline analysis of a 40 s, 1 kHz closed-loop bag ({a["samples"]} samples, '
                   f'{a["messages"]} messages)')
-            print(f'{"write bag":>10} {"read file":>10} {"load record":>12} {"recompute":>10} '
-                  f'{"analysis total":>15} {"target":>7}')
+            print(f'{"write bag":>10} {"read file":>10} {"load record":>12} {"design bank":>12} '
+                  f'{"residuals+diagnoses":>20} {"analyze total":>14} {"target":>7}')
             print(f'{a["write"]:>9.2f}s {a["read_all_topics"]:>9.2f}s {a["load_record"]:>11.2f}s '
-                  f'{a["analyze"]:>9.2f}s {a["total"]:>14.2f}s {"< 2 s":>7}')
+                  f'{a["design"]:>11.2f}s {a["analyze"]:>19.2f}s {a["total"]:>13.2f}s '
+                  f'{"< 2 s":>7}')
+            print(f'(load record: read the 12 monitor topics and decode; the machine load at '
+                  f'the time: {os.getloadavg()[0]:.1f})')
     return 0
 
 
