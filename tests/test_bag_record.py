@@ -141,3 +141,22 @@ def test_recorder_refuses_to_overwrite(recorded):
     output, _ = recorder.communicate(timeout=30)
     assert recorder.returncode == 2
     assert 'exists already' in output and str(bag) in output
+
+
+def test_type_hashes_in_the_bag_are_those_of_the_ros_graph(recorded):
+    """metadata.yaml's type_description_hash (from rosbags' Jazzy type store) equals the
+    hash rclpy announces for the same type (what ros2 bag play checks against)."""
+    from sil_bag.topics import message_class
+    bag, _, _ = recorded
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    rclpy.init()
+    try:
+        node = rclpy.create_node('bag_test_hashes')
+        for topic in info['topics_with_message_count']:
+            metadata = topic['topic_metadata']
+            node.create_publisher(message_class(metadata['type']), metadata['name'], 10)
+            (endpoint,) = node.get_publishers_info_by_topic(metadata['name'])
+            assert str(endpoint.topic_type_hash) == metadata['type_description_hash']
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()
