@@ -1,0 +1,205 @@
+"""building_sim.cdr against independent CDR code: rosbags' serialize_cdr/deserialize_cdr
+(canonical bytes) and rclpy's serialize_message/deserialize_message (what the graph puts on
+the wire), over random names, lengths and values; truncated and foreign bytes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import AccelStamped
+from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.typesys import Stores, get_typestore
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from building_sim import cdr
+from building_sim.messages import joint_state, ns_to_stamp, stamp_to_ns
+
+STORE = get_typestore(Stores.ROS2_JAZZY)
+T = STORE.types
+ALPHABET = list('abcxyz_019') + ['é', 'ß', '€']   # multi-byte UTF-8 too
+
+
+def random_case(rng: np.random.Generator) -> dict:
+    """Names and field lengths of any size (0 included), values over many magnitudes."""
+    def name():
+        return ''.join(rng.choice(ALPHABET, size=rng.integers(0, 12)))
+
+    def values():
+        n = int(rng.integers(0, 7))
+        return rng.standard_normal(n) * 10.0 ** rng.integers(-12, 12, n)
+
+    return {'stamp_ns': int(rng.integers(-2**31 * 10**9, 2**31 * 10**9 - 1)),
+            'frame_id': name() if rng.random() < 0.3 else '',
+            'names': [name() for _ in range(rng.integers(0, 6))],
+            'position': values(), 'velocity': values(), 'effort': values()}
+
+
+def rosbags_message(case: dict):
+    sec, nanosec = divmod(case['stamp_ns'], 10**9)
+    header = T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](
+        sec=sec, nanosec=nanosec), frame_id=case['frame_id'])
+    return T['sensor_msgs/msg/JointState'](
+        header=header, name=list(case['names']), position=np.asarray(case['position']),
+        velocity=np.asarray(case['velocity']), effort=np.asarray(case['effort']))
+
+
+def rclpy_message(case: dict) -> JointState:
+    message = joint_state(case['stamp_ns'], case['names'], position=case['position'],
+                          velocity=case['velocity'], effort=case['effort'])
+    message.header.frame_id = case['frame_id']
+    return message
+
+
+def our_bytes(case: dict) -> bytes:
+    encoder = cdr.JointStateEncoder(case['names'], len(case['position']),
+                                    len(case['velocity']), len(case['effort']),
+                                    frame_id=case['frame_id'])
+    return encoder.encode(case['stamp_ns'], case['position'], case['velocity'], case['effort'])
+
+
+def assert_decoded(decoded: cdr.JointStateFields, case: dict) -> None:
+    assert decoded.stamp_ns == case['stamp_ns']
+    assert decoded.frame_id == case['frame_id']
+    assert decoded.names == tuple(case['names'])
+    for field in cdr.JOINT_STATE_FIELDS:
+        expected = np.asarray(case[field], dtype=float)
+        # exact: the bits travel unchanged
+        np.testing.assert_array_equal(getattr(decoded, field), expected, err_msg=field)
+
+
+CASES = [random_case(np.random.default_rng(seed)) for seed in range(300)]
+CASES += [{'stamp_ns': 0, 'frame_id': '', 'names': [], 'position': np.zeros(0),
+           'velocity': np.zeros(0), 'effort': np.zeros(0)},
+          {'stamp_ns': 13_334_000_000, 'frame_id': '', 'names': ['story_1', 'story_2',
+                                                                  'story_3'],
+           'position': np.zeros(0), 'velocity': np.array([1e-3, -2.5, np.pi]),
+           'effort': np.zeros(0)}]
+
+
+def test_encoder_bytes_equal_rosbags_serialize_cdr():
+    for case in CASES:
+        expected = bytes(STORE.serialize_cdr(rosbags_message(case), 'sensor_msgs/msg/JointState'))
+        assert our_bytes(case) == expected, case
+
+
+def test_one_shot_encoder_equals_template_encoder():
+    for case in CASES[:50]:
+        assert cdr.encode_joint_state(case['stamp_ns'], case['names'], case['position'],
+                                      case['velocity'], case['effort'],
+                                      frame_id=case['frame_id']) == our_bytes(case)
+
+
+def test_decode_rosbags_bytes():
+    for case in CASES:
+        data = bytes(STORE.serialize_cdr(rosbags_message(case), 'sensor_msgs/msg/JointState'))
+        assert_decoded(cdr.decode_joint_state(data), case)
+
+
+def test_decode_rclpy_serialize_message_bytes():
+    """rclpy's bytes have trailing bytes and uninitialised padding: both ignored."""
+    for case in CASES:
+        assert_decoded(cdr.decode_joint_state(serialize_message(rclpy_message(case))), case)
+
+
+def test_rclpy_and_rosbags_read_our_bytes():
+    for case in CASES:
+        data = our_bytes(case)
+        message = deserialize_message(data, JointState)
+        assert stamp_to_ns(message.header.stamp) == case['stamp_ns']
+        assert message.header.frame_id == case['frame_id']
+        assert list(message.name) == list(case['names'])
+        for field in cdr.JOINT_STATE_FIELDS:
+            np.testing.assert_array_equal(np.array(getattr(message, field)),
+                                          np.asarray(case[field], dtype=float))
+        back = STORE.deserialize_cdr(data, 'sensor_msgs/msg/JointState')   # strict on size
+        assert list(back.name) == list(case['names'])
+
+
+def test_non_finite_values_travel_unchanged():
+    encoder = cdr.JointStateEncoder(['a', 'b', 'c'], n_velocity=3)
+    values = [np.nan, np.inf, -np.inf]
+    decoded = deserialize_message(encoder.encode(7, velocity=values), JointState)
+    np.testing.assert_array_equal(np.array(decoded.velocity), values)
+    np.testing.assert_array_equal(
+        cdr.decode_joint_state(encoder.encode(7, velocity=values)).velocity, values)
+
+
+def test_clock_and_accel_stamped_equal_rosbags():
+    rng = np.random.default_rng(5)
+    accel = cdr.AccelStampedEncoder()
+    for _ in range(100):
+        stamp_ns = int(rng.integers(0, 2**31 * 10**9))
+        sec, nanosec = divmod(stamp_ns, 10**9)
+        time = T['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec)
+        clock = bytes(STORE.serialize_cdr(T['rosgraph_msgs/msg/Clock'](clock=time),
+                                          'rosgraph_msgs/msg/Clock'))
+        assert cdr.encode_clock(stamp_ns) == clock
+        linear, angular = rng.standard_normal(3), rng.standard_normal(3)
+        vector = T['geometry_msgs/msg/Vector3']
+        message = T['geometry_msgs/msg/AccelStamped'](
+            header=T['std_msgs/msg/Header'](stamp=time, frame_id=''),
+            accel=T['geometry_msgs/msg/Accel'](linear=vector(*linear), angular=vector(*angular)))
+        expected = bytes(STORE.serialize_cdr(message, 'geometry_msgs/msg/AccelStamped'))
+        assert accel.encode(stamp_ns, linear, angular) == expected
+        typed = deserialize_message(expected, AccelStamped)
+        assert typed.accel.linear.x == linear[0]
+        assert cdr.decode_stamp(clock) == stamp_ns == cdr.decode_stamp(expected)
+        assert stamp_to_ns(deserialize_message(clock, Clock).clock) == stamp_ns
+
+
+def test_decode_stamp_of_rclpy_messages():
+    for stamp_ns in (0, 1, 999_999_999, 1_000_000_000, 40_000_000_000):
+        clock = serialize_message(Clock(clock=ns_to_stamp(stamp_ns)))
+        assert cdr.decode_stamp(clock) == stamp_ns
+
+
+def test_every_truncation_is_a_value_error_naming_the_problem():
+    for case in CASES[:40]:
+        data = our_bytes(case)
+        for size in range(len(data)):
+            with pytest.raises(ValueError, match='truncated'):
+                cdr.decode_joint_state(data[:size])
+
+
+def test_foreign_bytes_are_value_errors():
+    good = our_bytes(CASES[-1])
+    with pytest.raises(ValueError, match='big-endian'):
+        cdr.decode_joint_state(b'\x00\x00' + good[2:])
+    with pytest.raises(ValueError, match='not a CDR encapsulation header'):
+        cdr.decode_joint_state(b'garbage-garbage-garbage')
+    with pytest.raises(ValueError, match='not below 1e9'):
+        cdr.decode_joint_state(good[:8] + (10**9).to_bytes(4, 'little') + good[12:])
+    # frame_id length 1 but no NUL there
+    with pytest.raises(ValueError, match='NUL'):
+        cdr.decode_joint_state(good[:16] + b'x' + good[17:])
+    # a huge name count must not allocate or loop: truncated at once
+    with pytest.raises(ValueError, match='names'):
+        cdr.decode_joint_state(good[:20] + (2**31).to_bytes(4, 'little') + good[24:])
+    # an AccelStamped read as a JointState: its doubles are no valid name sequence
+    accel = cdr.AccelStampedEncoder().encode(5, (1.0, 2.0, 3.0))
+    with pytest.raises(ValueError):
+        cdr.decode_joint_state(accel)
+
+
+def test_joint_state_values_never_raises_on_bad_bytes():
+    case = CASES[-1]
+    data = our_bytes(case)
+    stamp, values, problem = cdr.joint_state_values(data, 'velocity')
+    assert (stamp, problem) == (case['stamp_ns'], None)
+    np.testing.assert_array_equal(values, case['velocity'])
+    # header readable, body cut: the stamp and an empty vector (cores reject it like NaN)
+    stamp, values, problem = cdr.joint_state_values(data[:30], 'velocity')
+    assert stamp == case['stamp_ns'] and values.shape == (0,) and 'truncated' in problem
+    stamp, values, problem = cdr.joint_state_values(b'\x01\x02', 'effort')
+    assert stamp is None and values.shape == (0,) and 'truncated' in problem
+
+
+def test_encoder_refuses_wrong_lengths_and_non_numbers():
+    encoder = cdr.JointStateEncoder(['a', 'b'], n_effort=2)
+    with pytest.raises(ValueError, match=r'\(0, 0, 2\), got \(0, 0, 3\)'):
+        encoder.encode(0, effort=[1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match='not numbers'):
+        encoder.encode(0, effort=['x', 2.0])
+    with pytest.raises(ValueError, match='int32'):
+        encoder.encode(2**31 * 10**9, effort=[1.0, 2.0])
