@@ -203,3 +203,110 @@ def test_encoder_refuses_wrong_lengths_and_non_numbers():
         encoder.encode(0, effort=['x', 2.0])
     with pytest.raises(ValueError, match='int32'):
         encoder.encode(2**31 * 10**9, effort=[1.0, 2.0])
+
+
+# -- the node shells on bad bytes: counted and warned (or STALE), like NaN; never a crash --
+class Published(list):
+    """Stands in for a publisher: keeps what the node publishes."""
+
+    def publish(self, message):
+        self.append(message)
+
+
+@pytest.fixture()
+def ros():
+    from ros_harness import ros_graph
+    with ros_graph() as executor:
+        yield executor
+
+
+def measurement_bytes(stamp_ns: int, y) -> bytes:
+    return cdr.JointStateEncoder(['story_1', 'story_2', 'story_3'], n_velocity=3).encode(
+        stamp_ns, velocity=list(y))
+
+
+def test_controller_node_rejects_bad_bytes_and_keeps_its_estimate(ros):
+    from building_sim.model import load_model
+    from building_sim.parameters import load_parameters
+    from lqr_controller.lqr import LqrController
+    from lqr_controller.nodes.controller import ControllerNode
+    node = ControllerNode()
+    node.publisher = Published()
+    reference = LqrController.from_parameters(load_parameters(), load_model(load_parameters())[1])
+    ys = np.random.default_rng(3).standard_normal((3, 3)) * 1e-2
+    node.on_measurement(measurement_bytes(0, ys[0]))
+    node.on_measurement(b'garbage')                                  # no stamp at all
+    node.on_measurement(measurement_bytes(1_000_000, ys[1])[:40])    # stamp, body cut
+    node.on_measurement(measurement_bytes(1_000_000, ys[1]))
+    node.on_measurement(measurement_bytes(2_000_000, ys[2]))
+    assert node.rejected == 2
+    assert [cdr.decode_joint_state(b).stamp_ns for b in node.publisher] == [0, 10**6, 2 * 10**6]
+    for data, y in zip(node.publisher, ys, strict=True):
+        np.testing.assert_array_equal(cdr.decode_joint_state(data).effort, reference.step(y))
+    node.destroy_node()
+
+
+def test_bank_node_counts_bad_bytes_as_invalid(ros):
+    from building_sim.model import load_model
+    from building_sim.parameters import load_parameters
+    from uio_bank.bank import design_bank
+    from uio_bank.nodes.bank import UioBankNode
+    from uio_bank.runtime import ResidualBank
+    node = UioBankNode()
+    node.publishers_ = [Published() for _ in node.publishers_]
+    params = load_parameters()
+    reference = ResidualBank(design_bank(load_model(params)[1], params))
+    command = cdr.JointStateEncoder(['damper_1', 'damper_2', 'damper_3'], n_effort=3)
+    y, u = np.array([1e-3, -2e-3, 3e-3]), np.array([10.0, -20.0, 5.0])
+    node.on_bytes(b'\x00\x01', 'velocity', True)
+    node.on_bytes(measurement_bytes(0, y)[:33], 'velocity', True)
+    assert node.pairer.counters.invalid == 2
+    node.on_bytes(measurement_bytes(0, y), 'velocity', True)
+    node.on_bytes(command.encode(0, effort=u.tolist()), 'effort', False)
+    assert node.pairer.counters.released == 1
+    for published, residual in zip(node.publishers_, reference.step(y, u), strict=True):
+        (data,) = published
+        np.testing.assert_array_equal(cdr.decode_joint_state(data).velocity, residual)
+    node.destroy_node()
+
+
+def test_supervisor_node_gives_stale_on_bad_bytes(ros):
+    from building_sim.messages import COMMAND, MEASUREMENT, residual_topic
+    from fdi_supervisor.nodes.supervisor import SupervisorNode
+    from fdi_supervisor.supervisor import STALE
+    node = SupervisorNode()
+    node.publisher = Published()
+    residual = cdr.JointStateEncoder(['story_1', 'story_2', 'story_3'], n_velocity=3)
+    command = cdr.JointStateEncoder(['damper_1', 'damper_2', 'damper_3'], n_effort=3)
+    node.on_message(residual_topic(1), 'velocity', b'not cdr at all')   # dropped, counted
+    assert node.undecodable == 1 and not node.publisher
+    streams = node.topics
+    for topic in streams:
+        if topic == residual_topic(2):
+            data = residual.encode(0, velocity=[0.0, 0.0, 0.0])[:29]    # stamp 0, body cut
+        elif topic == COMMAND:
+            data = command.encode(0, effort=[0.0, 0.0, 0.0])
+        elif topic == MEASUREMENT:
+            data = measurement_bytes(0, [0.0, 0.0, 0.0])
+        else:
+            data = residual.encode(0, velocity=[0.0, 0.0, 0.0])
+        node.on_message(topic, 'effort' if topic == COMMAND else 'velocity', data)
+    assert node.undecodable == 2 and node.samples == 1
+    (diagnosis,) = node.publisher
+    assert all(status.level == bytes([STALE]) for status in diagnosis.status)
+    assert any('wrong sizes' in status.message for status in diagnosis.status)
+    node.destroy_node()
+
+
+def test_simulator_node_ignores_bad_commands():
+    from ros_harness import ros_graph
+
+    from building_sim.nodes.simulator import SimulatorNode
+    with ros_graph('simulator.scenario:=fault_free'):
+        node = SimulatorNode()
+        node.on_command(b'\x00\x01\x00\x00')                           # no stamp
+        node.on_command(cdr.JointStateEncoder(['damper_1'], n_effort=1).encode(0, effort=[1.0]))
+        node.on_lockstep('/x', b'junk')
+        node.on_lagging('/x', b'')
+        assert node.ignored_messages == 4
+        node.destroy_node()

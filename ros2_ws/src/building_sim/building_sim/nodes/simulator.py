@@ -15,6 +15,9 @@ commands of /control/command. Parameters (``simulator.*`` in the parameter file)
   slow subscriber's backlog below the queue depth, so nothing is lost.
 - ``required_subscribers``: ``topic=count`` entries to wait for before sample 0.
 - ``lockstep_timeout_s``: a lockstep run that makes no progress this long stops with an error.
+
+The per-sample streams go out as CDR bytes made by ``building_sim.cdr`` and the answers are
+subscribed raw: rclpy's conversion of message objects was most of the CPU per sample.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from building_sim import messages
+from building_sim import cdr, messages
 from building_sim.nodes.support import SAMPLE_QOS, node_parameters, run_node
 from building_sim.parameters import ParameterError, get_float, get_str
 from building_sim.scenario import load_scenario
@@ -55,7 +58,11 @@ class SimulatorNode(Node):
                                       'simulator.required_subscribers')
         self.max_lag_ns = {topic: lag * self.sim.sample_time_ns for topic, lag in _parse_counts(
             params.get('simulator.lockstep_max_lag', []), 'simulator.lockstep_max_lag').items()}
-        self.stories = messages.story_names(self.sim.model.n_stories)
+        n, m = self.sim.model.n_stories, self.sim.model.n_dampers
+        stories = messages.story_names(n)
+        self.measurement_bytes = cdr.JointStateEncoder(stories, n_velocity=n)
+        self.state_bytes = cdr.JointStateEncoder(stories, n_position=n, n_velocity=n, n_effort=m)
+        self.ground_bytes = cdr.AccelStampedEncoder()
 
         self.clock_pub = self.create_publisher(Clock, messages.CLOCK, SAMPLE_QOS)
         self.measurement_pub = self.create_publisher(JointState, messages.MEASUREMENT, SAMPLE_QOS)
@@ -63,16 +70,20 @@ class SimulatorNode(Node):
                                                 SAMPLE_QOS)
         self.state_pub = self.create_publisher(JointState, messages.STATE, SAMPLE_QOS)
         self.truth_pub = self.create_publisher(DiagnosticArray, messages.FAULT_TRUTH, SAMPLE_QOS)
-        self.create_subscription(JointState, messages.COMMAND, self.on_command, SAMPLE_QOS)
+        self.create_subscription(JointState, messages.COMMAND, self.on_command, SAMPLE_QOS,
+                                 raw=True)
+        # lockstep and lag topics: only the stamp is read (bytes 4..12 of every message)
         for topic in self.lockstep_topics:
             if topic != messages.COMMAND:
-                self.create_subscription(JointState, topic,
-                                         lambda msg, t=topic: self.on_lockstep(t, msg), SAMPLE_QOS)
+                self.create_subscription(
+                    JointState, topic, lambda data, t=topic: self.on_lockstep(t, data),
+                    SAMPLE_QOS, raw=True)
         for topic in self.max_lag_ns:
             msg_type = DiagnosticArray if topic in (messages.DIAGNOSIS, messages.FAULT_TRUTH) \
                 else JointState
             self.create_subscription(msg_type, topic,
-                                     lambda msg, t=topic: self.on_lagging(t, msg), SAMPLE_QOS)
+                                     lambda data, t=topic: self.on_lagging(t, data), SAMPLE_QOS,
+                                     raw=True)
 
         self.lock = threading.Lock()
         self.command = np.zeros(self.sim.model.n_dampers)   # latest command (realtime)
@@ -150,12 +161,13 @@ class SimulatorNode(Node):
         self.finished = True
 
     # -- lockstep ----------------------------------------------------------------------
-    def on_command(self, msg: JointState) -> None:
-        stamp = messages.stamp_to_ns(msg.header.stamp)
-        command = np.array(msg.effort, dtype=float)
-        if command.shape != self.command.shape or not np.all(np.isfinite(command)):
+    def on_command(self, data: bytes) -> None:
+        stamp, command, problem = cdr.joint_state_values(data, 'effort')
+        if stamp is None or command.shape != self.command.shape or \
+                not np.all(np.isfinite(command)):
             self.ignored_messages += 1
-            self.get_logger().warning(f'ignoring malformed command stamped {stamp} ns',
+            self.get_logger().warning(f'ignoring malformed command stamped {stamp} ns'
+                                      + (f': {problem}' if problem else ''),
                                       throttle_duration_sec=1.0)
             return
         if self.mode == 'realtime':
@@ -165,12 +177,24 @@ class SimulatorNode(Node):
             return
         if stamp == self.sim.index * self.sim.sample_time_ns:
             self.pending = command
-        self.on_lockstep(messages.COMMAND, msg)
+        self.arrive(messages.COMMAND, stamp)
 
-    def on_lockstep(self, topic: str, msg: JointState) -> None:
+    def on_lockstep(self, topic: str, data: bytes) -> None:
+        stamp = self.read_stamp(data)
+        if stamp is not None:
+            self.arrive(topic, stamp)
+
+    def read_stamp(self, data: bytes) -> int | None:
+        try:
+            return cdr.decode_stamp(data)
+        except ValueError as error:
+            self.ignored_messages += 1
+            self.get_logger().warning(f'ignoring a message: {error}', throttle_duration_sec=1.0)
+            return None
+
+    def arrive(self, topic: str, stamp: int) -> None:
         if self.mode != 'lockstep' or self.finished or not self.started:
             return
-        stamp = messages.stamp_to_ns(msg.header.stamp)
         expected = self.sim.index * self.sim.sample_time_ns
         if stamp != expected:
             self.ignored_messages += 1
@@ -178,8 +202,10 @@ class SimulatorNode(Node):
         self.arrived[topic] = stamp
         self.try_advance()
 
-    def on_lagging(self, topic: str, msg) -> None:
-        stamp = messages.stamp_to_ns(msg.header.stamp)
+    def on_lagging(self, topic: str, data: bytes) -> None:
+        stamp = self.read_stamp(data)
+        if stamp is None:
+            return
         self.arrived[topic] = max(self.arrived.get(topic, -1), stamp)
         if self.mode == 'lockstep' and self.started and not self.finished:
             self.try_advance()
@@ -233,21 +259,20 @@ class SimulatorNode(Node):
 
     # -- publishing --------------------------------------------------------------------
     def publish_sample(self, sample: Sample) -> None:
-        stamp = messages.ns_to_stamp(sample.time_ns)
-        self.clock_pub.publish(Clock(clock=stamp))
+        time_ns = sample.time_ns
+        self.clock_pub.publish(cdr.encode_clock(time_ns))
         self.measurement_pub.publish(
-            messages.joint_state(sample.time_ns, self.stories, velocity=sample.measurement))
-        ground = AccelStamped()
-        ground.header.stamp = stamp
-        ground.accel.linear.x = sample.ground_acceleration
-        self.ground_pub.publish(ground)
+            self.measurement_bytes.encode(time_ns, velocity=sample.measurement.tolist()))
+        self.ground_pub.publish(
+            self.ground_bytes.encode(time_ns, (float(sample.ground_acceleration), 0.0, 0.0)))
         n = self.sim.model.n_stories
-        self.state_pub.publish(messages.joint_state(
-            sample.time_ns, self.stories, position=sample.state[:n],
-            velocity=sample.state[n:], effort=self.sim.applied_force))
+        state = sample.state.tolist()
+        self.state_pub.publish(self.state_bytes.encode(
+            time_ns, position=state[:n], velocity=state[n:],
+            effort=self.sim.applied_force.tolist()))
         truth = self.sim.fault_truth(sample.index)
         if truth != self.last_truth or sample.index % TRUTH_EVERY_SAMPLES == 0:
-            self.truth_pub.publish(fault_truth_message(stamp, truth))
+            self.truth_pub.publish(fault_truth_message(messages.ns_to_stamp(time_ns), truth))
             self.last_truth = truth
 
 

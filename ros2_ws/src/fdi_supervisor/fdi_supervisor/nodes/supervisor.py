@@ -2,7 +2,9 @@
 /fdi/diagnosis (interfaces.md). One core call per sample: ``Supervisor.step``.
 
 Publishes at once on every change of decision, every 100 samples otherwise (10 Hz of
-sim time at 1 kHz), and, from a wall-clock watchdog, STALE when data stops.
+sim time at 1 kHz), and, from a wall-clock watchdog, STALE when data stops. The ten
+per-sample streams are subscribed raw and decoded by ``building_sim.cdr`` (no rclpy message
+conversion); the low-rate /fdi/diagnosis stays a typed DiagnosticArray.
 """
 
 from __future__ import annotations
@@ -15,13 +17,13 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from building_sim import cdr
 from building_sim.messages import (
     COMMAND,
     DIAGNOSIS,
     MEASUREMENT,
     ns_to_stamp,
     residual_topic,
-    stamp_to_ns,
 )
 from building_sim.nodes.support import SAMPLE_QOS, node_parameters, run_node
 from building_sim.parameters import get_float
@@ -59,17 +61,26 @@ class SupervisorNode(Node):
         for topic in self.topics:
             field = 'effort' if topic == COMMAND else 'velocity'
             self.create_subscription(JointState, topic,
-                                     lambda msg, t=topic, f=field: self.on_message(t, f, msg),
-                                     SAMPLE_QOS)
+                                     lambda data, t=topic, f=field: self.on_message(t, f, data),
+                                     SAMPLE_QOS, raw=True)
         self.samples = 0
+        self.undecodable = 0
         self.last_sample_wall = None
         self.last_time_ns = 0
         self.create_timer(WATCHDOG_PERIOD_S, self.watchdog,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def on_message(self, topic: str, field: str, message: JointState) -> None:
-        stamp = stamp_to_ns(message.header.stamp)
-        for time_ns, parts in self.sync.add(topic, stamp, np.asarray(getattr(message, field))):
+    def on_message(self, topic: str, field: str, data: bytes) -> None:
+        # bytes that do not decode give an empty vector: that sample is STALE like NaN;
+        # without a readable stamp the message is dropped (the watchdog reports STALE)
+        stamp, values, problem = cdr.joint_state_values(data, field)
+        if problem is not None:
+            self.undecodable += 1
+            self.get_logger().warning(f'{topic}: {problem} ({self.undecodable} undecodable '
+                                      f'messages)', throttle_duration_sec=1.0)
+            if stamp is None:
+                return
+        for time_ns, parts in self.sync.add(topic, stamp, values):
             residuals = [parts[t] for t in self.topics[:-2]]
             if len({r.shape for r in residuals}) != 1:
                 residuals = np.full((len(residuals), 0), np.nan)   # sizes differ: STALE

@@ -1,7 +1,8 @@
 """Controller node: one damper command per measurement, stamped like the measurement.
 
 Subscribes /building/measurement, publishes /control/command; the LQR gain, the Kalman
-estimator and the force limit come from the ``controller.*`` parameters.
+estimator and the force limit come from the ``controller.*`` parameters. Both streams are
+CDR bytes (``building_sim.cdr``): no rclpy message conversion on the 1 kHz path.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from building_sim import messages
+from building_sim import cdr, messages
 from building_sim.model import load_model
 from building_sim.nodes.support import SAMPLE_QOS, node_parameters, run_node
 from lqr_controller.lqr import LqrController
@@ -23,18 +24,19 @@ class ControllerNode(Node):
         params = node_parameters(self)
         _, model = load_model(params)
         self.controller = LqrController.from_parameters(params, model)
-        self.dampers = messages.damper_names(model.n_inputs)
+        self.command_bytes = cdr.JointStateEncoder(messages.damper_names(model.n_inputs),
+                                                   n_effort=model.n_inputs)
         self.last_stamp_ns = -1
         self.rejected = 0
         self.publisher = self.create_publisher(JointState, messages.COMMAND, SAMPLE_QOS)
         self.create_subscription(JointState, messages.MEASUREMENT, self.on_measurement,
-                                 SAMPLE_QOS)
+                                 SAMPLE_QOS, raw=True)
 
-    def on_measurement(self, msg: JointState) -> None:
-        stamp = messages.stamp_to_ns(msg.header.stamp)
-        measurement = np.array(msg.velocity, dtype=float)
-        problem = None
-        if stamp <= self.last_stamp_ns:
+    def on_measurement(self, data: bytes) -> None:
+        stamp, measurement, problem = cdr.joint_state_values(data, 'velocity')
+        if problem is not None:
+            problem = f'does not decode ({problem})'
+        elif stamp <= self.last_stamp_ns:
             problem = f'out of order (after {self.last_stamp_ns} ns)'
         elif measurement.shape != (self.controller.model.n_outputs,):
             problem = f'has {measurement.size} velocities'
@@ -48,7 +50,7 @@ class ControllerNode(Node):
             return
         self.last_stamp_ns = stamp
         command = self.controller.step(measurement)
-        self.publisher.publish(messages.joint_state(stamp, self.dampers, effort=command))
+        self.publisher.publish(self.command_bytes.encode(stamp, effort=command.tolist()))
 
 
 def main(args=None):

@@ -2,7 +2,8 @@
 
 Subscribes /building/measurement (y_k) and /control/command (u_k), pairs them by stamp
 (uio_bank.pairing) and publishes /uio/residual_1..N: JointState, ``velocity`` = r_k (m/s),
-names story_1..n, stamp t_k. The bank design comes from the ``uio.*`` parameters.
+names story_1..n, stamp t_k. The bank design comes from the ``uio.*`` parameters. All
+streams are CDR bytes (``building_sim.cdr``): no rclpy message conversion per sample.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from building_sim import messages
+from building_sim import cdr, messages
 from building_sim.model import load_model
 from building_sim.nodes.support import SAMPLE_QOS, node_parameters, run_node
 from uio_bank.bank import design_bank
@@ -27,15 +28,18 @@ class UioBankNode(Node):
         self.design = design_bank(model, params)
         self.bank = ResidualBank(self.design, observers if observers is not None
                                  else self.selected_observers(params))
-        self.stories = messages.story_names(model.n_outputs)
+        self.residual_bytes = cdr.JointStateEncoder(messages.story_names(model.n_outputs),
+                                                    n_velocity=model.n_outputs)
         self.pairer = StampPairer(model.n_outputs, model.n_inputs)
         self.rejected = 0
         self.publishers_ = [self.create_publisher(JointState, messages.residual_topic(i),
                                                   SAMPLE_QOS) for i in self.bank.observers]
         self.create_subscription(JointState, messages.MEASUREMENT,
-                                 lambda msg: self.on_sample(msg, msg.velocity, True), SAMPLE_QOS)
+                                 lambda data: self.on_bytes(data, 'velocity', True), SAMPLE_QOS,
+                                 raw=True)
         self.create_subscription(JointState, messages.COMMAND,
-                                 lambda msg: self.on_sample(msg, msg.effort, False), SAMPLE_QOS)
+                                 lambda data: self.on_bytes(data, 'effort', False), SAMPLE_QOS,
+                                 raw=True)
         blind = [o.number for o in self.design.observers if not self.design.usable[o.number - 1]]
         self.get_logger().info(f'{self.design.kind} bank, observers {list(self.bank.observers)}'
                                + (f'; blind (residual identically zero): {blind}' if blind else ''))
@@ -43,20 +47,37 @@ class UioBankNode(Node):
     def selected_observers(self, params) -> tuple[int, ...] | None:
         return None
 
+    def on_bytes(self, data: bytes, field: str, is_measurement: bool) -> None:
+        stamp, values, problem = cdr.joint_state_values(data, field)
+        if stamp is None:      # not even a stamp to pair by: counted as invalid
+            self.pairer.counters.invalid += 1
+            self.pairer.last_problem = problem
+            self.warn_skipped()
+            return
+        # undecodable values arrive empty: the pairer counts them invalid like NaN
+        self.on_values(stamp, values, is_measurement)
+
     def on_sample(self, msg: JointState, values, is_measurement: bool) -> None:
-        stamp = messages.stamp_to_ns(msg.header.stamp)
+        """Typed entry point (benchmarks/bench_uio.py hands messages over directly)."""
+        self.on_values(messages.stamp_to_ns(msg.header.stamp), values, is_measurement)
+
+    def on_values(self, stamp: int, values, is_measurement: bool) -> None:
         counters = self.pairer.counters
         before = counters.unpaired + counters.out_of_order + counters.invalid
         add = self.pairer.add_measurement if is_measurement else self.pairer.add_command
         for time_ns, y, u in add(stamp, values):
             for publisher, residual in zip(self.publishers_, self.bank.step(y, u), strict=True):
-                publisher.publish(messages.joint_state(time_ns, self.stories, velocity=residual))
+                publisher.publish(self.residual_bytes.encode(time_ns, velocity=residual.tolist()))
         if counters.unpaired + counters.out_of_order + counters.invalid > before:
-            # throttled: a persistent loss shows as a warning every second with the totals
-            self.get_logger().warning(
-                f'{self.pairer.last_problem}; skipped so far: {counters.unpaired} unpaired, '
-                f'{counters.out_of_order} out of order, {counters.invalid} invalid '
-                f'({counters.released} paired)', throttle_duration_sec=1.0)
+            self.warn_skipped()
+
+    def warn_skipped(self) -> None:
+        # throttled: a persistent loss shows as a warning every second with the totals
+        counters = self.pairer.counters
+        self.get_logger().warning(
+            f'{self.pairer.last_problem}; skipped so far: {counters.unpaired} unpaired, '
+            f'{counters.out_of_order} out of order, {counters.invalid} invalid '
+            f'({counters.released} paired)', throttle_duration_sec=1.0)
 
 
 def main(args=None):
