@@ -14,6 +14,7 @@ from functools import partial
 import numpy as np
 import pytest
 import rclpy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from test_bag_support import (
     SAMPLE_TIME_NS,
     spin_until,
@@ -22,7 +23,7 @@ from test_bag_support import (
 )
 
 from building_sim import messages
-from building_sim.nodes.support import SAMPLE_QOS, make_executor
+from building_sim.nodes.support import make_executor
 from building_sim.parameters import default_parameter_file, load_parameters
 from building_sim.scenario import load_scenario
 from sil_bag.analysis import load_record
@@ -44,15 +45,21 @@ def _replay(bag, *options) -> subprocess.Popen:
                             stderr=subprocess.STDOUT)
 
 
+# The test process collects 8 residual streams that the monitor produces faster than one
+# executor callback at a time takes them: keep everything (depth 1000 would drop).
+COLLECT_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+
+
 class Collector:
     """Raw subscriptions on the given topics: {topic: [bytes, ...]} in arrival order."""
 
     def __init__(self, topics: dict[str, str]):
         self.node = rclpy.create_node('bag_test_collector')
         self.received = {topic: [] for topic in topics}
-        for topic, msgtype in topics.items():
+        self.subscriptions = [
             self.node.create_subscription(message_class(msgtype), topic,
-                                          partial(self._on, topic), SAMPLE_QOS, raw=True)
+                                          partial(self._on, topic), COLLECT_QOS, raw=True)
+            for topic, msgtype in topics.items()]
         self.executor = make_executor()
         self.executor.add_node(self.node)
 
@@ -165,16 +172,29 @@ def _replay_through_monitor(bag_path):
     collector = Collector(outputs)
     nodes = [_node('uio_bank', 'uio_bank'), _node('fdi_supervisor', 'supervisor')]
     try:
+        # the monitor's publishers matched to this process before anything is replayed:
+        # a sample sent before the match could reach the supervisor but not the collector
+        spin_until(collector.executor, lambda: all(
+            s.get_publisher_count() >= 1 for s in collector.subscriptions), timeout_s=60)
         replay = _replay(bag_path, '--fast', '--topics', messages.MEASUREMENT, messages.COMMAND,
                          '--pace-topic', residual_topics()[-1],
-                         '--wait-for', messages.MEASUREMENT, messages.COMMAND,
+                         # both nodes subscribe to measurement and command; the supervisor
+                         # and this test to the residuals, this test to the diagnosis
+                         '--wait-for', f'{messages.MEASUREMENT}=2', f'{messages.COMMAND}=2',
+                         *(f'{t}=2' for t in residual_topics()), f'{messages.DIAGNOSIS}=1',
                          '--wait-timeout', '60')
-        spin_until(collector.executor, lambda: all(
-            len(collector.received[t]) >= len(record.time_ns) for t in residual_topics()),
-            timeout_s=120)
-        # the end: the supervisor's watchdog says no sample came for its stale timeout
-        spin_until(collector.executor, lambda: _watchdog_after_data(
-            collector.received[messages.DIAGNOSIS]), timeout_s=60)
+        try:
+            spin_until(collector.executor, lambda: all(
+                len(collector.received[t]) >= len(record.time_ns) for t in residual_topics()),
+                timeout_s=120)
+            # the end: the supervisor's watchdog says no sample came for its stale timeout
+            spin_until(collector.executor, lambda: _watchdog_after_data(
+                collector.received[messages.DIAGNOSIS]), timeout_s=60)
+        except AssertionError as error:
+            replay.kill()
+            counts = {t: len(r) for t, r in collector.received.items()}
+            raise AssertionError(f'{error}; received {counts}; replay: '
+                                 f'{replay.communicate()[0]}') from None
         output, _ = replay.communicate(timeout=60)
         assert replay.returncode == 0, output
     finally:
@@ -205,7 +225,8 @@ def _assert_monitor_reproduces(bag_path):
     for stamp, levels in replayed:
         at = np.searchsorted(bag_stamps, stamp, side='right') - 1
         assert at >= 0 and levels == in_bag[at][1], stamp / 1e9
-    assert len(replayed) >= len(record.time_ns) // 100
+    assert len(replayed) >= len(record.time_ns) // 100, [
+        (s, d['fdi'].message) for s, d in _diagnoses(received[messages.DIAGNOSIS])[:5]]
     return record
 
 

@@ -55,10 +55,15 @@ class Replay(Node):
                                      SAMPLE_QOS, raw=True)
 
     def subscribers_ready(self) -> bool:
-        for topic in self.options.wait_for:
+        for topic, count in self.options.wait_counts.items():
             publisher = (self.clock_publisher if topic == CLOCK
                          else self.topic_publishers.get(topic))
-            if publisher is None or publisher.get_subscription_count() == 0:
+            # a replayed topic: subscriptions matched to us; any other (e.g. a topic the
+            # monitor publishes): subscriptions seen on the graph, so the downstream
+            # nodes are up before the first sample goes out
+            seen = (publisher.get_subscription_count() if publisher is not None
+                    else self.count_subscribers(topic))
+            if seen < count:
                 return False
         return True
 
@@ -135,8 +140,9 @@ def parse_arguments(argv: list[str]) -> argparse.Namespace:
     parser.add_argument('--pace-lag', type=int, default=20, help='samples (see --pace-topic)')
     parser.add_argument('--pace-timeout', type=float, default=10.0,
                         help='seconds without an answer on --pace-topic before giving up')
-    parser.add_argument('--wait-for', nargs='+', default=[],
-                        help='wait until these topics have a subscriber before starting')
+    parser.add_argument('--wait-for', nargs='+', default=[], metavar='TOPIC[=N]',
+                        help='wait until these topics have a subscriber (N of them; matched '
+                             'to the replay for a replayed topic, on the graph otherwise)')
     parser.add_argument('--wait-timeout', type=float, default=30.0, help='seconds')
     parser.add_argument('--no-clock', action='store_true', help='do not publish /clock')
     options = parser.parse_args(argv)
@@ -144,6 +150,13 @@ def parse_arguments(argv: list[str]) -> argparse.Namespace:
         parser.error('--rate must be positive')
     if options.window < 1:
         parser.error('--window must be at least 1')
+    options.wait_counts = {}
+    for entry in options.wait_for:
+        topic, _, count = entry.partition('=')
+        if count and not (count.isdigit() and int(count) > 0):
+            parser.error(f'--wait-for {entry}: the count must be a positive integer')
+        options.wait_counts[topic] = int(count or 1)
+    options.wait_for = list(options.wait_counts)
     return options
 
 
@@ -154,9 +167,6 @@ def main(args=None):
         bag = read_bag(options.bag)
         topics = replay_topics(bag, options.topics)
         groups = list(sample_groups(bag, topics))
-        not_sent = [t for t in options.wait_for if t not in topics and t != CLOCK]
-        if not_sent:
-            raise ValueError(f'--wait-for {", ".join(not_sent)}: not a replayed topic')
     except (BagError, ValueError) as error:
         print(f'error: {error}', file=sys.stderr)
         return 2
