@@ -102,6 +102,19 @@ def test_decode_rclpy_serialize_message_bytes():
         assert_decoded(cdr.decode_joint_state(serialize_message(rclpy_message(case))), case)
 
 
+def test_layout_offsets_read_the_values_rosbags_wrote():
+    """joint_state_layout (the reader's bulk decoding) on rosbags' bytes of random cases."""
+    for case in CASES:
+        data = bytes(STORE.serialize_cdr(rosbags_message(case), 'sensor_msgs/msg/JointState'))
+        layout, end = cdr.joint_state_layout(data)
+        assert end == len(data)
+        for field, (offset, count) in layout.items():
+            values = np.frombuffer(data, '<f8', count, offset) if count else np.zeros(0)
+            np.testing.assert_array_equal(values, case[field])
+    with pytest.raises(ValueError, match='truncated'):
+        cdr.joint_state_layout(data[:-1])      # the last case, one byte short
+
+
 def test_rclpy_and_rosbags_read_our_bytes():
     for case in CASES:
         data = our_bytes(case)

@@ -206,18 +206,26 @@ def _string(data: bytes, pos: int, what: str) -> tuple[str, int]:
         raise ValueError(f'{what} at offset {pos} is not UTF-8') from None
 
 
-def _doubles(data: bytes, pos: int, what: str) -> tuple[np.ndarray, int]:
-    """The CDR sequence<float64> at ``pos`` and the offset after it."""
+def _double_span(data: bytes, pos: int, what: str) -> tuple[int, int]:
+    """(offset of the first float64, count) of the CDR sequence<float64> at ``pos``."""
     pos += -pos & 3
     if pos + 4 > len(data):
         raise _truncated(data, f'{what} count', pos, 4)
     (count,) = _U32.unpack_from(data, pos)
     pos += 4
     if count == 0:
-        return _EMPTY, pos
+        return pos, 0
     pos += -(pos - _HEADER_SIZE) & 7
     if pos + 8 * count > len(data):
         raise _truncated(data, f'{what} ({count} float64)', pos, 8 * count)
+    return pos, count
+
+
+def _doubles(data: bytes, pos: int, what: str) -> tuple[np.ndarray, int]:
+    """The CDR sequence<float64> at ``pos`` and the offset after it."""
+    pos, count = _double_span(data, pos, what)
+    if count == 0:
+        return _EMPTY, pos
     return np.frombuffer(data, '<f8', count, pos), pos + 8 * count
 
 
@@ -263,6 +271,24 @@ def decode_joint_state(data: bytes) -> JointStateFields:
     velocity, pos = _doubles(data, pos, 'velocity')
     effort, pos = _doubles(data, pos, 'effort')
     return JointStateFields(stamp_ns, frame_id, names, position, velocity, effort)
+
+
+def joint_state_layout(data: bytes) -> tuple[dict[str, tuple[int, int]], int]:
+    """({field: (byte offset, count)} of the float64 fields, end offset) of JointState bytes.
+
+    For bulk decoding of many messages that share one layout (sil_bag.reader): the
+    offsets index ``data`` itself. Raises ValueError like :func:`decode_joint_state`.
+    """
+    _check_encapsulation(data)
+    _read_stamp(data)
+    _, pos = _string(data, _HEADER_SIZE + _STAMP.size, 'header.frame_id')
+    _, pos = _names(data, pos)
+    layout = {}
+    for field in JOINT_STATE_FIELDS:
+        offset, count = _double_span(data, pos, field)
+        layout[field] = (offset, count)
+        pos = offset + 8 * count
+    return layout, pos
 
 
 def joint_state_values(data: bytes, field: str) -> tuple[int | None, np.ndarray, str | None]:

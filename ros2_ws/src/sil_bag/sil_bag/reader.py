@@ -26,6 +26,7 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 
+from building_sim import cdr
 from sil_bag.topics import ACCEL_STAMPED, JOINT_STATE, stamp_ns_of_cdr
 from sil_bag.writer import jazzy_typestore
 
@@ -320,44 +321,24 @@ _FLOAT_FIELDS = {JOINT_STATE: ('position', 'velocity', 'effort'),
                  ACCEL_STAMPED: ('linear', 'angular')}
 
 
-def _align(position: int, size: int) -> int:
-    origin = 4  # CDR alignment counts from after the encapsulation header
-    return origin + -(-(position - origin) // size) * size
-
-
 def _float_layout(data: bytes, msgtype: str) -> dict[str, tuple[int, int]] | None:
     """Byte offset and count of the float64 fields of a little-endian message, or None.
 
     Only a guess to be checked: read_joint_states compares the result with rosbags.
     """
-    if len(data) < 16 or data[:2] != b'\x00\x01':
+    try:
+        if msgtype == JOINT_STATE:
+            fields, end = cdr.joint_state_layout(data)
+        elif msgtype == ACCEL_STAMPED and data[:2] == cdr.CDR_LE[:2]:
+            # Header (stamp, frame_id), then two Vector3 of float64 aligned to 8
+            frame_end = 12 + 4 + struct.unpack_from('<I', data, 12)[0]
+            linear = frame_end + (-(frame_end - 4) & 7)
+            fields, end = {'linear': (linear, 3), 'angular': (linear + 24, 3)}, linear + 48
+        else:
+            return None
+    except (ValueError, struct.error):
         return None
-    u32 = struct.Struct('<I').unpack_from
-    position = 12 + 4 + u32(data, 12)[0]          # after stamp and header.frame_id
-    fields = {}
-    if msgtype == JOINT_STATE:
-        position = _align(position, 4)
-        (count,) = u32(data, position)
-        position += 4
-        for _ in range(count):
-            position = _align(position, 4)
-            position += 4 + u32(data, position)[0]
-        for name in _FLOAT_FIELDS[msgtype]:
-            position = _align(position, 4)
-            (count,) = u32(data, position)
-            position += 4
-            if count:
-                position = _align(position, 8)
-            fields[name] = (position, count)
-            position += 8 * count
-    elif msgtype == ACCEL_STAMPED:
-        position = _align(position, 8)
-        fields['linear'] = (position, 3)
-        fields['angular'] = (position + 24, 3)
-        position += 48
-    else:
-        return None
-    if not 0 <= len(data) - position <= 3:  # CDR may pad the end to 4 bytes
+    if not 0 <= len(data) - end <= 3:  # CDR may pad the end to 4 bytes
         return None
     return fields
 
