@@ -21,6 +21,7 @@ from test_bag_support import (
     stop_process,
 )
 
+from building_sim.nodes.support import SAMPLE_QOS
 from sil_bag.reader import read_bag, read_joint_states
 from sil_bag.topics import contract_topics, per_sample_topics
 
@@ -57,6 +58,9 @@ def test_metadata_is_what_rosbag2_of_jazzy_writes(recorded):
         assert metadata['serialization_format'] == 'cdr'
         assert metadata['type_description_hash'] == store.hash_rihs01(metadata['type'])
         assert metadata['offered_qos_profiles'][0]['reliability'] == 'reliable'
+        # what the publishers offer (nodes.support.SAMPLE_QOS), so a replay offers the same
+        assert metadata['offered_qos_profiles'][0]['durability'] == 'transient_local'
+        assert metadata['offered_qos_profiles'][0]['depth'] == SAMPLE_QOS.depth
         assert topic['message_count'] == len(published[name])
     assert info['message_count'] == sum(len(v) for v in published.values())
 

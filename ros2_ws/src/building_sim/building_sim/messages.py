@@ -20,6 +20,11 @@ COMMAND = '/control/command'
 DIAGNOSIS = '/fdi/diagnosis'
 N_OBSERVERS = 8
 
+# QoS of the per-sample streams (nodes.support.SAMPLE_QOS builds the rclpy profile from
+# these; sil_bag.writer writes the same profile into metadata.yaml): reliable, keep last.
+SAMPLE_QOS_DEPTH = 1000
+SAMPLE_QOS_TRANSIENT_LOCAL = True
+
 
 def residual_topic(observer: int) -> str:
     """``/uio/residual_<observer>``, observers numbered from 1 as in the paper."""

@@ -30,6 +30,8 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from building_sim.messages import SAMPLE_QOS_DEPTH, SAMPLE_QOS_TRANSIENT_LOCAL
+
 ROSBAG2_VERSION = 9  # what rosbag2 of Jazzy writes
 # A closed chunk sits in the file object's buffer until flushed; flushing this often bounds
 # what a SIGKILL can lose to the open chunk plus this much.
@@ -44,11 +46,13 @@ def jazzy_typestore():
     return get_typestore(Stores.ROS2_JAZZY)
 
 
-def sample_qos(depth: int) -> Qos:
+def sample_qos(depth: int = SAMPLE_QOS_DEPTH) -> Qos:
     """The offered QoS of the contract's publishers (SAMPLE_QOS), as metadata.yaml holds it."""
     infinite = QosTime(sec=0, nsec=0)
+    durability = (QosDurability.TRANSIENT_LOCAL if SAMPLE_QOS_TRANSIENT_LOCAL
+                  else QosDurability.VOLATILE)
     return Qos(history=QosHistory.KEEP_LAST, depth=depth,
-               reliability=QosReliability.RELIABLE, durability=QosDurability.VOLATILE,
+               reliability=QosReliability.RELIABLE, durability=durability,
                deadline=infinite, lifespan=infinite, liveliness=QosLiveliness.AUTOMATIC,
                liveliness_lease_duration=infinite, avoid_ros_namespace_conventions=False)
 
@@ -73,7 +77,7 @@ class BagWriter:
     """
 
     def __init__(self, path: Path | str, topics: Mapping[str, str], *, overwrite: bool = False,
-                 qos_depth: int = 1000, custom_data: Mapping[str, str] | None = None):
+                 qos_depth: int = SAMPLE_QOS_DEPTH, custom_data: Mapping[str, str] | None = None):
         self.path = Path(path)
         prepare_bag_path(self.path, overwrite)
         typestore = jazzy_typestore()

@@ -12,6 +12,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from building_sim.messages import SAMPLE_QOS_DEPTH, SAMPLE_QOS_TRANSIENT_LOCAL
 from building_sim.parameters import ParameterError, load_parameters
 
 # Per-sample streams at 1 kHz: reliable and deep enough for a second of backlog, so a
@@ -19,9 +20,10 @@ from building_sim.parameters import ParameterError, load_parameters
 # is not symmetric, a publisher may count a subscriber as matched before that subscriber
 # accepts its data (the recorder lost the first ~80 samples so); a late-joining reader
 # then still gets the samples it missed from the writer's history.
-SAMPLE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+SAMPLE_QOS = QoSProfile(depth=SAMPLE_QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                         history=HistoryPolicy.KEEP_LAST,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL if SAMPLE_QOS_TRANSIENT_LOCAL
+                        else DurabilityPolicy.VOLATILE)
 # How long an EventsExecutor spin may block: it must have a finite timeout, else its
 # timers never fire and it ignores SIGTERM.
 SPIN_TIMEOUT_S = 0.1
