@@ -116,7 +116,11 @@ def main() -> int:
                         help='bag directory to write (default bags/<scenario>_<time>)')
     parser.add_argument('--no-record', action='store_true', help='do not run the recorder')
     parser.add_argument('--single-process', action='store_true',
-                        help='all nodes in this process on one executor (fastest)')
+                        help='simulator, controller, bank and supervisor in this process on '
+                             'one executor (fastest); the recorder stays a process of its own')
+    parser.add_argument('--recorder-in-process', action='store_true',
+                        help='--single-process: the recorder too (slower: it shares the GIL; '
+                             'for the benchmark)')
     parser.add_argument('--stats', type=Path, default=None,
                         help='write run figures (real-time factor, late commands, latency) '
                              'as JSON to this file; measures latency')
@@ -144,13 +148,15 @@ def main() -> int:
 
     from summary import DiagnosisWatcher, print_summary
     watcher_factory = functools.partial(DiagnosisWatcher, measure_latency=bool(args.stats))
-    if args.single_process:
-        return run_single_process(params_file, sim_overrides, record, bag, scenario,
-                                  watcher_factory, print_summary, args.stats)
-
     log_dir = bag.parent / f'{bag.name}_logs'
     log_dir.mkdir(parents=True, exist_ok=True)
     ros_args = ['--ros-args', '--params-file', str(params_file)]
+    if args.single_process:
+        return run_single_process(params_file, sim_overrides, record, bag, scenario,
+                                  watcher_factory, print_summary, args.stats,
+                                  recorder_in_process=args.recorder_in_process,
+                                  graph=Graph(log_dir), ros_args=ros_args)
+
     graph = Graph(log_dir)
     print(f'[run] scenario {scenario.name}: {scenario.description}')
     print(f'[run] mode {args.mode}, bank {args.bank}, logs in {log_dir}')
@@ -177,8 +183,7 @@ def main() -> int:
                                           f'__node:=uio_observer_{i}'])
         graph.start('supervisor', executable('fdi_supervisor', 'supervisor') + ros_args)
         if record:
-            graph.start('recorder',
-                        executable('sil_bag', 'recorder') + ['-o', str(bag)] + ros_args)
+            start_recorder(graph, bag, ros_args)
         graph.start('simulator', executable('building_sim', 'simulator') + ros_args
                     + [arg for item in sim_overrides for arg in ('-p', item)], echo=True)
         simulator = graph.processes['simulator']
@@ -259,9 +264,17 @@ def simulator_overrides(scenario: str, mode: str, bank_nodes: int, record: bool)
             f"simulator.required_subscribers:=[{','.join(repr(r) for r in required)}]"]
 
 
+def start_recorder(graph: Graph, bag: Path, ros_args: list[str]) -> None:
+    graph.start('recorder', executable('sil_bag', 'recorder') + ['-o', str(bag)] + ros_args)
+
+
 def run_single_process(params_file, sim_overrides, record, bag, scenario,
-                       watcher_factory, print_summary, stats_path) -> int:
-    """All nodes in this process on one EventsExecutor: same topics, same results."""
+                       watcher_factory, print_summary, stats_path, *,
+                       recorder_in_process: bool, graph: Graph, ros_args: list[str]) -> int:
+    """Simulator, controller, bank and supervisor in this process on one EventsExecutor:
+    same topics, same results. The recorder runs as its own process unless
+    ``recorder_in_process``: its bag writing (MCAP, zstd, in Python) would share this
+    interpreter's GIL - measured 0.70-0.84x real time with it inside, 1.7x without."""
     import rclpy
 
     from building_sim.nodes.simulator import SimulatorNode
@@ -276,28 +289,45 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
     executor = make_executor()
     watcher = watcher_factory()
     nodes = [watcher, ControllerNode(), UioBankNode(), SupervisorNode()]
-    if record:
+    if record and recorder_in_process:
         from sil_bag.nodes.recorder import Recorder
         from sil_bag.topics import contract_topics
         nodes.append(Recorder(bag, contract_topics(), overwrite=False))
+    elif record:
+        start_recorder(graph, bag, ros_args)
     simulator = SimulatorNode()
     nodes.append(simulator)
     for node in nodes:
         executor.add_node(node)
-    print(f'[run] scenario {scenario.name} in one process')
+    where = 'one process' + (' + recorder process' if record and not recorder_in_process else '')
+    print(f'[run] scenario {scenario.name} in {where}')
     wall_s = 0.0
+    exit_code = None
+
+    def recorder_died() -> bool:
+        nonlocal exit_code
+        for name, code in graph.dead():
+            print(f'[run] error: node {name} died with exit status {code}; stopping the run '
+                  f'(log: {graph.log_dir / (name + ".log")})', file=sys.stderr)
+            exit_code = 1
+            return True
+        return False
     try:
-        while not simulator.started:
+        while not simulator.started and not recorder_died():
             executor.spin_once(timeout_sec=0.1)
-        start = time.monotonic()
-        while not simulator.finished:
+        start = next_check = time.monotonic()
+        while not simulator.finished and exit_code is None:
             executor.spin_once(timeout_sec=0.1)
+            if time.monotonic() > next_check:      # the recorder process: alive?
+                next_check += 0.5
+                recorder_died()
         wall_s = time.monotonic() - start
         deadline = time.monotonic() + 1.0
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and exit_code is None:
             executor.spin_once(timeout_sec=0.05)
     except KeyboardInterrupt:
         print('[run] interrupted')
+        exit_code = 130
     finally:
         for node in reversed(nodes):
             close = getattr(node, 'close', None)
@@ -306,13 +336,15 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
             node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown()
+        graph.stop()
     print_summary(scenario, watcher, bag if record else None)
     if stats_path:
         write_stats(stats_path, {'samples': simulator.sim.index,
                                  'simulated_s': simulator.sim.time_s(), 'wall_s': wall_s,
                                  'late_commands': simulator.late_commands,
-                                 'overruns': simulator.overruns}, watcher, simulator.exit_code)
-    return simulator.exit_code
+                                 'overruns': simulator.overruns},
+                    watcher, exit_code if exit_code is not None else simulator.exit_code)
+    return exit_code if exit_code is not None else simulator.exit_code
 
 
 if __name__ == '__main__':

@@ -98,3 +98,28 @@ def test_a_node_that_dies_stops_the_run(run_files):
     while processes_using(str(params)) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert processes_using(str(params)) == []
+
+
+def test_single_process_run_gives_the_same_samples_as_separate_processes(run_files, tmp_path):
+    """--single-process: same topics, same results - the recorded per-sample streams of a
+    lockstep run are byte-identical to those of the run with one process per node."""
+    params, scenario, _ = run_files(1.5)
+    bags = {}
+    for name, options in (('separate', []), ('single', ['--single-process'])):
+        bags[name] = tmp_path / f'bag_{name}'
+        result = subprocess.run([sys.executable, str(RUN), '--scenario', str(scenario),
+                                 '--params', str(params), '--bag', str(bags[name]), *options],
+                                capture_output=True, text=True, timeout=240)
+        assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+        rows = [line for line in result.stdout.splitlines() if line.startswith('sensor_1')]
+        assert rows and rows[0].split()[-1] == 'isolated', (name, result.stdout[-2000:])
+    assert processes_using(str(params)) == []
+
+    from sil_bag.reader import read_bag
+    from sil_bag.topics import per_sample_topics, stamp_ns_of_cdr
+    separate, single = read_bag(bags['separate']), read_bag(bags['single'])
+    for topic in per_sample_topics():
+        by_stamp = [{stamp_ns_of_cdr(d): d for d in bag.raw(topic).data}
+                    for bag in (separate, single)]
+        assert len(by_stamp[0]) == 1500, topic
+        assert by_stamp[0] == by_stamp[1], topic
