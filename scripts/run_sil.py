@@ -278,7 +278,7 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
     import rclpy
 
     from building_sim.nodes.simulator import SimulatorNode
-    from building_sim.nodes.support import make_executor
+    from building_sim.nodes.support import flush_publishers, make_executor
     from fdi_supervisor.nodes.supervisor import SupervisorNode
     from lqr_controller.nodes.controller import ControllerNode
     from uio_bank.nodes.bank import UioBankNode
@@ -333,6 +333,8 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
             close = getattr(node, 'close', None)
             if close is not None:
                 close()
+            if not recorder_in_process:    # the recorder process acknowledges what it got
+                flush_publishers(node)
             node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown()

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
 from collections.abc import Callable
 from typing import Any
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -27,6 +29,8 @@ SAMPLE_QOS = QoSProfile(depth=SAMPLE_QOS_DEPTH, reliability=ReliabilityPolicy.RE
 # How long an EventsExecutor spin may block: it must have a finite timeout, else its
 # timers never fire and it ignores SIGTERM.
 SPIN_TIMEOUT_S = 0.1
+# How long a node that stops waits for its subscribers' acknowledgements (flush_publishers).
+ACK_TIMEOUT_S = 5.0
 
 
 def node_parameters(node: Node) -> dict[str, Any]:
@@ -44,6 +48,22 @@ def make_executor():
     """The executor of every node: EventsExecutor keeps up with 1 kHz where others did not."""
     from rclpy.experimental import EventsExecutor
     return EventsExecutor()
+
+
+def flush_publishers(node: Node, timeout_s: float = ACK_TIMEOUT_S) -> list[str]:
+    """Wait until every matched subscriber acknowledged every sample the node published
+    (at most ``timeout_s`` in all); the topics still unacknowledged then.
+
+    A reliable sample still in flight when its publisher is destroyed is lost: a recorder
+    starved of CPU lost the last 4 samples of a run so.
+    """
+    deadline = time.monotonic() + timeout_s
+    late = []
+    for publisher in node.publishers:
+        left = max(0.0, deadline - time.monotonic())
+        if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+            late.append(publisher.topic_name)
+    return late
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None,
@@ -73,6 +93,10 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None,
             close = getattr(node, 'close', None)
             if close is not None:
                 close()
+            late = flush_publishers(node)
+            if late:
+                print(f'warning: {node.get_name()}: not every subscriber acknowledged the last '
+                      f'samples of {", ".join(late)} within {ACK_TIMEOUT_S:g} s', file=sys.stderr)
             executor.shutdown(timeout_sec=1.0)
             node.destroy_node()
     finally:
