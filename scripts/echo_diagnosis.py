@@ -40,6 +40,7 @@ def main() -> int:
 
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
     from summary import level_of
 
@@ -65,7 +66,7 @@ def main() -> int:
     try:
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):   # Ctrl-C, either way rclpy takes it
         pass
     finally:
         node.destroy_node()

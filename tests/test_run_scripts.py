@@ -123,3 +123,55 @@ def test_single_process_run_gives_the_same_samples_as_separate_processes(run_fil
                     for bag in (separate, single)]
         assert len(by_stamp[0]) == 1500, topic
         assert by_stamp[0] == by_stamp[1], topic
+
+
+def test_echo_diagnosis_prints_changes_and_stops_cleanly():
+    """scripts/echo_diagnosis.py (ros2 topic echo where there is no ros2 command): one
+    line per change of decision, a clean exit on Ctrl-C."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    from building_sim import messages
+    from building_sim.nodes.support import SAMPLE_QOS, make_executor
+    echo = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'echo_diagnosis.py')],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    rclpy.init()
+    node = rclpy.create_node('echo_test_publisher')
+    publisher = node.create_publisher(DiagnosticArray, messages.DIAGNOSIS, SAMPLE_QOS)
+    executor = make_executor()
+    executor.add_node(node)
+    try:
+        deadline = time.monotonic() + 60
+        while publisher.get_subscription_count() == 0:
+            assert time.monotonic() < deadline, 'echo_diagnosis never subscribed'
+            executor.spin_once(timeout_sec=0.05)
+        for k, level in enumerate([0, 0, 2, 2]):       # OK, OK, ERROR, ERROR: two changes
+            message = DiagnosticArray()
+            message.header.stamp = messages.ns_to_stamp(k * 1_000_000)
+            message.status = [
+                DiagnosticStatus(name='fdi', level=bytes([level]),
+                                 message='sensor_1 isolated' if level else 'no fault'),
+                DiagnosticStatus(name='sensor_1', level=bytes([level]),
+                                 message='bias from 0.002 s' if level else '')]
+            publisher.publish(message)
+        lines = []
+        while not any('bias from' in line for line in lines):
+            line = echo.stdout.readline()
+            assert line, echo.stderr.read()
+            lines.append(line.rstrip())
+    finally:
+        echo.send_signal(signal.SIGINT)
+        try:
+            rest, stderr = echo.communicate(timeout=20)
+        finally:
+            if echo.poll() is None:
+                echo.kill()
+        node.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown()
+    lines += rest.splitlines()
+    headers = [line.split() for line in lines if line.startswith('t=')]
+    assert headers == [['t=', '0.000', 's', 'fdi=OK', 'sensor_1=OK'],
+                       ['t=', '0.002', 's', 'fdi=ERROR', 'sensor_1=ERROR']], lines
+    assert '    sensor_1: bias from 0.002 s' in lines, lines
+    assert echo.returncode == 0 and 'Traceback' not in stderr, stderr
