@@ -50,7 +50,8 @@ def run(name: str, scenario: Path, workdir: Path, *options: str) -> dict:
         return {'name': name, 'failed': True}
     figures = json.loads(stats.read_text())
     figures['name'] = name
-    figures['bag'] = bag_complete(bag, int(figures['samples']))
+    figures['bag'] = (bag_complete(bag, int(figures['samples'])) if '--no-record' not in options
+                      else '(not recorded)')
     return figures
 
 
@@ -66,7 +67,11 @@ def main() -> None:
                         'sensor_noise: {std_m_s: 1.0e-4, seed: 1}\n')
     configurations = [('realtime, 1-node bank', ['--mode', 'realtime']),
                       ('lockstep, 1-node bank', ['--mode', 'lockstep']),
-                      ('lockstep, one process', ['--mode', 'lockstep', '--single-process'])]
+                      ('lockstep, one process', ['--mode', 'lockstep', '--single-process']),
+                      ('lockstep, 1 proc + rec. in it', ['--mode', 'lockstep', '--single-process',
+                                                         '--recorder-in-process']),
+                      ('lockstep, 1 proc, no bag', ['--mode', 'lockstep', '--single-process',
+                                                    '--no-record'])]
     if not args.skip_eight:
         configurations += [('realtime, 8-process bank', ['--mode', 'realtime', '--bank', 'eight']),
                            ('lockstep, 8-process bank', ['--mode', 'lockstep', '--bank', 'eight'])]
@@ -83,6 +88,11 @@ def main() -> None:
         print(f'{row["label"]:<26} {row["real_time_factor"]:6.2f} {row["late_commands"]:10.0f} '
               f'{row["overruns"]:9.0f} {p50 or float("nan"):7.2f} {p99 or float("nan"):7.2f}  '
               f'{row["bag"]}')
+    print('\nCPU seconds per node process (user + system) in the multi-process runs:')
+    for row in rows:
+        if row.get('cpu_s'):
+            print(f'  {row["label"]}: ' + ', '.join(f'{n} {c:.1f}' for n, c in row['cpu_s'].items())
+                  + f'  (total {sum(row["cpu_s"].values()) / row["samples"] * 1e3:.2f} ms/sample)')
     print(f'(runs and bags in {workdir})')
 
 
