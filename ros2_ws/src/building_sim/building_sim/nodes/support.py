@@ -67,12 +67,17 @@ def flush_publishers(node: Node, timeout_s: float = ACK_TIMEOUT_S) -> list[str]:
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None,
-             done: Callable[[Node], bool] | None = None) -> int:
+             done: Callable[[Node], bool] | None = None,
+             spin: Callable[[Node, Any, list], int] | None = None) -> int:
     """Create the node, spin it until shutdown or ``done(node)``, and exit cleanly.
 
     Ctrl-C and SIGTERM are a normal stop; a bad parameter is a one-line error, exit 2.
+    ``spin(node, executor, stop)`` replaces the spin loop (``stop`` becomes non-empty on a
+    signal) and returns the exit status. At the end the node's ``close()`` runs if it has
+    one, and its publishers are flushed (:func:`flush_publishers`).
     """
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    status = 0
     try:
         stop = []
         signal.signal(signal.SIGINT, lambda *_: stop.append(True))
@@ -85,8 +90,11 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None,
         executor = make_executor()
         executor.add_node(node)
         try:
-            while rclpy.ok() and not stop and not (done and done(node)):
-                executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+            if spin is not None:
+                status = spin(node, executor, stop)
+            else:
+                while rclpy.ok() and not stop and not (done and done(node)):
+                    executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
@@ -101,4 +109,4 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None,
             node.destroy_node()
     finally:
         rclpy.try_shutdown()
-    return 0
+    return status

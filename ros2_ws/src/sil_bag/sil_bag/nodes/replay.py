@@ -14,20 +14,17 @@ either.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 
-import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 
 from building_sim.messages import CLOCK, ns_to_stamp, sample_time_ns
-from building_sim.nodes.support import SAMPLE_QOS, make_executor, node_parameters
-from building_sim.parameters import ParameterError, get_float
+from building_sim.nodes.support import SAMPLE_QOS, node_parameters, run_node
+from building_sim.parameters import get_float
 from sil_bag.reader import BagError, read_bag
 from sil_bag.replay_core import PaceGate, replay_topics, sample_groups, wall_offset_s
 from sil_bag.topics import contract_topics, message_class, stamp_ns_of_cdr
@@ -172,35 +169,18 @@ def main(args=None):
         return 2
     for note in bag.notes:
         print(f'warning: {note}', file=sys.stderr)
-    rclpy.init(args=argv, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    stop: list = []
-    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
-    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
-    try:
-        try:
-            node = Replay(groups, {t: bag.types[t] for t in topics}, options)
-        except (ParameterError, ValueError) as error:
-            print(f'error: {error}', file=sys.stderr)
-            return 2
-        executor = make_executor()
-        executor.add_node(node)
+    def spin(node, executor, stop) -> int:
         try:
             published, seconds = replay(node, executor, stop)
-            count = sum(len(g.messages) for g in groups[:published])
-            print(f'replayed {published} samples ({count} messages) of {bag.path} '
-                  f'in {seconds:.2f} s', flush=True)
         except TimeoutError as error:
             print(f'error: {error}', file=sys.stderr)
             return 1
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        finally:
-            executor.shutdown(timeout_sec=1.0)
-            node.destroy_node()
-    finally:
-        rclpy.try_shutdown()
-    return 0
-
+        count = sum(len(g.messages) for g in groups[:published])
+        print(f'replayed {published} samples ({count} messages) of {bag.path} '
+              f'in {seconds:.2f} s', flush=True)
+        return 0
+    return run_node(lambda: Replay(groups, {t: bag.types[t] for t in topics}, options), argv,
+                    spin=spin)
 
 if __name__ == '__main__':
     sys.exit(main())
