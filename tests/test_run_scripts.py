@@ -175,3 +175,30 @@ def test_echo_diagnosis_prints_changes_and_stops_cleanly():
                        ['t=', '0.002', 's', 'fdi=ERROR', 'sensor_1=ERROR']], lines
     assert '    sensor_1: bias from 0.002 s' in lines, lines
     assert echo.returncode == 0 and 'Traceback' not in stderr, stderr
+
+
+def test_ctrl_c_stops_every_node_and_closes_the_bag(run_files):
+    params, scenario, bag = run_files(60.0)
+    run = subprocess.Popen([sys.executable, str(RUN), '--scenario', str(scenario), '--params',
+                            str(params), '--bag', str(bag)], stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True)
+    try:
+        for line in run.stdout:                   # wait until the simulator is running
+            if 'all subscribers up' in line:
+                break
+        run.send_signal(signal.SIGINT)
+        output, _ = run.communicate(timeout=60)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    assert run.returncode == 130, output
+    assert 'interrupted: stopping every node' in output
+    assert f'bag: {bag}' in output
+    deadline = time.monotonic() + 5
+    while processes_using(str(params)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert processes_using(str(params)) == []
+    from sil_bag.reader import read_bag
+    recorded = read_bag(bag)                     # closed properly: metadata and summary
+    assert (bag / 'metadata.yaml').is_file() and not recorded.notes, recorded.notes
+    assert len(recorded.raw('/building/measurement')) > 0
