@@ -9,7 +9,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from building_sim import messages
+from building_sim import cdr, messages
 from building_sim.nodes.support import SAMPLE_QOS
 
 # DiagnosticStatus levels are one byte (b'\x02') in rclpy; compare them as ints
@@ -39,12 +39,15 @@ class DiagnosisWatcher(Node):
         self.latency_s: list[float] = []
         self.create_subscription(DiagnosticArray, messages.DIAGNOSIS, self.on_diagnosis,
                                  SAMPLE_QOS)
-        if measure_latency:
+        if measure_latency:   # raw: the probe should cost the graph as little as it can
             self.create_subscription(JointState, messages.MEASUREMENT, self.on_measurement,
-                                     SAMPLE_QOS)
+                                     SAMPLE_QOS, raw=True)
 
-    def on_measurement(self, msg: JointState) -> None:
-        self.measured_at[messages.stamp_to_ns(msg.header.stamp)] = time.monotonic()
+    def on_measurement(self, data: bytes) -> None:
+        try:
+            self.measured_at[cdr.decode_stamp(data)] = time.monotonic()
+        except ValueError:
+            pass
 
     def latency_percentiles_ms(self) -> tuple[float, float] | None:
         if not self.latency_s:
@@ -58,6 +61,11 @@ class DiagnosisWatcher(Node):
         measured = self.measured_at.pop(stamp, None)
         if measured is not None:
             self.latency_s.append(time.monotonic() - measured)
+        while self.measured_at:            # stamps up to this one will not be diagnosed again
+            oldest = next(iter(self.measured_at))
+            if oldest > stamp:
+                break
+            del self.measured_at[oldest]
         time_s = stamp / 1e9
         for status in msg.status:
             level = level_of(status)
