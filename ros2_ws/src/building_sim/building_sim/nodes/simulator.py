@@ -73,12 +73,14 @@ class SimulatorNode(Node):
         self.create_subscription(JointState, messages.COMMAND, self.on_command, SAMPLE_QOS,
                                  raw=True)
         # lockstep and lag topics: only the stamp is read (bytes 4..12 of every message)
-        for topic in self.lockstep_topics:
+        # realtime never waits for these streams: no subscription, no deliveries to pay for
+        paced_topics = self.lockstep_topics if self.mode == 'lockstep' else []
+        for topic in paced_topics:
             if topic != messages.COMMAND:
                 self.create_subscription(
                     JointState, topic, lambda data, t=topic: self.on_lockstep(t, data),
                     SAMPLE_QOS, raw=True)
-        for topic in self.max_lag_ns:
+        for topic in self.max_lag_ns if self.mode == 'lockstep' else {}:
             msg_type = DiagnosticArray if topic in (messages.DIAGNOSIS, messages.FAULT_TRUTH) \
                 else JointState
             self.create_subscription(msg_type, topic,
