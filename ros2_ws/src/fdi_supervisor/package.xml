@@ -12,6 +12,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>uio_bank</exec_depend>
   <exec_depend>building_sim</exec_depend>
+  <exec_depend>lqr_controller</exec_depend>  <!-- building_sim.simulation.simulate closes the loop with its LQR -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -12,12 +12,15 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>building_sim</exec_depend>
+  <exec_depend>lqr_controller</exec_depend>  <!-- building_sim.simulation.simulate closes the loop with its LQR -->
   <exec_depend>uio_bank</exec_depend>
   <exec_depend>fdi_supervisor</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -11,7 +11,9 @@ For observer i with residual r_i(k) in R^p (m/s):
   the residual is white and Gaussian;
 * excitation (EWMA with time constant tau_e of the squared norms)
   ``e_y(k) = sqrt(EWMA |y(k)|^2)`` (m/s), ``e_u(k) = sqrt(EWMA |u(k)|^2)`` (N);
-* threshold ``Th_i(k) = theta_i + a_i e_y(k) + b_i e_u(k)``: theta_i is the noise part
+* threshold ``Th_i = theta_i + a_i e_y + b_i e_u`` (the supervisor applies it to the
+  excitation up to the previous sample, e(k-1): y(k), and the command answering it,
+  would carry a fault at k into its own threshold): theta_i is the noise part
   (calibrated for a per-sample false-alarm probability), a_i (s/m) and b_i (1/N) bound
   the residual that model mismatch and unmodelled excitation produce per unit of
   measured response and commanded force;

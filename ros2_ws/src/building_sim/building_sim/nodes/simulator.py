@@ -28,6 +28,8 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import AccelStamped
+from rclpy.clock import Clock as WallClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -104,7 +106,9 @@ class SimulatorNode(Node):
         self.get_logger().info(
             f'scenario {scenario.name or "?"} ({scenario.duration_s:g} s, {self.sim.n_samples} '
             f'samples), mode {self.mode}; waiting for {self.required or "no"} subscribers')
-        self.create_timer(0.05, self.on_watchdog)
+        # wall clock: must fire while no data (and no /clock) moves
+        self.create_timer(0.05, self.on_watchdog,
+                          clock=WallClock(clock_type=ClockType.STEADY_TIME))
 
     # -- readiness and supervision ------------------------------------------------------
     def unmet(self) -> list[str]:
