@@ -148,7 +148,7 @@ class SimulatorNode(Node):
 
     def start(self) -> None:
         self.started = True
-        self.wall_start = time.monotonic()
+        self.wall_start = self.last_progress = time.monotonic()   # the stall clock starts now
         self.get_logger().info('all subscribers up: starting')
         if self.mode == 'lockstep':
             self.publish_sample(self.sim.sample())
