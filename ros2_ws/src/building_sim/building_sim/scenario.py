@@ -86,7 +86,14 @@ def load_scenario(name_or_path: str | Path, n_stories: int = 3, n_dampers: int =
         text = path.read_text()
     except OSError as error:
         raise ScenarioError(f'{path}: cannot read scenario ({error.strerror})') from None
+    except UnicodeDecodeError as error:
+        raise ScenarioError(f'{path}: not a text (UTF-8) file: byte {error.start} '
+                            f'is {text_byte(error)}') from None
     return parse_scenario(text, str(path), n_stories, n_dampers, name=path.stem)
+
+
+def text_byte(error: UnicodeDecodeError) -> str:
+    return f'0x{error.object[error.start]:02x}'
 
 
 def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
@@ -123,6 +130,10 @@ def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
         if kind == 'sinusoid' and not {'amplitude', 'frequency_hz'} <= values.keys():
             raise reader.error(top['ground_motion'],
                                'a sinusoid needs amplitude and frequency_hz')
+        if values.get('frequency_hz', 1.0) <= 0:
+            raise reader.error(gm['frequency_hz'], 'ground_motion.frequency_hz must be positive')
+        if 'end_s' in values and values['end_s'] <= values.get('start_s', 0.0):
+            raise reader.error(gm['end_s'], 'ground_motion.end_s must be after start_s')
         ground = GroundMotion(**values)
 
     noise = SensorNoise()
@@ -162,6 +173,12 @@ def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
                 raise reader.error(entry['end_s'], f'{where}.end_s must be after start_s')
             if kind == 'intermittent' and values.get('period_s', 1.0) <= 0:
                 raise reader.error(entry['period_s'], f'{where}.period_s must be positive')
+            if kind == 'intermittent' and not 0 < values.get('duty', 0.5) <= 1:
+                raise reader.error(entry['duty'], f'{where}.duty is the fraction of each period '
+                                   'the fault is on: in (0, 1]')
+            if kind != 'stuck' and 'magnitude' not in values:
+                # a default would inject nothing (bias 0) or zero the sensor (gain 0)
+                raise reader.error(item, f'{where} ({kind}) is missing \'magnitude\'')
             if kind == 'loss_of_effectiveness' and not 0 <= values.get('magnitude', 0) <= 1:
                 raise reader.error(entry['magnitude'],
                                    f'{where}.magnitude of a loss of effectiveness is in [0, 1]')
@@ -214,7 +231,8 @@ class _Reader:
                 value = float(value)
             except ValueError:
                 pass
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                (node.style is None and ':' in node.value):   # YAML 1.1 reads 1:30 as 90
             raise self.error(node, f'{what} must be a number, got {node.value!r}')
         value = float(value)
         if value != value or abs(value) == float('inf'):
