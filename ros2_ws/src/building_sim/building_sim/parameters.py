@@ -51,6 +51,17 @@ def load_parameters(path: str | Path | None = None,
     return params
 
 
+# parameters a node takes that the shared file does not hold
+NODE_ONLY_PARAMETERS = frozenset({'observer', 'use_sim_time', 'start_type_description_service'})
+
+
+def unknown_parameters(keys) -> list[str]:
+    """Keys the shipped parameter file does not know: misspelt, so silently unused."""
+    known = _read_file(default_parameter_file()).keys()
+    return sorted(k for k in keys if k not in known and k not in NODE_ONLY_PARAMETERS
+                  and not k.startswith('qos_overrides.'))
+
+
 def _read_file(path: Path) -> dict[str, Any]:
     try:
         text = path.read_text()

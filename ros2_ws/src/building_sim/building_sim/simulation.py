@@ -47,12 +47,19 @@ class BuildingSimulator:
         self.sample_time_s = nominal_discrete.sample_time
         self.sample_time_ns = sample_time_ns(self.sample_time_s)
         self.n_samples = int(round(scenario.duration_s / self.sample_time_s))
-        time_s = np.arange(self.n_samples) * self.sample_time_s
-        self.ground_acceleration = scenario.ground_motion.acceleration(time_s)
-        self.ground_motion_active = scenario.ground_motion.active(time_s)
-        rng = np.random.default_rng(scenario.sensor_noise.seed)
-        self.noise = scenario.sensor_noise.std_m_s * rng.standard_normal(
-            (self.n_samples, self.model.n_stories))
+        if self.n_samples < 1:
+            raise ValueError(f'duration_s = {scenario.duration_s:g} s is shorter than one '
+                             f'sample (Ts = {self.sample_time_s:g} s)')
+        try:        # the ground motion and the noise of the whole run are drawn up front
+            time_s = np.arange(self.n_samples) * self.sample_time_s
+            self.ground_acceleration = scenario.ground_motion.acceleration(time_s)
+            self.ground_motion_active = scenario.ground_motion.active(time_s)
+            rng = np.random.default_rng(scenario.sensor_noise.seed)
+            self.noise = scenario.sensor_noise.std_m_s * rng.standard_normal(
+                (self.n_samples, self.model.n_stories))
+        except MemoryError:
+            raise ValueError(f'duration_s = {scenario.duration_s:g} s ({self.n_samples} '
+                             'samples) does not fit in memory') from None
         self.components = component_names(self.model.n_stories, self.model.n_dampers)
         self.reset()
 
@@ -90,6 +97,11 @@ class BuildingSimulator:
                       + self.plant.B_d[:, 0] * self.ground_acceleration[k])
         self.index += 1
         self._measured = False
+        if not np.all(np.isfinite(self.state)):
+            raise PlantDivergedError(
+                f'the plant state is not finite after t = {self.time_s(k):.3f} s (applied '
+                f'forces {self.applied_force} N): a fault magnitude or a command too large '
+                'for float64')
         return self.applied_force
 
     def fault_truth(self, index: int | None = None) -> dict[str, bool]:
@@ -99,6 +111,10 @@ class BuildingSimulator:
         truth.update(self.faults.truth(self.time_s(k)))
         truth['ground_motion'] = bool(self.ground_motion_active[min(k, self.n_samples - 1)])
         return truth
+
+
+class PlantDivergedError(ValueError):
+    """The simulated state overflowed (inf/NaN): the run cannot go on."""
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,7 @@ from building_sim import cdr, messages
 from building_sim.nodes.support import SAMPLE_QOS, node_parameters, run_node
 from building_sim.parameters import ParameterError, get_float, get_str
 from building_sim.scenario import load_scenario
-from building_sim.simulation import BuildingSimulator, Sample
+from building_sim.simulation import BuildingSimulator, PlantDivergedError, Sample
 
 TRUTH_EVERY_SAMPLES = 100
 LINGER_S = 0.5
@@ -54,8 +54,12 @@ class SimulatorNode(Node):
         scenario = load_scenario(get_str(params, 'simulator.scenario'))
         self.sim = BuildingSimulator(params, scenario)
         self.mode = get_str(params, 'simulator.mode', ('lockstep', 'realtime'))
-        self.lockstep_topics = list(params.get('simulator.lockstep_topics', [messages.COMMAND]))
+        self.lockstep_topics = _string_list(params.get('simulator.lockstep_topics',
+                                                       [messages.COMMAND]))
         self.lockstep_timeout_s = get_float(params, 'simulator.lockstep_timeout_s')
+        if not self.lockstep_timeout_s > 0:
+            raise ParameterError('simulator.lockstep_timeout_s must be positive, got '
+                                 f'{self.lockstep_timeout_s:g}')
         self.required = _parse_counts(params.get('simulator.required_subscribers', []),
                                       'simulator.required_subscribers')
         self.max_lag_ns = {topic: lag * self.sim.sample_time_ns for topic, lag in _parse_counts(
@@ -225,13 +229,25 @@ class SimulatorNode(Node):
         if any(self.arrived.get(t, -1) < expected - lag for t, lag in self.max_lag_ns.items()):
             return
         command, self.pending = self.pending, None
-        self.sim.advance(command)
+        if not self.advance_plant(command):
+            return
         self.last_progress = time.monotonic()
         self.report_progress()
         if self.sim.done:
             self.finish()
         else:
             self.publish_sample(self.sim.sample())
+
+    def advance_plant(self, command: np.ndarray) -> bool:
+        """One plant step; False (and the run stopped with an error) if it diverged."""
+        try:
+            self.sim.advance(command)
+            return True
+        except PlantDivergedError as error:
+            self.get_logger().error(f'{error}; stopping')
+            self.exit_code = 1
+            self.finish()
+            return False
 
     # -- real time ---------------------------------------------------------------------
     def realtime_loop(self) -> None:
@@ -250,7 +266,8 @@ class SimulatorNode(Node):
                 command, stamp = self.command, self.command_ns
             if stamp != (k - 1) * self.sim.sample_time_ns:
                 self.late_commands += 1           # the answer to k-1 is not here: hold the last
-            self.sim.advance(command)
+            if not self.advance_plant(command):
+                return
             self.report_progress()
             if not self.sim.done:
                 self.publish_sample(self.sim.sample())
@@ -298,10 +315,15 @@ def fault_truth_message(stamp, truth: dict[str, bool]) -> DiagnosticArray:
     return array
 
 
+def _string_list(value) -> list[str]:
+    """A list parameter; one string given where a list is expected is a list of one."""
+    return [value] if isinstance(value, str) else [str(v) for v in value]
+
+
 def _parse_counts(entries, key: str) -> dict[str, int]:
     """``['topic=3', ...]`` -> ``{'topic': 3}`` (a bare topic counts 1)."""
     counts: dict[str, int] = {}
-    for entry in entries:
+    for entry in _string_list(entries):
         if not str(entry).strip():
             continue
         topic, _, count = str(entry).partition('=')

@@ -15,7 +15,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from building_sim.messages import SAMPLE_QOS_DEPTH, SAMPLE_QOS_TRANSIENT_LOCAL
-from building_sim.parameters import ParameterError, load_parameters
+from building_sim.parameters import ParameterError, load_parameters, unknown_parameters
 
 # Per-sample streams at 1 kHz: reliable and deep enough for a second of backlog, so a
 # slow subscriber delays the graph instead of losing samples. Transient local: discovery
@@ -41,6 +41,9 @@ def node_parameters(node: Node) -> dict[str, Any]:
     """
     parameters = node.get_parameters_by_prefix('')
     overrides = {name: p.value for name, p in parameters.items() if name != 'use_sim_time'}
+    unknown = unknown_parameters(overrides)
+    if unknown:
+        node.get_logger().warning(f'unknown parameters, not used (misspelt?): {", ".join(unknown)}')
     return load_parameters(None, overrides)
 
 
@@ -76,7 +79,11 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None,
     signal) and returns the exit status. At the end the node's ``close()`` runs if it has
     one, and its publishers are flushed (:func:`flush_publishers`).
     """
-    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    except RuntimeError as error:     # rclpy's RCLError: e.g. a params file rcl cannot parse
+        print(f'error: {str(error).splitlines()[0]}', file=sys.stderr)
+        return 2
     status = 0
     try:
         stop = []
