@@ -80,6 +80,10 @@ class Graph:
             used[name] = (int(fields[11]) + int(fields[12])) / ticks   # utime + stime
         return used
 
+    def report_death(self, name: str, code: int) -> None:
+        print(f'[run] error: node {name} died with exit status {code}; stopping the run '
+              f'(log: {self.log_dir / (name + ".log")})', file=sys.stderr)
+
     def dead(self) -> list[tuple[str, int]]:
         return [(name, p.returncode) for name, p in self.processes.items()
                 if p.poll() is not None]
@@ -108,7 +112,8 @@ def main() -> int:
     parser.add_argument('--scenario', default=None,
                         help='shipped scenario name or YAML file (default: the parameter '
                              "file's simulator.scenario, El Centro with a sensor fault)")
-    parser.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
+    parser.add_argument('--mode', choices=('lockstep', 'realtime'), default=None,
+                        help="default: the parameter file's simulator.mode (lockstep)")
     parser.add_argument('--bank', choices=('one', 'eight'), default='one',
                         help='one uio_bank node, or eight uio_observer processes')
     parser.add_argument('--params', type=Path, default=None, help='parameter file')
@@ -128,14 +133,28 @@ def main() -> int:
 
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     from building_sim import messages
-    from building_sim.parameters import default_parameter_file, load_parameters
+    from building_sim.parameters import (
+        default_parameter_file,
+        load_parameters,
+        unknown_parameters,
+    )
     from building_sim.scenario import ScenarioError, load_scenario
 
     params_file = args.params or default_parameter_file()
     try:
         params = load_parameters(params_file)
+        unknown = unknown_parameters(params)
+        if unknown:
+            print(f'warning: {params_file}: unknown parameters, not used (misspelt?): '
+                  f'{", ".join(unknown)}', file=sys.stderr)
+        if args.scenario is not None and not args.scenario.strip():
+            raise ValueError('--scenario: empty name')
         scenario_name = args.scenario or params['simulator.scenario']
         scenario = load_scenario(scenario_name)
+        args.mode = args.mode or params['simulator.mode']
+        if args.mode not in ('lockstep', 'realtime'):
+            raise ValueError(f'{params_file}: simulator.mode {args.mode!r} is not lockstep or '
+                             'realtime')
     except (ScenarioError, ValueError) as error:
         print(f'error: {error}', file=sys.stderr)
         return 2
@@ -143,13 +162,26 @@ def main() -> int:
     stamp = datetime.datetime.now().strftime('%Y%m%d_%H%M%S')
     bag = args.bag or ROOT / 'bags' / f'{scenario.name}_{stamp}'
     record = not args.no_record
+    # everything that can refuse the run does so before any node starts
+    problem = None
+    if record and bag.exists():
+        problem = f'{bag}: exists already (give another --bag)'
+    elif args.stats is not None and not args.stats.parent.is_dir():
+        problem = f'--stats {args.stats}: no such directory {args.stats.parent}'
+    log_dir = bag.parent / f'{bag.name}_logs'
+    try:
+        if problem is None:
+            log_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        problem = f'cannot create the log directory {log_dir}: {error.strerror}'
+    if problem:
+        print(f'error: {problem}', file=sys.stderr)
+        return 2
     bank_nodes = 1 if args.bank == 'one' or args.single_process else messages.N_OBSERVERS
     sim_overrides = simulator_overrides(scenario_name, args.mode, bank_nodes, record)
 
     from summary import DiagnosisWatcher, print_summary
     watcher_factory = functools.partial(DiagnosisWatcher, measure_latency=bool(args.stats))
-    log_dir = bag.parent / f'{bag.name}_logs'
-    log_dir.mkdir(parents=True, exist_ok=True)
     ros_args = ['--ros-args', '--params-file', str(params_file)]
     if args.single_process:
         return run_single_process(params_file, sim_overrides, record, bag, scenario,
@@ -191,9 +223,7 @@ def main() -> int:
             executor.spin_once(timeout_sec=0.1)
             dead = [(n, c) for n, c in graph.dead() if n != 'simulator']
             if dead:
-                name, code = dead[0]
-                print(f'[run] error: node {name} died with exit status {code}; '
-                      f'stopping the run (log: {log_dir / (name + ".log")})', file=sys.stderr)
+                graph.report_death(*dead[0])
                 exit_code = 1
                 break
         if interrupted:
@@ -307,8 +337,7 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
     def recorder_died() -> bool:
         nonlocal exit_code
         for name, code in graph.dead():
-            print(f'[run] error: node {name} died with exit status {code}; stopping the run '
-                  f'(log: {graph.log_dir / (name + ".log")})', file=sys.stderr)
+            graph.report_death(name, code)
             exit_code = 1
             return True
         return False

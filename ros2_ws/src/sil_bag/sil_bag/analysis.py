@@ -271,6 +271,16 @@ def summary_lines(analysis: Analysis) -> list[str]:
              f'{record.time_s[0]:.3f}-{record.time_s[-1]:.3f} s, bank {analysis.bank_kind}'
              + (f', {record.dropped} measurements without command' if record.dropped else '')]
     lines += [f'note: {note}' for note in record.notes]
+    steps = np.diff(record.time_ns)
+    if len(steps) and (steps > steps.min()).any():
+        gaps = np.flatnonzero(steps > steps.min())
+        missing = int(np.sum(steps[gaps] // steps.min() - 1))
+        lines.append(f'note: {missing} samples missing in {len(gaps)} gap(s), the first after '
+                     f'{record.time_s[gaps[0]]:.3f} s: recomputed and recorded values may differ '
+                     'after a gap')
+    has_truth = bool(record.fault_truth)
+    if not has_truth:
+        lines.append('note: the bag has no /building/fault_truth: what was injected is unknown')
     diffs = ', '.join('-' if np.isnan(d) else f'{d:.1e}' for d in analysis.residual_difference)
     lines.append(f'residuals recomputed vs bag, max |difference| (m/s) per observer: {diffs}')
     if analysis.levels_compared:
@@ -290,11 +300,12 @@ def summary_lines(analysis: Analysis) -> list[str]:
         in_bag = analysis.diagnosed_in_bag.get(name)
         delay = (f'{(found - onset) * 1e3:10.1f}' if onset is not None and found is not None
                  else f'{"-":>10}')
-        verdict = '' if onset is not None else '  FALSE ISOLATION' if found is not None else ''
+        verdict = ('  FALSE ISOLATION' if has_truth and onset is None and found is not None
+                   else '')
         lines.append(f'{name:<12} {_s(onset):>12} {_s(found):>13} {delay} {_s(in_bag):>10}'
                      + verdict)
     if not names:
-        lines.append('no fault injected, none diagnosed')
+        lines.append('no fault injected, none diagnosed' if has_truth else 'none diagnosed')
     return lines
 
 

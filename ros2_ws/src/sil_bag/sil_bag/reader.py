@@ -269,7 +269,8 @@ def _read_stream(stream, wanted):
 def iter_time_ordered(bag: Bag, topics: Iterable[str] | None = None
                       ) -> Iterator[tuple[int, str, bytes]]:
     """(log_time_ns, topic, data) of the chosen topics merged in log-time order."""
-    chosen = [bag.topics[t] for t in (topics or bag.topics) if t in bag.topics]
+    chosen = [bag.topics[t] for t in (bag.topics if topics is None else topics)
+              if t in bag.topics]
     if not chosen:
         return
     times = np.concatenate([raw.log_time_ns for raw in chosen])

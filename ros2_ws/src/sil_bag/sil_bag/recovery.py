@@ -19,6 +19,9 @@ def recover_bag(path: Path | str, output: Path | str | None = None, *,
     bag = read_bag(path)
     source = bag.path if bag.path.is_dir() else bag.path.with_suffix('')
     target = Path(output) if output is not None else source.with_name(source.name + '_recovered')
+    if target.resolve() in (bag.path.resolve(), bag.mcap_path.resolve(),
+                            bag.mcap_path.parent.resolve()):
+        raise ValueError(f'{target}: is the bag being recovered; give another -o')
     count = 0
     with BagWriter(target, bag.types, overwrite=overwrite,
                    custom_data={'recovered_from': str(bag.mcap_path)}) as writer:

@@ -24,7 +24,13 @@ def replay_topics(bag: Bag, chosen: Iterable[str] | None) -> list[str]:
     """The topics to publish: all of the bag's but /clock, or the chosen ones it has."""
     available = [t for t in bag.types if t != CLOCK]
     if chosen is None:
+        if not available:
+            raise ValueError(f'{bag.path}: nothing to replay (the bag has only '
+                             f'{", ".join(sorted(bag.types)) or "no topics"})')
         return available
+    if CLOCK in chosen and len(set(chosen)) == 1:
+        raise ValueError(f'--topics {CLOCK}: /clock is published with every sample anyway; '
+                         'choose topics to replay')
     chosen = [t for t in chosen if t != CLOCK]
     missing = [t for t in chosen if t not in bag.types]
     if missing:

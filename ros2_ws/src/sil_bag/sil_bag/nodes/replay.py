@@ -143,8 +143,8 @@ def parse_arguments(argv: list[str]) -> argparse.Namespace:
     parser.add_argument('--wait-timeout', type=float, default=30.0, help='seconds')
     parser.add_argument('--no-clock', action='store_true', help='do not publish /clock')
     options = parser.parse_args(argv)
-    if not options.rate > 0:
-        parser.error('--rate must be positive')
+    if not 1e-3 <= options.rate <= 1e6:     # also refuses nan
+        parser.error(f'--rate {options.rate}: give a multiple of recorded speed in [1e-3, 1e6]')
     if options.window < 1:
         parser.error('--window must be at least 1')
     options.wait_counts = {}

@@ -1,0 +1,142 @@
+"""Bad input found by a review: each gets a clear one-line error (exit 2) or a stated note,
+never a traceback or a silent wrong answer."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_bag_support import write_synthetic_bag
+
+from building_sim.parameters import load_parameters, unknown_parameters
+from building_sim.scenario import parse_scenario
+from building_sim.simulation import BuildingSimulator, PlantDivergedError
+
+ROOT = Path(__file__).resolve().parent.parent
+INSTALL = ROOT / 'ros2_ws' / 'install'
+
+
+def _env():
+    return dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+
+
+def test_duration_shorter_than_a_sample_or_too_long_is_a_value_error():
+    params = load_parameters()
+    with pytest.raises(ValueError, match='shorter than one sample'):
+        BuildingSimulator(params, parse_scenario('duration_s: 0.0001\n'))
+    with pytest.raises(ValueError, match='does not fit in memory'):
+        BuildingSimulator(params, parse_scenario('duration_s: 1.0e+12\n'))
+
+
+def test_a_diverging_plant_stops_with_an_error():
+    simulator = BuildingSimulator(load_parameters(), parse_scenario('duration_s: 0.01\n'))
+    simulator.sample()
+    simulator.state[0] = np.inf                  # what an overflowing run comes to
+    with pytest.raises(PlantDivergedError, match='not finite after t = 0.000 s'):
+        simulator.advance(np.zeros(3))
+
+
+def test_misspelt_parameters_are_reported():
+    params = load_parameters()
+    assert unknown_parameters(params) == []
+    assert unknown_parameters({**params, 'controler.input_weight': 1.0, 'observer': 2}) == [
+        'controler.input_weight']
+
+
+def test_node_with_an_unparsable_params_file_is_a_one_line_error(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('/**:\n  ros__parameters:\n    building: [1, "a"\n')
+    controller = INSTALL / 'lqr_controller' / 'lib' / 'lqr_controller' / 'controller'
+    result = subprocess.run([str(controller), '--ros-args', '--params-file', str(bad)],
+                            capture_output=True, text=True, timeout=60, env=_env())
+    assert result.returncode == 2, result.stderr
+    assert 'Traceback' not in result.stderr and 'error: ' in result.stderr, result.stderr
+
+
+def test_replay_of_a_bag_with_nothing_to_replay_is_a_one_line_error(tmp_path, capsys):
+    from sil_bag.nodes import replay
+    from sil_bag.simulated_bag import ContractSerializer
+    from sil_bag.writer import BagWriter
+    with BagWriter(tmp_path / 'clock_only', {'/clock': 'rosgraph_msgs/msg/Clock'}) as writer:
+        writer.write('/clock', 0, ContractSerializer().clock(0))
+    assert replay.main(['replay', str(tmp_path / 'clock_only')]) == 2
+    assert 'nothing to replay' in capsys.readouterr().err
+    write_synthetic_bag(tmp_path / 'good', range(10))
+    with pytest.raises(SystemExit) as stop:                  # argparse: usage, exit 2
+        replay.main(['replay', str(tmp_path / 'good'), '--rate', '1e-300'])
+    assert stop.value.code == 2
+    assert replay.main(['replay', str(tmp_path / 'good'), '--topics', '/clock']) == 2
+
+
+def test_recover_refuses_to_write_over_its_input(tmp_path, capsys):
+    from sil_bag.cli import recover_main
+    write_synthetic_bag(tmp_path / 'bag', range(10))
+    before = sorted(p.name for p in (tmp_path / 'bag').iterdir())
+    assert recover_main([str(tmp_path / 'bag'), '-o', str(tmp_path / 'bag'), '--overwrite']) == 2
+    assert 'is the bag being recovered' in capsys.readouterr().err
+    assert sorted(p.name for p in (tmp_path / 'bag').iterdir()) == before
+
+
+def _closed_loop_bag_copy(tmp_path, keep) -> Path:
+    """A 1 s closed-loop bag (sensor fault at 0.5 s) copied with only the messages
+    ``keep(topic, log_time_ns)`` accepts."""
+    from building_sim.scenario import load_scenario
+    from sil_bag.reader import iter_time_ordered, read_bag
+    from sil_bag.simulated_bag import write_simulated_bag
+    from sil_bag.writer import BagWriter
+    shipped = load_scenario('paper_sensor_fault')
+    scenario = shipped.replace(duration_s=1.0, faults=tuple(
+        dataclasses.replace(f, start_s=0.5) for f in shipped.faults))
+    full = read_bag(write_simulated_bag(tmp_path / 'full', load_parameters(), scenario))
+    with BagWriter(tmp_path / 'copy', full.types) as writer:
+        for log_time_ns, topic, data in iter_time_ordered(full):
+            if keep(topic, log_time_ns):
+                writer.write(topic, log_time_ns, data)
+    return tmp_path / 'copy'
+
+
+def test_analysis_without_fault_truth_does_not_claim_false_isolations(tmp_path):
+    from sil_bag.analysis import analyze_bag, summary_lines
+    bag = _closed_loop_bag_copy(tmp_path, lambda topic, t: topic != '/building/fault_truth')
+    analysis, _ = analyze_bag(bag, load_parameters())
+    lines = summary_lines(analysis)
+    assert analysis.diagnosed, lines                       # the fault is diagnosed...
+    assert any('no /building/fault_truth' in line for line in lines), lines
+    assert not any('FALSE ISOLATION' in line for line in lines), lines   # ...not called false
+
+
+def test_analysis_notes_a_gap(tmp_path):
+    from sil_bag.analysis import analyze_bag, summary_lines
+    bag = _closed_loop_bag_copy(tmp_path, lambda topic, t: not 300e6 <= t < 400e6)
+    analysis, _ = analyze_bag(bag, load_parameters())
+    lines = summary_lines(analysis)
+    assert any('100 samples missing in 1 gap(s), the first after 0.299 s' in line
+               for line in lines), lines
+
+
+@pytest.mark.parametrize('options, problem', [
+    (['--bag', '/proc/no_such_dir/x', '--no-record'], 'cannot create the log directory'),
+    (['--stats', '/proc/no_such_dir/s.json'], 'no such directory'),
+    (['--scenario', ''], 'empty name'),
+])
+def test_run_script_refuses_before_starting_a_node(options, problem, tmp_path):
+    result = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_sil.py'), *options],
+                            capture_output=True, text=True, timeout=60, env=_env())
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert problem in result.stderr and 'Traceback' not in result.stderr, result.stderr
+    assert '[run] scenario' not in result.stdout          # nothing was started
+
+
+def test_run_script_refuses_an_existing_bag(tmp_path):
+    (tmp_path / 'old_bag').mkdir()
+    result = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_sil.py'), '--bag',
+                             str(tmp_path / 'old_bag')], capture_output=True, text=True,
+                            timeout=60, env=_env())
+    assert result.returncode == 2 and 'exists already' in result.stderr, result.stderr
+    assert not (tmp_path / 'old_bag_logs').exists()
+
