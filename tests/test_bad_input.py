@@ -140,3 +140,15 @@ def test_run_script_refuses_an_existing_bag(tmp_path):
     assert result.returncode == 2 and 'exists already' in result.stderr, result.stderr
     assert not (tmp_path / 'old_bag_logs').exists()
 
+
+
+@pytest.mark.parametrize('key, value', [('window_s', 0.02), ('false_alarm_probability', 1e-6),
+                                        ('excitation_safety_factor', 2.0)])
+def test_supervisor_refuses_constants_calibrated_with_other_settings(key, value):
+    from building_sim.parameters import ParameterError
+    from fdi_supervisor.offline import design, supervisor_config
+    params = load_parameters()
+    bank = design(params)
+    supervisor_config(params, bank)                       # the shipped file is consistent
+    with pytest.raises(ParameterError, match=f'supervisor.{key} = {value:g}.*calibrate'):
+        supervisor_config({**params, f'supervisor.{key}': value}, bank)

@@ -51,8 +51,9 @@ def load_parameters(path: str | Path | None = None,
     return params
 
 
-# parameters a node takes that the shared file does not hold
-NODE_ONLY_PARAMETERS = frozenset({'observer', 'use_sim_time', 'start_type_description_service'})
+# parameters a node takes that the shared file does not hold (or holds commented out)
+NODE_ONLY_PARAMETERS = frozenset({'observer', 'use_sim_time', 'start_type_description_service',
+                                  'simulator.lockstep_max_lag'})
 
 
 def unknown_parameters(keys) -> list[str]:

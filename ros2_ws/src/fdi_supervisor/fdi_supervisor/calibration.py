@@ -59,6 +59,8 @@ class Calibration:
     excited_samples: int
     # H2 noise gains of the bank's observers: identifies the design the constants belong to
     bank_noise_gain: np.ndarray | None = None
+    # the supervisor.* values the constants were computed with (CALIBRATION_SETTINGS order)
+    settings: np.ndarray | None = None
 
     def constants(self, usable, window_samples: int, excitation_time_constant_s: float,
                   sample_time_s: float) -> EvaluationConstants:
@@ -163,6 +165,9 @@ def calibration_yaml(calibrations: dict[str, Calibration], indent: str) -> str:
                   f'{indent}    input_gain_per_N: {_flow_list(cal.input_gain)}']
         if cal.bank_noise_gain is not None:
             lines.append(f'{indent}    bank_noise_gain: {_flow_list(cal.bank_noise_gain)}')
+        if cal.settings is not None:
+            # the supervisor.* values of CALIBRATION_SETTINGS, in that order
+            lines.append(f'{indent}    settings: {_flow_list(cal.settings)}')
     return '\n'.join(lines) + '\n'
 
 

@@ -55,6 +55,12 @@ def whitening_matrix(covariance: np.ndarray) -> np.ndarray:
     return (vectors[:, keep] / np.sqrt(eigenvalues[keep])).T
 
 
+# supervisor.* parameters the calibrated constants depend on: changing one of them makes the
+# constants stale, so they are recorded with the calibration and checked by the supervisor
+CALIBRATION_SETTINGS = ('window_s', 'excitation_time_constant_s', 'false_alarm_probability',
+                        'excitation_safety_factor')
+
+
 @dataclass(frozen=True)
 class EvaluationConstants:
     """Every constant of J_i and Th_i (see module docstring), n_obs observers.

@@ -6,6 +6,7 @@ call the same cores one sample at a time.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -16,6 +17,7 @@ from building_sim.model import load_model
 from building_sim.parameters import get_float, get_str
 from building_sim.simulation import SimulationRecord, simulate
 from fdi_supervisor.calibration import Calibration, Record, calibrate
+from fdi_supervisor.evaluation import CALIBRATION_SETTINGS
 from fdi_supervisor.supervisor import DiagnosisRecord, SupervisorConfig, supervise
 
 
@@ -62,7 +64,7 @@ def calibrate_bank(params: Mapping[str, Any], bank, quiet: list[Run],
                    excited: list[Run]) -> Calibration:
     """The calibration of ``bank`` with the ``supervisor.*`` settings of ``params``."""
     ts = get_float(params, 'sample_time_s')
-    return calibrate([r.record() for r in quiet], [r.record() for r in excited],
+    calibration = calibrate([r.record() for r in quiet], [r.record() for r in excited],
                      usable=bank.usable, sample_time_s=ts,
                      window_samples=max(1, round(get_float(params, 'supervisor.window_s') / ts)),
                      excitation_time_constant_s=get_float(
@@ -72,6 +74,8 @@ def calibrate_bank(params: Mapping[str, Any], bank, quiet: list[Run],
                      safety_factor=get_float(params, 'supervisor.excitation_safety_factor'),
                      warmup_samples=round(get_float(params, 'supervisor.warmup_s') / ts),
                      bank_noise_gain=bank.noise_gain)
+    return dataclasses.replace(calibration, settings=np.array(
+        [get_float(params, 'supervisor.' + key) for key in CALIBRATION_SETTINGS]))
 
 
 def calibration_parameters(calibration: Calibration, kind: str) -> dict[str, list[float]]:
@@ -79,6 +83,8 @@ def calibration_parameters(calibration: Calibration, kind: str) -> dict[str, lis
     prefix = f'supervisor.calibration.{kind}.'
     extra = {} if calibration.bank_noise_gain is None else {
         prefix + 'bank_noise_gain': calibration.bank_noise_gain.tolist()}
+    if calibration.settings is not None:
+        extra[prefix + 'settings'] = calibration.settings.tolist()
     return extra | {prefix + 'residual_covariance_m2_s2': calibration.covariance.ravel().tolist(),
             prefix + 'noise_threshold': calibration.noise_threshold.tolist(),
             prefix + 'output_gain_s_per_m': calibration.output_gain.tolist(),

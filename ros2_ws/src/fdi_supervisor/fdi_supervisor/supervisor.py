@@ -25,6 +25,7 @@ import numpy as np
 
 from building_sim.parameters import ParameterError, get_float, get_float_list
 from fdi_supervisor.evaluation import (
+    CALIBRATION_SETTINGS,
     EvaluationConstants,
     ResidualEvaluator,
     evaluate_segment,
@@ -129,6 +130,17 @@ class SupervisorConfig:
                 raise ParameterError(f'parameter {prefix}bank_noise_gain: the calibration was '
                                      f'made for another {bank_name} bank design: run '
                                      f'`calibrate` again')
+        if prefix + 'settings' in params:
+            recorded = np.array(get_float_list(params, prefix + 'settings'))
+            changed = [f'supervisor.{key} = {get_float(params, "supervisor." + key):g} '
+                       f'(calibrated with {value:g})'
+                       for key, value in zip(CALIBRATION_SETTINGS, recorded, strict=False)
+                       if not np.isclose(get_float(params, 'supervisor.' + key), value,
+                                         rtol=1e-9, atol=0.0)]
+            if changed or recorded.size != len(CALIBRATION_SETTINGS):
+                raise ParameterError(f'{", ".join(changed) or prefix + "settings: wrong size"}: '
+                                     f'the {bank_name} calibration is stale: run `calibrate` '
+                                     'again')
         sample_time_s = get_float(params, 'sample_time_s')
         covariance = np.array(get_float_list(params, prefix + 'residual_covariance_m2_s2'))
         if covariance.size != n_obs * n_outputs ** 2:
