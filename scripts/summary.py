@@ -16,6 +16,8 @@ from building_sim.nodes.support import SAMPLE_QOS
 OK, WARN, ERROR, STALE = (ord(level) for level in (DiagnosticStatus.OK, DiagnosticStatus.WARN,
                                                    DiagnosticStatus.ERROR, DiagnosticStatus.STALE))
 LEVELS = {OK: 'OK', WARN: 'WARN', ERROR: 'ERROR', STALE: 'STALE'}
+# messages of the supervisor node's wall-clock watchdog (fdi_supervisor.nodes.supervisor)
+WATCHDOG_MESSAGES = ('waiting for data', 'no complete sample')
 
 
 def level_of(status: DiagnosticStatus) -> int:
@@ -34,6 +36,8 @@ class DiagnosisWatcher(Node):
         super().__init__('run_summary')
         self.isolated: dict[str, tuple[float, float | None]] = {}   # name -> (time, onset)
         self.last: dict[str, tuple[int, str]] = {}
+        # the supervisor's last decision on data (not its watchdog's STALE after the end)
+        self.last_decision: tuple[float, int, str] | None = None
         self.count = 0
         self.measured_at: dict[int, float] = {}
         self.latency_s: list[float] = []
@@ -70,6 +74,8 @@ class DiagnosisWatcher(Node):
         for status in msg.status:
             level = level_of(status)
             self.last[status.name] = (level, status.message)
+            if status.name == 'fdi' and not status.message.startswith(WATCHDOG_MESSAGES):
+                self.last_decision = (time_s, level, status.message)
             if level == ERROR and status.name not in self.isolated \
                     and status.name != 'fdi':
                 values = {kv.key: kv.value for kv in status.values}
@@ -104,9 +110,9 @@ def print_summary(scenario, watcher: DiagnosisWatcher, bag) -> None:
         print(f'{name:<12} {cells[0]} {cells[1]} {cells[2]} {onset}  {verdict}')
     if not injected and not watcher.isolated:
         print('(no fault injected, none diagnosed)')
-    final = watcher.last.get('fdi')
-    if final:
-        print(f'final summary status: {LEVELS.get(final[0], final[0])} - {final[1]}')
+    if watcher.last_decision:
+        time_s, level, message = watcher.last_decision
+        print(f'last decision (t = {time_s:.3f} s): {LEVELS.get(level, level)} - {message}')
     latency = watcher.latency_percentiles_ms()
     if latency is not None:
         print(f'latency measurement -> diagnosis: p50 {latency[0]:.2f} ms, '

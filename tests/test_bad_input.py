@@ -152,3 +152,21 @@ def test_supervisor_refuses_constants_calibrated_with_other_settings(key, value)
     supervisor_config(params, bank)                       # the shipped file is consistent
     with pytest.raises(ParameterError, match=f'supervisor.{key} = {value:g}.*calibrate'):
         supervisor_config({**params, f'supervisor.{key}': value}, bank)
+
+
+@pytest.mark.parametrize('key, values, problem', [
+    ('building.stiffness_N_per_m', [0.0] * 9, 'not positive definite'),
+    ('building.damping_N_s_per_m', [-1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], 'has a negative eigenvalue'),
+])
+def test_a_building_that_cannot_stand_is_refused_naming_the_parameter(key, values, problem):
+    from building_sim.model import load_model
+    from building_sim.parameters import ParameterError
+    with pytest.raises(ParameterError, match=f'{key}: {problem}'):
+        load_model({**load_parameters(), key: values})
+
+
+def test_a_structure_band_above_nyquist_is_refused():
+    from building_sim.parameters import ParameterError
+    from uio_bank.bank import DesignSettings
+    with pytest.raises(ParameterError, match=r'uio.band_hz: .*<= 500 Hz \(Nyquist\)'):
+        DesignSettings.from_parameters({**load_parameters(), 'uio.band_hz': [0.1, 2000.0]})

@@ -110,6 +110,16 @@ class BuildingModel:
         for name, matrix in (('stiffness_N_per_m', stiffness), ('damping_N_s_per_m', damping)):
             if not np.allclose(matrix, matrix.T):
                 raise ParameterError(f'parameter building.{name}: matrix is not symmetric')
+        # a shear frame holds itself up: K positive definite (else a rigid-body mode no
+        # controller or observer design can handle), C positive semi-definite
+        stiffness_eigenvalues = np.linalg.eigvalsh(stiffness)
+        if stiffness_eigenvalues.min() <= 0:
+            raise ParameterError('parameter building.stiffness_N_per_m: not positive definite '
+                                 f'(smallest eigenvalue {stiffness_eigenvalues.min():.3g} N/m)')
+        damping_eigenvalues = np.linalg.eigvalsh(damping)
+        if damping_eigenvalues.min() < -1e-9 * max(1.0, np.abs(damping_eigenvalues).max()):
+            raise ParameterError('parameter building.damping_N_s_per_m: has a negative '
+                                 f'eigenvalue ({damping_eigenvalues.min():.3g} N s/m)')
         return cls(np.diag(masses), stiffness, damping, location.reshape(n, -1))
 
 

@@ -162,6 +162,9 @@ class SupervisorConfig:
                 raise ParameterError(f'parameter supervisor.{key} must be >= 0')
             return round(value / sample_time_s)
 
+        if samples('window_s') < 1:
+            raise ParameterError(f'parameter supervisor.window_s must be at least one sample '
+                                 f'({sample_time_s:g} s)')
         try:
             whitening = tuple(whitening_matrix(c) for c in covariance)
         except ValueError as error:
@@ -172,7 +175,7 @@ class SupervisorConfig:
             output_gain=per_observer('output_gain_s_per_m'),
             input_gain=per_observer('input_gain_per_N'),
             usable=np.asarray(bank.usable, dtype=bool),
-            window_samples=max(1, samples('window_s')),
+            window_samples=samples('window_s'),
             excitation_time_constant_s=get_float(params, 'supervisor.excitation_time_constant_s'),
             sample_time_s=sample_time_s)
         ts_ns = round(sample_time_s * NS)

@@ -70,9 +70,10 @@ class DesignSettings:
     @classmethod
     def from_parameters(cls, params: Mapping[str, Any]) -> DesignSettings:
         band = get_float_list(params, 'uio.band_hz')
-        if len(band) != 2 or not 0 < band[0] < band[1]:
-            raise ParameterError(f'parameter uio.band_hz: need [low, high] with 0 < low < high, '
-                                 f'got {band}')
+        nyquist_hz = 0.5 / get_float(params, 'sample_time_s')
+        if len(band) != 2 or not 0 < band[0] < band[1] <= nyquist_hz:
+            raise ParameterError(f'parameter uio.band_hz: need [low, high] with 0 < low < high '
+                                 f'<= {nyquist_hz:g} Hz (Nyquist), got {band}')
         settings = cls(kind=get_str(params, 'uio.bank', BANK_KINDS),
                        k1_method=get_str(params, 'uio.k1_method', K1_METHODS),
                        process_weight=get_float(params, 'uio.k1_process_weight'),
