@@ -51,6 +51,8 @@ def _common(parser: argparse.ArgumentParser) -> None:
 
 def _analyze(options) -> int:
     from sil_bag.analysis import analyze_bag, summary_lines
+    if options.workers < 1:
+        raise ValueError(f'--workers {options.workers}: need at least 1')
     params = _parameters(options)
     start = time.perf_counter()
     analysis, waited = analyze_bag(options.bag, params, workers=options.workers)
