@@ -176,8 +176,11 @@ def _replay_through_monitor(bag_path):
         # a sample sent before the match could reach the supervisor but not the collector
         spin_until(collector.executor, lambda: all(
             s.get_publisher_count() >= 1 for s in collector.subscriptions), timeout_s=60)
+        # paced by the supervisor's diagnoses (published every 100 samples at least): the
+        # replay stays within 300 samples of the last node, so neither queue (depth 1000)
+        # can overflow however slow a loaded machine makes that node
         replay = _replay(bag_path, '--fast', '--topics', messages.MEASUREMENT, messages.COMMAND,
-                         '--pace-topic', residual_topics()[-1],
+                         '--pace-topic', messages.DIAGNOSIS, '--pace-lag', '300',
                          # both nodes subscribe to measurement and command; the supervisor
                          # and this test to the residuals, this test to the diagnosis
                          '--wait-for', f'{messages.MEASUREMENT}=2', f'{messages.COMMAND}=2',
