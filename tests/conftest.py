@@ -1,8 +1,30 @@
-"""Shared test set-up: DDS stays on loopback, every run gets its own ROS domain."""
+"""Shared test set-up: DDS stays on loopback, every run gets its own ROS domain, and no
+ROS node outlives its test."""
 
+import gc
 import os
 import random
+import sys
+
+import pytest
 
 # Set before rclpy is imported anywhere: each pytest run talks only to itself.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 100)))
+
+
+@pytest.fixture(autouse=True)
+def _no_node_outlives_its_test():
+    """Destroy every rclpy node left alive after a test (e.g. one a failed assertion's
+    traceback still references): its transient-local publishers would otherwise replay
+    their history into every later test's graph on this domain - one failure became ten."""
+    yield
+    node_module = sys.modules.get('rclpy.node')
+    if node_module is None:
+        return
+    for obj in gc.get_objects():
+        if isinstance(obj, node_module.Node):
+            try:
+                obj.destroy_node()
+            except Exception:  # noqa: BLE001, S110 - already destroyed or context gone
+                pass

@@ -29,6 +29,10 @@ def ros_graph(*parameter_args: str) -> Iterator[object]:
     try:
         yield executor
     finally:
+        # destroy every node even when the test failed: a node kept alive by a traceback
+        # would keep publishing its transient-local history into the next tests' graphs
+        for node in executor.get_nodes():
+            node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown()
 

@@ -113,20 +113,15 @@ def test_stalled_lockstep_stops_with_an_error_on_the_wall_clock(scenario_file):
     """No controller answers sample 0: after lockstep_timeout_s of wall time (its watchdog
     runs on the steady clock, not on the /clock that has stopped) the simulator ends with
     exit code 1."""
-    import time
     with ros_graph(f'simulator.scenario:={scenario_file}', 'simulator.lockstep_timeout_s:=0.3',
                    'use_sim_time:=true') as executor:
         simulator = SimulatorNode()
         listener = Collector({messages.MEASUREMENT: JointState})   # never answers
         for node in (simulator, listener):
             executor.add_node(node)
-        spin_until(executor, lambda: simulator.started, timeout_s=30)
-        start = time.monotonic()
-        spin_until(executor, lambda: simulator.finished, timeout_s=10)
+        spin_until(executor, lambda: simulator.finished, timeout_s=40)
         assert simulator.exit_code == 1 and simulator.sim.index == 0
-        assert 0.3 <= time.monotonic() - start < 5
-        for node in (simulator, listener):
-            node.destroy_node()
+        assert 0.3 <= simulator.finished_at - simulator.wall_start < 5
 
 
 def test_realtime_mode_publishes_every_sample_in_order(tmp_path):

@@ -75,15 +75,28 @@ def test_run_script_diagnoses_records_and_leaves_nothing_behind(run_files):
     assert 2 in levels                                     # ERROR on sensor_1 is in the bag
 
 
-def test_a_node_that_dies_stops_the_run(run_files):
+def start_long_run(run_files) -> tuple[subprocess.Popen, Path, Path]:
+    """A 60 s run script, returned once its simulator is running: (process, params, bag)."""
     params, scenario, bag = run_files(60.0)
     run = subprocess.Popen([sys.executable, str(RUN), '--scenario', str(scenario), '--params',
                             str(params), '--bag', str(bag)], stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
+    for line in run.stdout:
+        if 'all subscribers up' in line:
+            break
+    return run, params, bag
+
+
+def assert_no_process_left(params: Path) -> None:
+    deadline = time.monotonic() + 5
+    while processes_using(str(params)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert processes_using(str(params)) == []
+
+
+def test_a_node_that_dies_stops_the_run(run_files):
+    run, params, _ = start_long_run(run_files)
     try:
-        for line in run.stdout:                   # wait until the simulator is running
-            if 'progress' in line or 'all subscribers up' in line:
-                break
         controllers = [pid for pid in processes_using(str(params))
                        if b'controller' in Path(f'/proc/{pid}/cmdline').read_bytes()]
         assert controllers
@@ -94,10 +107,7 @@ def test_a_node_that_dies_stops_the_run(run_files):
             run.kill()
     assert run.returncode == 1
     assert 'node controller died with exit status -9' in output
-    deadline = time.monotonic() + 5
-    while processes_using(str(params)) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert processes_using(str(params)) == []
+    assert_no_process_left(params)
 
 
 def test_single_process_run_gives_the_same_samples_as_separate_processes(run_files, tmp_path):
@@ -178,14 +188,8 @@ def test_echo_diagnosis_prints_changes_and_stops_cleanly():
 
 
 def test_ctrl_c_stops_every_node_and_closes_the_bag(run_files):
-    params, scenario, bag = run_files(60.0)
-    run = subprocess.Popen([sys.executable, str(RUN), '--scenario', str(scenario), '--params',
-                            str(params), '--bag', str(bag)], stdout=subprocess.PIPE,
-                           stderr=subprocess.STDOUT, text=True)
+    run, params, bag = start_long_run(run_files)
     try:
-        for line in run.stdout:                   # wait until the simulator is running
-            if 'all subscribers up' in line:
-                break
         run.send_signal(signal.SIGINT)
         output, _ = run.communicate(timeout=60)
     finally:
@@ -194,10 +198,7 @@ def test_ctrl_c_stops_every_node_and_closes_the_bag(run_files):
     assert run.returncode == 130, output
     assert 'interrupted: stopping every node' in output
     assert f'bag: {bag}' in output
-    deadline = time.monotonic() + 5
-    while processes_using(str(params)) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert processes_using(str(params)) == []
+    assert_no_process_left(params)
     from sil_bag.reader import read_bag
     recorded = read_bag(bag)                     # closed properly: metadata and summary
     assert (bag / 'metadata.yaml').is_file() and not recorded.notes, recorded.notes
