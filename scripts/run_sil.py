@@ -191,7 +191,8 @@ def main() -> int:
 
     graph = Graph(log_dir)
     print(f'[run] scenario {scenario.name}: {scenario.description}')
-    print(f'[run] mode {args.mode}, bank {args.bank}, logs in {log_dir}')
+    print(f'[run] mode {args.mode}, bank {args.bank}, ROS_DOMAIN_ID '
+          f'{os.environ.get("ROS_DOMAIN_ID", "0")}, logs in {log_dir}')
 
     import rclpy
     rclpy.init()
@@ -330,7 +331,8 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
     for node in nodes:
         executor.add_node(node)
     where = 'one process' + (' + recorder process' if record and not recorder_in_process else '')
-    print(f'[run] scenario {scenario.name} in {where}')
+    print(f'[run] scenario {scenario.name} in {where}, ROS_DOMAIN_ID '
+          f'{os.environ.get("ROS_DOMAIN_ID", "0")}')
     wall_s = 0.0
     exit_code = None
 
