@@ -16,8 +16,6 @@ from building_sim.nodes.support import SAMPLE_QOS
 OK, WARN, ERROR, STALE = (ord(level) for level in (DiagnosticStatus.OK, DiagnosticStatus.WARN,
                                                    DiagnosticStatus.ERROR, DiagnosticStatus.STALE))
 LEVELS = {OK: 'OK', WARN: 'WARN', ERROR: 'ERROR', STALE: 'STALE'}
-# messages of the supervisor node's wall-clock watchdog (fdi_supervisor.nodes.supervisor)
-WATCHDOG_MESSAGES = ('waiting for data', 'no complete sample')
 
 
 def level_of(status: DiagnosticStatus) -> int:
@@ -74,7 +72,7 @@ class DiagnosisWatcher(Node):
         for status in msg.status:
             level = level_of(status)
             self.last[status.name] = (level, status.message)
-            if status.name == 'fdi' and not status.message.startswith(WATCHDOG_MESSAGES):
+            if status.name == 'fdi' and not status.message.startswith(messages.WATCHDOG_MESSAGES):
                 self.last_decision = (time_s, level, status.message)
             if level == ERROR and status.name not in self.isolated \
                     and status.name != 'fdi':

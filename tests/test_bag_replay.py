@@ -136,7 +136,6 @@ def _node(package: str, executable: str) -> subprocess.Popen:
                             stderr=subprocess.STDOUT)
 
 
-WATCHDOG_REASONS = ('waiting for data', 'no complete sample')
 
 
 def _diagnoses(received: list[bytes]):
@@ -148,7 +147,7 @@ def _watchdog_after_data(received: list[bytes]) -> bool:
     """True once a 'no complete sample' STALE follows decisions on data."""
     if not received or stamp_ns_of_cdr(received[-1]) == 0:
         return False
-    return _diagnoses(received[-1:])[0][1]['fdi'].message.startswith(WATCHDOG_REASONS[1])
+    return _diagnoses(received[-1:])[0][1]['fdi'].message.startswith(messages.NO_COMPLETE_SAMPLE)
 
 
 def _decisions(changes) -> list:
@@ -156,7 +155,7 @@ def _decisions(changes) -> list:
     watchdog messages (waiting for data, no complete sample) are left out."""
     result, last = [], -1
     for stamp, statuses in changes:
-        if statuses['fdi'].message.startswith(WATCHDOG_REASONS) or stamp <= last:
+        if statuses['fdi'].message.startswith(messages.WATCHDOG_MESSAGES) or stamp <= last:
             continue
         result.append((stamp, {n: s.level for n, s in statuses.items()}))
         last = stamp

@@ -97,7 +97,7 @@ def test_graph_diagnosis_names_the_fault_and_equals_batch(name, tmp_path):
                       run.simulation.measurement, run.simulation.command)
     index = {int(t): k for k, t in enumerate(run.time_ns)}
     for message in received:
-        if message.status[-1].message.startswith(('waiting for data', 'no complete sample')):
+        if message.status[-1].message.startswith(messages.WATCHDOG_MESSAGES):
             continue      # the wall-clock watchdog, not a sample's decision
         k = index[messages.stamp_to_ns(message.header.stamp)]
         got = [(s.name, s.level[0], s.message) for s in message.status]

@@ -19,11 +19,16 @@ FAULT_TRUTH = '/building/fault_truth'
 COMMAND = '/control/command'
 DIAGNOSIS = '/fdi/diagnosis'
 N_OBSERVERS = 8
+# how the supervisor's wall-clock watchdog STALE messages on /fdi/diagnosis begin, so that
+# tools can tell them from decisions on data
+WAITING_FOR_DATA = 'waiting for data'
+NO_COMPLETE_SAMPLE = 'no complete sample'
+WATCHDOG_MESSAGES = (WAITING_FOR_DATA, NO_COMPLETE_SAMPLE)
 
 # QoS of the per-sample streams (nodes.support.SAMPLE_QOS builds the rclpy profile from
 # these; sil_bag.writer writes the same profile into metadata.yaml): reliable, keep last.
 SAMPLE_QOS_DEPTH = 1000
-SAMPLE_QOS_TRANSIENT_LOCAL = True
+SAMPLE_QOS_DURABILITY = 'TRANSIENT_LOCAL'    # member name in rclpy and rosbags alike
 
 
 def residual_topic(observer: int) -> str:

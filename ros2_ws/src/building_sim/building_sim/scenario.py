@@ -87,13 +87,9 @@ def load_scenario(name_or_path: str | Path, n_stories: int = 3, n_dampers: int =
     except OSError as error:
         raise ScenarioError(f'{path}: cannot read scenario ({error.strerror})') from None
     except UnicodeDecodeError as error:
-        raise ScenarioError(f'{path}: not a text (UTF-8) file: byte {error.start} '
-                            f'is {text_byte(error)}') from None
+        raise ScenarioError(f'{path}: not a text (UTF-8) file: byte {error.start} is '
+                            f'0x{error.object[error.start]:02x}') from None
     return parse_scenario(text, str(path), n_stories, n_dampers, name=path.stem)
-
-
-def text_byte(error: UnicodeDecodeError) -> str:
-    return f'0x{error.object[error.start]:02x}'
 
 
 def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,

@@ -132,11 +132,11 @@ class SupervisorConfig:
                                      f'`calibrate` again')
         if prefix + 'settings' in params:
             recorded = np.array(get_float_list(params, prefix + 'settings'))
-            changed = [f'supervisor.{key} = {get_float(params, "supervisor." + key):g} '
-                       f'(calibrated with {value:g})'
-                       for key, value in zip(CALIBRATION_SETTINGS, recorded, strict=False)
-                       if not np.isclose(get_float(params, 'supervisor.' + key), value,
-                                         rtol=1e-9, atol=0.0)]
+            current = [get_float(params, 'supervisor.' + key) for key in CALIBRATION_SETTINGS]
+            changed = [f'supervisor.{key} = {now:g} (calibrated with {then:g})'
+                       for key, now, then in zip(CALIBRATION_SETTINGS, current, recorded,
+                                                 strict=False)
+                       if not np.isclose(now, then, rtol=1e-9, atol=0.0)]
             if changed or recorded.size != len(CALIBRATION_SETTINGS):
                 raise ParameterError(f'{", ".join(changed) or prefix + "settings: wrong size"}: '
                                      f'the {bank_name} calibration is stale: run `calibrate` '

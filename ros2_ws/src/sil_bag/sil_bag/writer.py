@@ -30,7 +30,7 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from building_sim.messages import SAMPLE_QOS_DEPTH, SAMPLE_QOS_TRANSIENT_LOCAL
+from building_sim.messages import SAMPLE_QOS_DEPTH, SAMPLE_QOS_DURABILITY
 
 ROSBAG2_VERSION = 9  # what rosbag2 of Jazzy writes
 # A closed chunk sits in the file object's buffer until flushed; flushing this often bounds
@@ -49,10 +49,9 @@ def jazzy_typestore():
 def sample_qos(depth: int = SAMPLE_QOS_DEPTH) -> Qos:
     """The offered QoS of the contract's publishers (SAMPLE_QOS), as metadata.yaml holds it."""
     infinite = QosTime(sec=0, nsec=0)
-    durability = (QosDurability.TRANSIENT_LOCAL if SAMPLE_QOS_TRANSIENT_LOCAL
-                  else QosDurability.VOLATILE)
     return Qos(history=QosHistory.KEEP_LAST, depth=depth,
-               reliability=QosReliability.RELIABLE, durability=durability,
+               reliability=QosReliability.RELIABLE,
+               durability=QosDurability[SAMPLE_QOS_DURABILITY],
                deadline=infinite, lifespan=infinite, liveliness=QosLiveliness.AUTOMATIC,
                liveliness_lease_duration=infinite, avoid_ros_namespace_conventions=False)
 

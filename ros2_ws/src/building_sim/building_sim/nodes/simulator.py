@@ -78,20 +78,20 @@ class SimulatorNode(Node):
         self.truth_pub = self.create_publisher(DiagnosticArray, messages.FAULT_TRUTH, SAMPLE_QOS)
         self.create_subscription(JointState, messages.COMMAND, self.on_command, SAMPLE_QOS,
                                  raw=True)
-        # lockstep and lag topics: only the stamp is read (bytes 4..12 of every message)
-        # realtime never waits for these streams: no subscription, no deliveries to pay for
-        paced_topics = self.lockstep_topics if self.mode == 'lockstep' else []
-        for topic in paced_topics:
-            if topic != messages.COMMAND:
-                self.create_subscription(
-                    JointState, topic, lambda data, t=topic: self.on_lockstep(t, data),
-                    SAMPLE_QOS, raw=True)
-        for topic in self.max_lag_ns if self.mode == 'lockstep' else {}:
-            msg_type = DiagnosticArray if topic in (messages.DIAGNOSIS, messages.FAULT_TRUTH) \
-                else JointState
-            self.create_subscription(msg_type, topic,
-                                     lambda data, t=topic: self.on_lagging(t, data), SAMPLE_QOS,
-                                     raw=True)
+        # lockstep pacing and lag topics, only their stamps read; realtime never waits for
+        # them, so it does not subscribe (no deliveries to pay for)
+        if self.mode == 'lockstep':
+            for topic in self.lockstep_topics:
+                if topic != messages.COMMAND:
+                    self.create_subscription(
+                        JointState, topic, lambda data, t=topic: self.on_lockstep(t, data),
+                        SAMPLE_QOS, raw=True)
+            for topic in self.max_lag_ns:
+                msg_type = DiagnosticArray if topic in (messages.DIAGNOSIS,
+                                                        messages.FAULT_TRUTH) else JointState
+                self.create_subscription(msg_type, topic,
+                                         lambda data, t=topic: self.on_lagging(t, data),
+                                         SAMPLE_QOS, raw=True)
 
         self.lock = threading.Lock()
         self.command = np.zeros(self.sim.model.n_dampers)   # latest command (realtime)
@@ -203,7 +203,8 @@ class SimulatorNode(Node):
             return None
 
     def arrive(self, topic: str, stamp: int) -> None:
-        if self.mode != 'lockstep' or self.finished or not self.started:
+        """A lockstep stream's message stamped ``stamp`` (only lockstep calls this)."""
+        if self.finished or not self.started:
             return
         expected = self.sim.index * self.sim.sample_time_ns
         if stamp != expected:
@@ -217,7 +218,7 @@ class SimulatorNode(Node):
         if stamp is None:
             return
         self.arrived[topic] = max(self.arrived.get(topic, -1), stamp)
-        if self.mode == 'lockstep' and self.started and not self.finished:
+        if self.started and not self.finished:
             self.try_advance()
 
     def try_advance(self) -> None:
@@ -324,9 +325,9 @@ def _parse_counts(entries, key: str) -> dict[str, int]:
     """``['topic=3', ...]`` -> ``{'topic': 3}`` (a bare topic counts 1)."""
     counts: dict[str, int] = {}
     for entry in _string_list(entries):
-        if not str(entry).strip():
+        if not entry.strip():
             continue
-        topic, _, count = str(entry).partition('=')
+        topic, _, count = entry.partition('=')
         try:
             counts[topic] = int(count or 1)
         except ValueError:

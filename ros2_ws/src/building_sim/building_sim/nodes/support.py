@@ -14,7 +14,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from building_sim.messages import SAMPLE_QOS_DEPTH, SAMPLE_QOS_TRANSIENT_LOCAL
+from building_sim.messages import SAMPLE_QOS_DEPTH, SAMPLE_QOS_DURABILITY
 from building_sim.parameters import ParameterError, load_parameters, unknown_parameters
 
 # Per-sample streams at 1 kHz: reliable and deep enough for a second of backlog, so a
@@ -24,8 +24,7 @@ from building_sim.parameters import ParameterError, load_parameters, unknown_par
 # then still gets the samples it missed from the writer's history.
 SAMPLE_QOS = QoSProfile(depth=SAMPLE_QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                         history=HistoryPolicy.KEEP_LAST,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL if SAMPLE_QOS_TRANSIENT_LOCAL
-                        else DurabilityPolicy.VOLATILE)
+                        durability=DurabilityPolicy[SAMPLE_QOS_DURABILITY])
 # How long an EventsExecutor spin may block: it must have a finite timeout, else its
 # timers never fire and it ignores SIGTERM.
 SPIN_TIMEOUT_S = 0.1

@@ -22,6 +22,8 @@ from building_sim.messages import (
     COMMAND,
     DIAGNOSIS,
     MEASUREMENT,
+    NO_COMPLETE_SAMPLE,
+    WAITING_FOR_DATA,
     ns_to_stamp,
     residual_topic,
 )
@@ -95,9 +97,9 @@ class SupervisorNode(Node):
     def watchdog(self) -> None:
         now = time.monotonic()
         if self.last_sample_wall is None:
-            reason = 'waiting for data'
+            reason = WAITING_FOR_DATA
         elif now - self.last_sample_wall > self.stale_timeout_s:
-            reason = f'no complete sample for {now - self.last_sample_wall:.1f} s'
+            reason = f'{NO_COMPLETE_SAMPLE} for {now - self.last_sample_wall:.1f} s'
         else:
             return
         missing = self.sync.pending_streams()
