@@ -39,9 +39,9 @@ def cpu_seconds(pid: int) -> float:
 def bench_recorder(rate: int, seconds: float, workdir: Path) -> dict:
     import rclpy
     from rclpy.duration import Duration
+    from sil_common import contract
+    from sil_common.ros import SAMPLE_QOS, make_executor
 
-    from building_sim import messages
-    from building_sim.nodes.support import SAMPLE_QOS, make_executor
     from sil_bag.synthetic import contract_messages
     from sil_bag.topics import contract_topics, message_class
 
@@ -71,9 +71,9 @@ def bench_recorder(rate: int, seconds: float, workdir: Path) -> dict:
         pause = due - time.monotonic()
         if pause > 0:
             time.sleep(pause)
-        stamp = messages.ns_to_stamp(k * period_ns)
+        stamp = contract.ns_to_stamp(k * period_ns)
         for topic, message in template.items():
-            if topic == messages.CLOCK:
+            if topic == contract.CLOCK:
                 message.clock = stamp
             else:
                 message.header.stamp = stamp
@@ -94,12 +94,13 @@ def bench_recorder(rate: int, seconds: float, workdir: Path) -> dict:
 
 
 def bench_analysis(workdir: Path) -> dict:
-    from building_sim.parameters import load_parameters
+    from fdi_evaluation.bag_analysis import analyze, analyze_bag, load_record
+    from fdi_evaluation.closed_loop import design
+    from fdi_evaluation.simulated_bag import write_simulated_bag
+    from sil_common.parameters import load_parameters
+
     from building_sim.scenario import load_scenario
-    from fdi_supervisor.offline import design
-    from sil_bag.analysis import analyze, analyze_bag, load_record
     from sil_bag.reader import read_bag
-    from sil_bag.simulated_bag import write_simulated_bag
 
     params = load_parameters()
     shipped = load_scenario('elcentro_sensor_fault')

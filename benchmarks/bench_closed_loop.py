@@ -37,7 +37,7 @@ def scenario_file(seconds: float) -> Path:
 
 
 def two_processes(scenario: Path, mode: str) -> dict:
-    from building_sim.parameters import default_parameter_file
+    from sil_common.parameters import default_parameter_file
     ros_args = ['--ros-args', '--params-file', str(default_parameter_file())]
     controller = subprocess.Popen([str(INSTALL / 'lqr_controller/lib/lqr_controller/controller')]
                                   + ros_args, stdout=subprocess.DEVNULL,
@@ -62,10 +62,10 @@ def two_processes(scenario: Path, mode: str) -> dict:
 
 def one_process(scenario: Path) -> dict:
     import rclpy
+    from sil_common.parameters import default_parameter_file
+    from sil_common.ros import make_executor
 
     from building_sim.nodes.simulator import SimulatorNode
-    from building_sim.nodes.support import make_executor
-    from building_sim.parameters import default_parameter_file
     from lqr_controller.nodes.controller import ControllerNode
     rclpy.init(args=['--ros-args', '--params-file', str(default_parameter_file()),
                      '-p', f'simulator.scenario:={scenario}',
@@ -90,9 +90,10 @@ def one_process(scenario: Path) -> dict:
 
 
 def offline(scenario: Path) -> dict:
-    from building_sim.parameters import load_parameters
+    from fdi_evaluation.closed_loop import simulate
+    from sil_common.parameters import load_parameters
+
     from building_sim.scenario import load_scenario
-    from building_sim.simulation import simulate
     loaded = load_scenario(scenario)
     start = time.perf_counter()
     record = simulate(load_parameters(), loaded)

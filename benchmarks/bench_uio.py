@@ -23,8 +23,9 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 if 'ROS_DOMAIN_ID' not in os.environ:
     os.environ['ROS_DOMAIN_ID'] = str(np.random.default_rng().integers(101, 200))
 
-from building_sim.model import load_model  # noqa: E402
-from building_sim.parameters import default_parameter_file, load_parameters  # noqa: E402
+from sil_common.model import load_model  # noqa: E402
+from sil_common.parameters import default_parameter_file, load_parameters  # noqa: E402
+
 from uio_bank.bank import design_bank  # noqa: E402
 from uio_bank.runtime import ResidualBank, run_bank  # noqa: E402
 
@@ -44,17 +45,17 @@ def node_costs(params_file: Path, kind: str, y: np.ndarray, u: np.ndarray, sampl
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests'))
     from ros_harness import Collector, spin_until
+    from sil_common import contract
+    from sil_common.ros import SAMPLE_QOS, make_executor
 
-    from building_sim import messages
-    from building_sim.nodes.support import SAMPLE_QOS, make_executor
     from uio_bank.nodes.bank import UioBankNode
     rclpy.init(args=['--ros-args', '--params-file', str(params_file), '-p', f'uio.bank:={kind}'])
     try:
         ts_ns = 1_000_000
-        stories, dampers = messages.story_names(3), messages.damper_names(3)
-        measurements = [messages.joint_state(k * ts_ns, stories, velocity=y[k])
+        stories, dampers = contract.story_names(3), contract.damper_names(3)
+        measurements = [contract.joint_state(k * ts_ns, stories, velocity=y[k])
                         for k in range(samples)]
-        commands = [messages.joint_state(k * ts_ns, dampers, effort=u[k])
+        commands = [contract.joint_state(k * ts_ns, dampers, effort=u[k])
                     for k in range(samples)]
         # 1. callback cost, messages handed over directly
         node = UioBankNode()
@@ -68,9 +69,9 @@ def node_costs(params_file: Path, kind: str, y: np.ndarray, u: np.ndarray, sampl
         executor = make_executor()
         node = UioBankNode()
         feeder = rclpy.create_node('bench_uio_feeder')
-        pub_y = feeder.create_publisher(JointState, messages.MEASUREMENT, SAMPLE_QOS)
-        pub_u = feeder.create_publisher(JointState, messages.COMMAND, SAMPLE_QOS)
-        topics = [messages.residual_topic(i) for i in range(1, 9)]
+        pub_y = feeder.create_publisher(JointState, contract.MEASUREMENT, SAMPLE_QOS)
+        pub_u = feeder.create_publisher(JointState, contract.COMMAND, SAMPLE_QOS)
+        topics = [contract.residual_topic(i) for i in range(1, 9)]
         collector = Collector({t: JointState for t in topics}, 'bench_uio_collector')
         for n in (node, feeder, collector):
             executor.add_node(n)

@@ -18,10 +18,9 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 
 def format_array(msg, with_values: bool) -> str:
+    from sil_common import contract
     from summary import LEVELS, OK, level_of
-
-    from building_sim import messages
-    time_s = messages.stamp_to_ns(msg.header.stamp) / 1e9
+    time_s = contract.stamp_to_ns(msg.header.stamp) / 1e9
     parts = [f'{s.name}={LEVELS.get(level_of(s), level_of(s))}' for s in msg.status]
     lines = [f't={time_s:9.3f} s  ' + ' '.join(parts)]
     for status in msg.status:
@@ -42,10 +41,9 @@ def main() -> int:
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
+    from sil_common import contract
+    from sil_common.ros import SAMPLE_QOS, make_executor
     from summary import level_of
-
-    from building_sim import messages
-    from building_sim.nodes.support import SAMPLE_QOS, make_executor
 
     rclpy.init()
     node = Node('echo_diagnosis')
@@ -58,10 +56,10 @@ def main() -> int:
             print(format_array(msg, args.values), flush=True)
             last[0] = key
 
-    node.create_subscription(DiagnosticArray, messages.DIAGNOSIS, on_diagnosis, SAMPLE_QOS)
+    node.create_subscription(DiagnosticArray, contract.DIAGNOSIS, on_diagnosis, SAMPLE_QOS)
     executor = make_executor()
     executor.add_node(node)
-    print(f'listening on {messages.DIAGNOSIS} (domain {os.environ.get("ROS_DOMAIN_ID", "0")}),'
+    print(f'listening on {contract.DIAGNOSIS} (domain {os.environ.get("ROS_DOMAIN_ID", "0")}),'
           ' Ctrl-C to stop', file=sys.stderr)
     try:
         while rclpy.ok():

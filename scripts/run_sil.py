@@ -132,12 +132,13 @@ def main() -> int:
     args = parser.parse_args()
 
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    from building_sim import messages
-    from building_sim.parameters import (
+    from sil_common import contract
+    from sil_common.parameters import (
         default_parameter_file,
         load_parameters,
         unknown_parameters,
     )
+
     from building_sim.scenario import ScenarioError, load_scenario
 
     params_file = args.params or default_parameter_file()
@@ -177,7 +178,7 @@ def main() -> int:
     if problem:
         print(f'error: {problem}', file=sys.stderr)
         return 2
-    bank_nodes = 1 if args.bank == 'one' or args.single_process else messages.N_OBSERVERS
+    bank_nodes = 1 if args.bank == 'one' or args.single_process else contract.N_OBSERVERS
     sim_overrides = simulator_overrides(scenario_name, args.mode, bank_nodes, record)
 
     from summary import DiagnosisWatcher, print_summary
@@ -197,7 +198,7 @@ def main() -> int:
     import rclpy
     rclpy.init()
     watcher = watcher_factory()
-    from building_sim.nodes.support import make_executor
+    from sil_common.ros import make_executor
     executor = make_executor()
     executor.add_node(watcher)
     interrupted = []
@@ -275,23 +276,23 @@ def write_stats(path: Path, figures: dict, watcher, exit_code: int) -> None:
 
 def simulator_overrides(scenario: str, mode: str, bank_nodes: int, record: bool) -> list[str]:
     """``-p`` values that make the simulator wait for the whole graph, then pace it."""
-    from building_sim import messages
-    residuals = [messages.residual_topic(i) for i in range(1, messages.N_OBSERVERS + 1)]
+    from sil_common import contract
+    residuals = [contract.residual_topic(i) for i in range(1, contract.N_OBSERVERS + 1)]
     # who listens to the measurement: controller, bank node(s), supervisor, recorder
     listeners = 1 + bank_nodes + 1 + (1 if record else 0)
     # topics the simulator does not publish count publishers: the node behind them is up
-    required = [f'{messages.MEASUREMENT}={listeners}', f'{messages.COMMAND}=1',
-                f'{messages.DIAGNOSIS}=1'] + [f'{topic}=1' for topic in residuals]
+    required = [f'{contract.MEASUREMENT}={listeners}', f'{contract.COMMAND}=1',
+                f'{contract.DIAGNOSIS}=1'] + [f'{topic}=1' for topic in residuals]
     if record:
-        required += [f'{messages.STATE}=1', f'{messages.GROUND_ACCELERATION}=1',
-                     f'{messages.FAULT_TRUTH}=1', f'{messages.CLOCK}=1']
+        required += [f'{contract.STATE}=1', f'{contract.GROUND_ACCELERATION}=1',
+                     f'{contract.FAULT_TRUTH}=1', f'{contract.CLOCK}=1']
     # lockstep also waits for the residuals, so no observer falls behind the plant (the bank
     # node publishes residual 8 last: waiting for it alone saves seven subscriptions), and
     # keeps the supervisor within 500 samples, half its queue depth
-    lockstep = [messages.COMMAND] + (residuals[-1:] if bank_nodes == 1 else residuals)
+    lockstep = [contract.COMMAND] + (residuals[-1:] if bank_nodes == 1 else residuals)
     return [f'simulator.scenario:={scenario}', f'simulator.mode:={mode}',
             f"simulator.lockstep_topics:=[{','.join(repr(t) for t in lockstep)}]",
-            f"simulator.lockstep_max_lag:=['{messages.DIAGNOSIS}=500']",
+            f"simulator.lockstep_max_lag:=['{contract.DIAGNOSIS}=500']",
             f"simulator.required_subscribers:=[{','.join(repr(r) for r in required)}]"]
 
 
@@ -307,9 +308,9 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
     ``recorder_in_process``: its bag writing (MCAP, zstd, in Python) would share this
     interpreter's GIL - measured 0.70-0.84x real time with it inside, 1.7x without."""
     import rclpy
+    from sil_common.ros import flush_publishers, make_executor
 
     from building_sim.nodes.simulator import SimulatorNode
-    from building_sim.nodes.support import flush_publishers, make_executor
     from fdi_supervisor.nodes.supervisor import SupervisorNode
     from lqr_controller.nodes.controller import ControllerNode
     from uio_bank.nodes.bank import UioBankNode

@@ -8,9 +8,8 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-
-from building_sim import cdr, messages
-from building_sim.nodes.support import SAMPLE_QOS
+from sil_common import cdr, contract
+from sil_common.ros import SAMPLE_QOS
 
 # DiagnosticStatus levels are one byte (b'\x02') in rclpy; compare them as ints
 OK, WARN, ERROR, STALE = (ord(level) for level in (DiagnosticStatus.OK, DiagnosticStatus.WARN,
@@ -39,10 +38,10 @@ class DiagnosisWatcher(Node):
         self.count = 0
         self.measured_at: dict[int, float] = {}
         self.latency_s: list[float] = []
-        self.create_subscription(DiagnosticArray, messages.DIAGNOSIS, self.on_diagnosis,
+        self.create_subscription(DiagnosticArray, contract.DIAGNOSIS, self.on_diagnosis,
                                  SAMPLE_QOS)
         if measure_latency:   # raw: the probe should cost the graph as little as it can
-            self.create_subscription(JointState, messages.MEASUREMENT, self.on_measurement,
+            self.create_subscription(JointState, contract.MEASUREMENT, self.on_measurement,
                                      SAMPLE_QOS, raw=True)
 
     def on_measurement(self, data: bytes) -> None:
@@ -59,7 +58,7 @@ class DiagnosisWatcher(Node):
 
     def on_diagnosis(self, msg: DiagnosticArray) -> None:
         self.count += 1
-        stamp = messages.stamp_to_ns(msg.header.stamp)
+        stamp = contract.stamp_to_ns(msg.header.stamp)
         measured = self.measured_at.pop(stamp, None)
         if measured is not None:
             self.latency_s.append(time.monotonic() - measured)
@@ -72,7 +71,7 @@ class DiagnosisWatcher(Node):
         for status in msg.status:
             level = level_of(status)
             self.last[status.name] = (level, status.message)
-            if status.name == 'fdi' and not status.message.startswith(messages.WATCHDOG_MESSAGES):
+            if status.name == 'fdi' and not status.message.startswith(contract.WATCHDOG_MESSAGES):
                 self.last_decision = (time_s, level, status.message)
             if level == ERROR and status.name not in self.isolated \
                     and status.name != 'fdi':

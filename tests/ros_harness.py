@@ -12,9 +12,8 @@ from contextlib import contextmanager
 
 import rclpy
 from rclpy.node import Node
-
-from building_sim.nodes.support import SAMPLE_QOS, make_executor
-from building_sim.parameters import default_parameter_file
+from sil_common.parameters import default_parameter_file
+from sil_common.ros import SAMPLE_QOS, make_executor
 
 
 @contextmanager

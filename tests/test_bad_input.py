@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sil_common.parameters import load_parameters, unknown_parameters
 from test_bag_support import write_synthetic_bag
 
-from building_sim.parameters import load_parameters, unknown_parameters
 from building_sim.scenario import parse_scenario
 from building_sim.simulation import BuildingSimulator, PlantDivergedError
 
@@ -59,8 +59,9 @@ def test_node_with_an_unparsable_params_file_is_a_one_line_error(tmp_path):
 
 
 def test_replay_of_a_bag_with_nothing_to_replay_is_a_one_line_error(tmp_path, capsys):
+    from fdi_evaluation.simulated_bag import ContractSerializer
+
     from sil_bag.nodes import replay
-    from sil_bag.simulated_bag import ContractSerializer
     from sil_bag.writer import BagWriter
     with BagWriter(tmp_path / 'clock_only', {'/clock': 'rosgraph_msgs/msg/Clock'}) as writer:
         writer.write('/clock', 0, ContractSerializer().clock(0))
@@ -85,9 +86,10 @@ def test_recover_refuses_to_write_over_its_input(tmp_path, capsys):
 def _closed_loop_bag_copy(tmp_path, keep) -> Path:
     """A 1 s closed-loop bag (sensor fault at 0.5 s) copied with only the messages
     ``keep(topic, log_time_ns)`` accepts."""
+    from fdi_evaluation.simulated_bag import write_simulated_bag
+
     from building_sim.scenario import load_scenario
     from sil_bag.reader import iter_time_ordered, read_bag
-    from sil_bag.simulated_bag import write_simulated_bag
     from sil_bag.writer import BagWriter
     shipped = load_scenario('paper_sensor_fault')
     scenario = shipped.replace(duration_s=1.0, faults=tuple(
@@ -101,7 +103,7 @@ def _closed_loop_bag_copy(tmp_path, keep) -> Path:
 
 
 def test_analysis_without_fault_truth_does_not_claim_false_isolations(tmp_path):
-    from sil_bag.analysis import analyze_bag, summary_lines
+    from fdi_evaluation.bag_analysis import analyze_bag, summary_lines
     bag = _closed_loop_bag_copy(tmp_path, lambda topic, t: topic != '/building/fault_truth')
     analysis, _ = analyze_bag(bag, load_parameters())
     lines = summary_lines(analysis)
@@ -111,7 +113,7 @@ def test_analysis_without_fault_truth_does_not_claim_false_isolations(tmp_path):
 
 
 def test_analysis_notes_a_gap(tmp_path):
-    from sil_bag.analysis import analyze_bag, summary_lines
+    from fdi_evaluation.bag_analysis import analyze_bag, summary_lines
     bag = _closed_loop_bag_copy(tmp_path, lambda topic, t: not 300e6 <= t < 400e6)
     analysis, _ = analyze_bag(bag, load_parameters())
     lines = summary_lines(analysis)
@@ -145,8 +147,8 @@ def test_run_script_refuses_an_existing_bag(tmp_path):
 @pytest.mark.parametrize('key, value', [('window_s', 0.02), ('false_alarm_probability', 1e-6),
                                         ('excitation_safety_factor', 2.0)])
 def test_supervisor_refuses_constants_calibrated_with_other_settings(key, value):
-    from building_sim.parameters import ParameterError
-    from fdi_supervisor.offline import design, supervisor_config
+    from fdi_evaluation.closed_loop import design, supervisor_config
+    from sil_common.parameters import ParameterError
     params = load_parameters()
     bank = design(params)
     supervisor_config(params, bank)                       # the shipped file is consistent
@@ -159,14 +161,15 @@ def test_supervisor_refuses_constants_calibrated_with_other_settings(key, value)
     ('building.damping_N_s_per_m', [-1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], 'has a negative eigenvalue'),
 ])
 def test_a_building_that_cannot_stand_is_refused_naming_the_parameter(key, values, problem):
-    from building_sim.model import load_model
-    from building_sim.parameters import ParameterError
+    from sil_common.model import load_model
+    from sil_common.parameters import ParameterError
     with pytest.raises(ParameterError, match=f'{key}: {problem}'):
         load_model({**load_parameters(), key: values})
 
 
 def test_a_structure_band_above_nyquist_is_refused():
-    from building_sim.parameters import ParameterError
+    from sil_common.parameters import ParameterError
+
     from uio_bank.bank import DesignSettings
     with pytest.raises(ParameterError, match=r'uio.band_hz: .*<= 500 Hz \(Nyquist\)'):
         DesignSettings.from_parameters({**load_parameters(), 'uio.band_hz': [0.1, 2000.0]})

@@ -9,14 +9,14 @@ import dataclasses
 import matplotlib.image
 import numpy as np
 import pytest
+from fdi_evaluation.bag_analysis import analyze, load_record, summary_lines
+from fdi_evaluation.cli import analyze_main, plot_main
+from fdi_evaluation.simulated_bag import ContractSerializer, write_simulated_bag
+from sil_common import contract
+from sil_common.parameters import load_parameters
 
-from building_sim import messages
-from building_sim.parameters import load_parameters
 from building_sim.scenario import load_scenario
-from sil_bag.analysis import analyze, load_record, summary_lines
-from sil_bag.cli import analyze_main, plot_main
 from sil_bag.reader import iter_time_ordered, read_bag
-from sil_bag.simulated_bag import ContractSerializer, write_simulated_bag
 from sil_bag.writer import BagWriter
 
 FAULT_START_S = 1.5
@@ -34,7 +34,8 @@ def closed_loop(tmp_path_factory):
 
 
 def test_recomputed_residuals_equal_the_step_by_step_bank(closed_loop):
-    from fdi_supervisor.offline import design
+    from fdi_evaluation.closed_loop import design
+
     from uio_bank.runtime import ResidualBank
     path, params, _ = closed_loop
     analysis = analyze(load_record(path), params)
@@ -50,7 +51,7 @@ def test_recomputed_residuals_equal_the_step_by_step_bank(closed_loop):
 
 
 def test_faults_injected_and_diagnosed_are_scored(closed_loop):
-    from fdi_supervisor.offline import design, diagnose, run
+    from fdi_evaluation.closed_loop import design, diagnose, run
     path, params, scenario = closed_loop
     analysis = analyze(load_record(path), params)
     (fault,) = scenario.faults
@@ -78,8 +79,8 @@ def test_a_tampered_residual_is_found(closed_loop, tmp_path):
     index = {int(t): k for k, t in enumerate(record.time_ns)}
     with BagWriter(tampered, bag.types) as writer:
         for time_ns, topic, data in iter_time_ordered(bag):
-            if topic == messages.residual_topic(3):
-                data = serializer.joint_state(time_ns, messages.story_names(3),
+            if topic == contract.residual_topic(3):
+                data = serializer.joint_state(time_ns, contract.story_names(3),
                                               velocity=record.residuals[index[time_ns], 2]
                                               + offset)
             writer.write(topic, time_ns, data)

@@ -14,7 +14,12 @@ from functools import partial
 import numpy as np
 import pytest
 import rclpy
+from fdi_evaluation.bag_analysis import load_record
+from fdi_evaluation.simulated_bag import write_simulated_bag
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sil_common import contract
+from sil_common.parameters import default_parameter_file, load_parameters
+from sil_common.ros import make_executor
 from test_bag_support import (
     SAMPLE_TIME_NS,
     spin_until,
@@ -22,13 +27,8 @@ from test_bag_support import (
     write_synthetic_bag,
 )
 
-from building_sim import messages
-from building_sim.nodes.support import make_executor
-from building_sim.parameters import default_parameter_file, load_parameters
 from building_sim.scenario import load_scenario
-from sil_bag.analysis import load_record
 from sil_bag.reader import RawTopic, read_bag, read_diagnostics, read_joint_states
-from sil_bag.simulated_bag import write_simulated_bag
 from sil_bag.topics import message_class, per_sample_topics, residual_topics, stamp_ns_of_cdr
 
 SAMPLES = range(0, 300)
@@ -101,19 +101,19 @@ def test_replay_delivers_every_message_unchanged(ros, synthetic_bag, speed):
         collector.close()
     for topic in topics:
         got = collector.received[topic]
-        if topic == messages.CLOCK:  # the replay's own tick per sample, in time order
+        if topic == contract.CLOCK:  # the replay's own tick per sample, in time order
             assert [stamp_ns_of_cdr(d) for d in got] == [k * SAMPLE_TIME_NS for k in SAMPLES]
         else:
             assert got == bag.raw(topic).data, topic
 
 
 def test_replay_of_chosen_topics_only(ros, synthetic_bag):
-    chosen = [messages.MEASUREMENT, messages.COMMAND]
+    chosen = [contract.MEASUREMENT, contract.COMMAND]
     bag = read_bag(synthetic_bag)
     collector = Collector(dict(bag.types))
     try:
         replay = _replay(synthetic_bag, '--fast', '--topics', *chosen, '--wait-for', *chosen,
-                         messages.CLOCK)
+                         contract.CLOCK)
         spin_until(collector.executor, lambda: all(
             len(collector.received[t]) >= len(SAMPLES) for t in chosen))
         output, _ = replay.communicate(timeout=30)
@@ -125,7 +125,7 @@ def test_replay_of_chosen_topics_only(ros, synthetic_bag):
         collector.close()
     for topic in chosen:
         assert collector.received[topic] == bag.raw(topic).data
-    assert len(collector.received[messages.CLOCK]) == len(SAMPLES)
+    assert len(collector.received[contract.CLOCK]) == len(SAMPLES)
     assert all(not collector.received[t] for t in residual_topics())
 
 
@@ -139,7 +139,7 @@ def _node(package: str, executable: str) -> subprocess.Popen:
 
 
 def _diagnoses(received: list[bytes]):
-    return read_diagnostics(RawTopic(messages.DIAGNOSIS, 'diagnostic_msgs/msg/DiagnosticArray',
+    return read_diagnostics(RawTopic(contract.DIAGNOSIS, 'diagnostic_msgs/msg/DiagnosticArray',
                                      np.zeros(len(received), np.int64), received))
 
 
@@ -147,7 +147,7 @@ def _watchdog_after_data(received: list[bytes]) -> bool:
     """True once a 'no complete sample' STALE follows decisions on data."""
     if not received or stamp_ns_of_cdr(received[-1]) == 0:
         return False
-    return _diagnoses(received[-1:])[0][1]['fdi'].message.startswith(messages.NO_COMPLETE_SAMPLE)
+    return _diagnoses(received[-1:])[0][1]['fdi'].message.startswith(contract.NO_COMPLETE_SAMPLE)
 
 
 def _decisions(changes) -> list:
@@ -155,7 +155,7 @@ def _decisions(changes) -> list:
     watchdog messages (waiting for data, no complete sample) are left out."""
     result, last = [], -1
     for stamp, statuses in changes:
-        if statuses['fdi'].message.startswith(messages.WATCHDOG_MESSAGES) or stamp <= last:
+        if statuses['fdi'].message.startswith(contract.WATCHDOG_MESSAGES) or stamp <= last:
             continue
         result.append((stamp, {n: s.level for n, s in statuses.items()}))
         last = stamp
@@ -167,7 +167,7 @@ def _replay_through_monitor(bag_path):
     residual and diagnosis messages they publish."""
     record = load_record(bag_path)
     outputs = {**{t: 'sensor_msgs/msg/JointState' for t in residual_topics()},
-               messages.DIAGNOSIS: 'diagnostic_msgs/msg/DiagnosticArray'}
+               contract.DIAGNOSIS: 'diagnostic_msgs/msg/DiagnosticArray'}
     collector = Collector(outputs)
     nodes = [_node('uio_bank', 'uio_bank'), _node('fdi_supervisor', 'supervisor')]
     try:
@@ -178,12 +178,12 @@ def _replay_through_monitor(bag_path):
         # paced by the supervisor's diagnoses (published every 100 samples at least): the
         # replay stays within 300 samples of the last node, so neither queue (depth 1000)
         # can overflow however slow a loaded machine makes that node
-        replay = _replay(bag_path, '--fast', '--topics', messages.MEASUREMENT, messages.COMMAND,
-                         '--pace-topic', messages.DIAGNOSIS, '--pace-lag', '300',
+        replay = _replay(bag_path, '--fast', '--topics', contract.MEASUREMENT, contract.COMMAND,
+                         '--pace-topic', contract.DIAGNOSIS, '--pace-lag', '300',
                          # both nodes subscribe to measurement and command; the supervisor
                          # and this test to the residuals, this test to the diagnosis
-                         '--wait-for', f'{messages.MEASUREMENT}=2', f'{messages.COMMAND}=2',
-                         *(f'{t}=2' for t in residual_topics()), f'{messages.DIAGNOSIS}=1',
+                         '--wait-for', f'{contract.MEASUREMENT}=2', f'{contract.COMMAND}=2',
+                         *(f'{t}=2' for t in residual_topics()), f'{contract.DIAGNOSIS}=1',
                          '--wait-timeout', '60')
         try:
             spin_until(collector.executor, lambda: all(
@@ -191,7 +191,7 @@ def _replay_through_monitor(bag_path):
                 timeout_s=120)
             # the end: the supervisor's watchdog says no sample came for its stale timeout
             spin_until(collector.executor, lambda: _watchdog_after_data(
-                collector.received[messages.DIAGNOSIS]), timeout_s=60)
+                collector.received[contract.DIAGNOSIS]), timeout_s=60)
         except AssertionError as error:
             replay.kill()
             counts = {t: len(r) for t, r in collector.received.items()}
@@ -223,12 +223,12 @@ def _assert_monitor_reproduces(bag_path):
     # diagnoses: every decision the node published equals the bag's decision then
     in_bag = _decisions(record.diagnosis)
     bag_stamps = np.array([s for s, _ in in_bag])
-    replayed = _decisions(_diagnoses(received[messages.DIAGNOSIS]))
+    replayed = _decisions(_diagnoses(received[contract.DIAGNOSIS]))
     for stamp, levels in replayed:
         at = np.searchsorted(bag_stamps, stamp, side='right') - 1
         assert at >= 0 and levels == in_bag[at][1], stamp / 1e9
     assert len(replayed) >= len(record.time_ns) // 100, [
-        (s, d['fdi'].message) for s, d in _diagnoses(received[messages.DIAGNOSIS])[:5]]
+        (s, d['fdi'].message) for s, d in _diagnoses(received[contract.DIAGNOSIS])[:5]]
     return record
 
 

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import rclpy
 from rclpy.duration import Duration
+from sil_common.ros import SAMPLE_QOS, make_executor
 
-from building_sim.nodes.support import SAMPLE_QOS, make_executor
 from sil_bag.synthetic import contract_messages
 from sil_bag.topics import contract_topics, message_class
 
@@ -108,7 +108,8 @@ def fields_of(message) -> dict:
 def write_synthetic_bag(path: Path, samples: range, overwrite: bool = False) -> dict:
     """A bag written without ROS: per-sample JointState topics (measurement, command,
     residuals) and /clock with values_of(topic, k); returns {topic: {stamp: values}}."""
-    from sil_bag.simulated_bag import ContractSerializer
+    from fdi_evaluation.simulated_bag import ContractSerializer
+
     from sil_bag.synthetic import values_of
     from sil_bag.topics import residual_topics
     from sil_bag.writer import BagWriter

@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 from scipy.signal import cont2discrete
-
-from building_sim.model import BuildingModel, discretise, load_model
-from building_sim.parameters import ParameterError, load_parameters
+from sil_common.model import BuildingModel, discretise, load_model
+from sil_common.parameters import ParameterError, load_parameters
 
 
 @pytest.fixture(scope='module')

@@ -1,4 +1,4 @@
-"""building_sim.cdr against independent CDR code: rosbags' serialize_cdr/deserialize_cdr
+"""sil_common.cdr against independent CDR code: rosbags' serialize_cdr/deserialize_cdr
 (canonical bytes) and rclpy's serialize_message/deserialize_message (what the graph puts on
 the wire), over random names, lengths and values; truncated and foreign bytes."""
 
@@ -11,9 +11,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-
-from building_sim import cdr
-from building_sim.messages import joint_state, ns_to_stamp, stamp_to_ns
+from sil_common import cdr
+from sil_common.contract import joint_state, ns_to_stamp, stamp_to_ns
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 T = STORE.types
@@ -239,8 +238,9 @@ def measurement_bytes(stamp_ns: int, y) -> bytes:
 
 
 def test_controller_node_rejects_bad_bytes_and_keeps_its_estimate(ros):
-    from building_sim.model import load_model
-    from building_sim.parameters import load_parameters
+    from sil_common.model import load_model
+    from sil_common.parameters import load_parameters
+
     from lqr_controller.lqr import LqrController
     from lqr_controller.nodes.controller import ControllerNode
     node = ControllerNode()
@@ -260,8 +260,9 @@ def test_controller_node_rejects_bad_bytes_and_keeps_its_estimate(ros):
 
 
 def test_bank_node_counts_bad_bytes_as_invalid(ros):
-    from building_sim.model import load_model
-    from building_sim.parameters import load_parameters
+    from sil_common.model import load_model
+    from sil_common.parameters import load_parameters
+
     from uio_bank.bank import design_bank
     from uio_bank.nodes.bank import UioBankNode
     from uio_bank.runtime import ResidualBank
@@ -284,7 +285,8 @@ def test_bank_node_counts_bad_bytes_as_invalid(ros):
 
 
 def test_supervisor_node_gives_stale_on_bad_bytes(ros):
-    from building_sim.messages import COMMAND, MEASUREMENT, residual_topic
+    from sil_common.contract import COMMAND, MEASUREMENT, residual_topic
+
     from fdi_supervisor.nodes.supervisor import SupervisorNode
     from fdi_supervisor.supervisor import STALE
     node = SupervisorNode()

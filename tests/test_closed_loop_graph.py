@@ -2,15 +2,15 @@
 
 import numpy as np
 import pytest
+from fdi_evaluation.closed_loop import simulate
 from ros_harness import Collector, ros_graph, spin_until
 from sensor_msgs.msg import JointState
+from sil_common import contract
+from sil_common.parameters import load_parameters
+from sil_common.ros import SAMPLE_QOS
 
-from building_sim import messages
 from building_sim.nodes.simulator import SimulatorNode
-from building_sim.nodes.support import SAMPLE_QOS
-from building_sim.parameters import load_parameters
 from building_sim.scenario import load_scenario
-from building_sim.simulation import simulate
 from lqr_controller.nodes.controller import ControllerNode
 
 SCENARIO = """\
@@ -36,25 +36,25 @@ def run_graph(scenario_file):
     with ros_graph(f'simulator.scenario:={scenario_file}',
                    "simulator.required_subscribers:=['/building/measurement=2',"
                    "'/control/command=1','/building/state=1']") as executor:
-        collector = Collector({messages.MEASUREMENT: JointState, messages.COMMAND: JointState,
-                               messages.STATE: JointState})
+        collector = Collector({contract.MEASUREMENT: JointState, contract.COMMAND: JointState,
+                               contract.STATE: JointState})
         simulator, controller = SimulatorNode(), ControllerNode()
         for node in (collector, simulator, controller):
             executor.add_node(node)
         n = simulator.sim.n_samples
         spin_until(executor, lambda: simulator.finished
-                   and len(collector.messages[messages.COMMAND]) == n
-                   and len(collector.messages[messages.STATE]) == n)
+                   and len(collector.messages[contract.COMMAND]) == n
+                   and len(collector.messages[contract.STATE]) == n)
         for node in (collector, simulator, controller):
             node.destroy_node()
         return {topic: list(msgs) for topic, msgs in collector.messages.items()}
 
 
 def as_arrays(received):
-    measurement = np.array([m.velocity for m in received[messages.MEASUREMENT]])
-    command = np.array([m.effort for m in received[messages.COMMAND]])
-    state = np.array([list(m.position) + list(m.velocity) for m in received[messages.STATE]])
-    stamps = [messages.stamp_to_ns(m.header.stamp) for m in received[messages.COMMAND]]
+    measurement = np.array([m.velocity for m in received[contract.MEASUREMENT]])
+    command = np.array([m.effort for m in received[contract.COMMAND]])
+    state = np.array([list(m.position) + list(m.velocity) for m in received[contract.STATE]])
+    stamps = [contract.stamp_to_ns(m.header.stamp) for m in received[contract.COMMAND]]
     return measurement, command, state, stamps
 
 
@@ -91,7 +91,7 @@ def test_lockstep_waits_for_a_lagging_stream(scenario_file):
                    "simulator.required_subscribers:=['/building/measurement=1',"
                    "'/control/command=1','/fdi/diagnosis=1']") as executor:
         simulator, controller = SimulatorNode(), ControllerNode()
-        slow = controller.create_publisher(DiagnosticArray, messages.DIAGNOSIS, SAMPLE_QOS)
+        slow = controller.create_publisher(DiagnosticArray, contract.DIAGNOSIS, SAMPLE_QOS)
         for node in (simulator, controller):
             executor.add_node(node)
         spin_until(executor, lambda: simulator.sim.index == 50)
@@ -99,7 +99,7 @@ def test_lockstep_waits_for_a_lagging_stream(scenario_file):
             executor.spin_once(timeout_sec=0.001)
         assert simulator.sim.index == 50
         diagnosis = DiagnosticArray()
-        diagnosis.header.stamp = messages.ns_to_stamp(40 * 1_000_000)
+        diagnosis.header.stamp = contract.ns_to_stamp(40 * 1_000_000)
         slow.publish(diagnosis)
         spin_until(executor, lambda: simulator.sim.index == 91)
         for _ in range(100):
@@ -116,7 +116,7 @@ def test_stalled_lockstep_stops_with_an_error_on_the_wall_clock(scenario_file):
     with ros_graph(f'simulator.scenario:={scenario_file}', 'simulator.lockstep_timeout_s:=0.3',
                    'use_sim_time:=true') as executor:
         simulator = SimulatorNode()
-        listener = Collector({messages.MEASUREMENT: JointState})   # never answers
+        listener = Collector({contract.MEASUREMENT: JointState})   # never answers
         for node in (simulator, listener):
             executor.add_node(node)
         spin_until(executor, lambda: simulator.finished, timeout_s=40)
@@ -130,14 +130,14 @@ def test_realtime_mode_publishes_every_sample_in_order(tmp_path):
     with ros_graph(f'simulator.scenario:={path}', 'simulator.mode:=realtime',
                    "simulator.required_subscribers:=['/building/measurement=2',"
                    "'/control/command=1']") as executor:
-        collector = Collector({messages.MEASUREMENT: JointState})
+        collector = Collector({contract.MEASUREMENT: JointState})
         simulator, controller = SimulatorNode(), ControllerNode()
         for node in (collector, simulator, controller):
             executor.add_node(node)
         spin_until(executor, lambda: simulator.finished
-                   and len(collector.messages[messages.MEASUREMENT]) == 300, timeout_s=30)
-        stamps = [messages.stamp_to_ns(m.header.stamp)
-                  for m in collector.messages[messages.MEASUREMENT]]
+                   and len(collector.messages[contract.MEASUREMENT]) == 300, timeout_s=30)
+        stamps = [contract.stamp_to_ns(m.header.stamp)
+                  for m in collector.messages[contract.MEASUREMENT]]
         assert stamps == [k * 1_000_000 for k in range(300)]
         # every sample either used the answer to the previous one or counted it late
         assert 0 <= simulator.late_commands <= 299

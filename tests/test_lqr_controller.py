@@ -3,9 +3,9 @@
 import control
 import numpy as np
 import pytest
+from sil_common.model import load_model
+from sil_common.parameters import ParameterError, load_parameters
 
-from building_sim.model import load_model
-from building_sim.parameters import ParameterError, load_parameters
 from lqr_controller.lqr import LqrController, LqrDesign, dlqr
 
 

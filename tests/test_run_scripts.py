@@ -10,8 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
-
-from building_sim.parameters import default_parameter_file
+from sil_common.parameters import default_parameter_file
 
 ROOT = Path(__file__).resolve().parent.parent
 RUN = ROOT / 'scripts' / 'run_sil.py'
@@ -140,14 +139,13 @@ def test_echo_diagnosis_prints_changes_and_stops_cleanly():
     line per change of decision, a clean exit on Ctrl-C."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-
-    from building_sim import messages
-    from building_sim.nodes.support import SAMPLE_QOS, make_executor
+    from sil_common import contract
+    from sil_common.ros import SAMPLE_QOS, make_executor
     echo = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'echo_diagnosis.py')],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     rclpy.init()
     node = rclpy.create_node('echo_test_publisher')
-    publisher = node.create_publisher(DiagnosticArray, messages.DIAGNOSIS, SAMPLE_QOS)
+    publisher = node.create_publisher(DiagnosticArray, contract.DIAGNOSIS, SAMPLE_QOS)
     executor = make_executor()
     executor.add_node(node)
     try:
@@ -157,7 +155,7 @@ def test_echo_diagnosis_prints_changes_and_stops_cleanly():
             executor.spin_once(timeout_sec=0.05)
         for k, level in enumerate([0, 0, 2, 2]):       # OK, OK, ERROR, ERROR: two changes
             message = DiagnosticArray()
-            message.header.stamp = messages.ns_to_stamp(k * 1_000_000)
+            message.header.stamp = contract.ns_to_stamp(k * 1_000_000)
             message.status = [
                 DiagnosticStatus(name='fdi', level=bytes([level]),
                                  message='sensor_1 isolated' if level else 'no fault'),

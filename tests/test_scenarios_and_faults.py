@@ -2,10 +2,11 @@
 
 import numpy as np
 import pytest
+from fdi_evaluation.closed_loop import simulate
+from sil_common.parameters import load_parameters
 
 from building_sim.faults import Fault
 from building_sim.ground_motion import GroundMotion, elcentro_record
-from building_sim.parameters import load_parameters
 from building_sim.scenario import (
     Scenario,
     ScenarioError,
@@ -14,7 +15,6 @@ from building_sim.scenario import (
     parse_scenario,
     shipped_scenarios,
 )
-from building_sim.simulation import simulate
 
 TS = 1e-3
 

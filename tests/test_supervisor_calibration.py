@@ -4,9 +4,9 @@ import shutil
 
 import numpy as np
 import pytest
+from fdi_evaluation import closed_loop as offline
+from sil_common.parameters import ParameterError, default_parameter_file, load_parameters
 
-from building_sim.parameters import ParameterError, default_parameter_file, load_parameters
-from fdi_supervisor import offline
 from fdi_supervisor.calibration import Calibration, write_calibration
 
 

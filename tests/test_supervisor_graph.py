@@ -8,13 +8,13 @@ right component with its onset, and equals the offline batch chain sample by sam
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from fdi_evaluation import closed_loop as offline
 from ros_harness import Collector, ros_graph, spin_until
+from sil_common import contract
+from sil_common.parameters import load_parameters
 
-from building_sim import messages
 from building_sim.nodes.simulator import SimulatorNode
-from building_sim.parameters import load_parameters
 from building_sim.scenario import load_scenario
-from fdi_supervisor import offline
 from fdi_supervisor.nodes.supervisor import SupervisorNode
 from fdi_supervisor.supervisor import ERROR, supervise
 from lqr_controller.nodes.controller import ControllerNode
@@ -58,24 +58,24 @@ def test_graph_diagnosis_names_the_fault_and_equals_batch(name, tmp_path):
                    "simulator.lockstep_topics:=['/control/command','/uio/residual_8']",
                    "simulator.required_subscribers:=['/building/measurement=3',"
                    "'/control/command=1','/uio/residual_8=1']") as executor:
-        collector = Collector({messages.DIAGNOSIS: DiagnosticArray})
+        collector = Collector({contract.DIAGNOSIS: DiagnosticArray})
         supervisor, bank_node = SupervisorNode(), UioBankNode()
         nodes = [collector, supervisor, bank_node, ControllerNode()]
         for node in nodes:
             executor.add_node(node)
         # the bank must see the supervisor's subscriptions before sample 0 is published
-        topics = [messages.residual_topic(i) for i in range(1, 9)] + [messages.COMMAND]
+        topics = [contract.residual_topic(i) for i in range(1, 9)] + [contract.COMMAND]
         spin_until(executor, lambda: all(bank_node.count_subscribers(t) >= 1 for t in topics)
-                   and collector.count_publishers(messages.DIAGNOSIS) >= 1)
+                   and collector.count_publishers(contract.DIAGNOSIS) >= 1)
         nodes.append(SimulatorNode())
         executor.add_node(nodes[-1])
         simulator = nodes[-1]
         n = simulator.sim.n_samples
         spin_until(executor, lambda: simulator.finished and supervisor.samples == n
-                   and collector.messages[messages.DIAGNOSIS]
-                   and messages.stamp_to_ns(collector.messages[messages.DIAGNOSIS][-1]
+                   and collector.messages[contract.DIAGNOSIS]
+                   and contract.stamp_to_ns(collector.messages[contract.DIAGNOSIS][-1]
                                             .header.stamp) == (n - 1) * 1_000_000)
-        received = list(collector.messages[messages.DIAGNOSIS])
+        received = list(collector.messages[contract.DIAGNOSIS])
         for node in nodes:
             node.destroy_node()
     final = {s.name: s for s in received[-1].status}
@@ -87,7 +87,7 @@ def test_graph_diagnosis_names_the_fault_and_equals_batch(name, tmp_path):
     for message in received:      # never a wrong component, never an alarm before onset
         status = {s.name: s for s in message.status}
         assert all(status[c].level[0] != ERROR for c in others)
-        if messages.stamp_to_ns(message.header.stamp) < onset * 1e9:
+        if contract.stamp_to_ns(message.header.stamp) < onset * 1e9:
             assert status['fdi'].level[0] in (0, 3), status['fdi'].message
     # the same decisions as the offline chain (simulate + run_bank + supervise)
     params = load_parameters()
@@ -97,9 +97,9 @@ def test_graph_diagnosis_names_the_fault_and_equals_batch(name, tmp_path):
                       run.simulation.measurement, run.simulation.command)
     index = {int(t): k for k, t in enumerate(run.time_ns)}
     for message in received:
-        if message.status[-1].message.startswith(messages.WATCHDOG_MESSAGES):
+        if message.status[-1].message.startswith(contract.WATCHDOG_MESSAGES):
             continue      # the wall-clock watchdog, not a sample's decision
-        k = index[messages.stamp_to_ns(message.header.stamp)]
+        k = index[contract.stamp_to_ns(message.header.stamp)]
         got = [(s.name, s.level[0], s.message) for s in message.status]
         assert got == [(s.name, s.level, s.message) for s in batch.statuses_at(k)], k
     assert np.all(np.isfinite(batch.evaluation[batch.levels[:, -1] != 3]))

@@ -1,18 +1,18 @@
 """The bank against simulation: decoupling to numerical zero, reaction to every other input,
 and the computed structure matrix (transfer-function gains) equal to what simulations show.
 
-Open loop: the plant of building_sim.model stepped here with a random known command.
+Open loop: the plant of sil_common.model stepped here with a random known command.
 Closed loop: building_sim.simulation.simulate with the LQR controller (no sensor noise).
 """
 
 import numpy as np
 import pytest
+from fdi_evaluation.closed_loop import simulate
+from sil_common.model import load_model
+from sil_common.parameters import load_parameters
 
 from building_sim.faults import Fault
-from building_sim.model import load_model
-from building_sim.parameters import load_parameters
 from building_sim.scenario import SensorNoise, load_scenario
-from building_sim.simulation import simulate
 from uio_bank.bank import GROUND_MOTION, design_bank, isolation
 from uio_bank.runtime import run_bank
 

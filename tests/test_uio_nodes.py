@@ -4,16 +4,16 @@ counted. An EventsExecutor is spun by the test with a finite timeout; no sleeps.
 
 import numpy as np
 import pytest
+from fdi_evaluation.closed_loop import simulate
 from rclpy.node import Node
 from ros_harness import Collector, ros_graph, spin_until
 from sensor_msgs.msg import JointState
+from sil_common import contract
+from sil_common.parameters import ParameterError, load_parameters
+from sil_common.ros import SAMPLE_QOS
 
-from building_sim import messages
 from building_sim.faults import Fault
-from building_sim.nodes.support import SAMPLE_QOS
-from building_sim.parameters import ParameterError, load_parameters
 from building_sim.scenario import load_scenario
-from building_sim.simulation import simulate
 from uio_bank.runtime import run_bank
 
 N_SAMPLES = 400
@@ -30,23 +30,23 @@ def record():
 class Feeder(Node):
     def __init__(self):
         super().__init__('uio_test_feeder')
-        self.measurement = self.create_publisher(JointState, messages.MEASUREMENT, SAMPLE_QOS)
-        self.command = self.create_publisher(JointState, messages.COMMAND, SAMPLE_QOS)
+        self.measurement = self.create_publisher(JointState, contract.MEASUREMENT, SAMPLE_QOS)
+        self.command = self.create_publisher(JointState, contract.COMMAND, SAMPLE_QOS)
 
     def feed(self, record) -> list[int]:
         """Publish the record with three defects; returns the samples that can pair."""
         ts_ns = 1_000_000
-        stories, dampers = messages.story_names(3), messages.damper_names(3)
+        stories, dampers = contract.story_names(3), contract.damper_names(3)
         for k in range(N_SAMPLES):
             y = record.measurement[k].copy()
             if k == NAN_SAMPLE:
                 y[1] = np.nan
-            self.measurement.publish(messages.joint_state(k * ts_ns, stories, velocity=y))
+            self.measurement.publish(contract.joint_state(k * ts_ns, stories, velocity=y))
             if k != MISSING_COMMAND:
-                self.command.publish(messages.joint_state(k * ts_ns, dampers,
+                self.command.publish(contract.joint_state(k * ts_ns, dampers,
                                                           effort=record.command[k]))
             if k == REPEATED + 10:   # a stale duplicate, after later samples were paired
-                self.measurement.publish(messages.joint_state(
+                self.measurement.publish(contract.joint_state(
                     REPEATED * ts_ns, stories, velocity=record.measurement[REPEATED]))
         return [k for k in range(N_SAMPLES) if k not in (NAN_SAMPLE, MISSING_COMMAND)]
 
@@ -75,10 +75,10 @@ def run_graph(node_factory, topics, record, *parameter_args):
 def check_equal_to_batch(design, observers, valid, received, record):
     expected = run_bank(design, record.measurement[valid], record.command[valid])
     for number in observers:
-        msgs = received[messages.residual_topic(number)]
-        assert [messages.stamp_to_ns(m.header.stamp) for m in msgs] == \
+        msgs = received[contract.residual_topic(number)]
+        assert [contract.stamp_to_ns(m.header.stamp) for m in msgs] == \
             [k * 1_000_000 for k in valid]
-        assert all(list(m.name) == messages.story_names(3) for m in msgs)
+        assert all(list(m.name) == contract.story_names(3) for m in msgs)
         got = np.array([m.velocity for m in msgs])
         scale = max(np.abs(expected[number - 1]).max(), 1e-300)
         assert np.max(np.abs(got - expected[number - 1])) <= 1e-10 * scale, number
@@ -86,7 +86,7 @@ def check_equal_to_batch(design, observers, valid, received, record):
 
 def test_bank_node_equals_batch(record):
     from uio_bank.nodes.bank import UioBankNode
-    topics = [messages.residual_topic(i) for i in range(1, 9)]
+    topics = [contract.residual_topic(i) for i in range(1, 9)]
     design, counters, valid, received = run_graph(UioBankNode, topics, record)
     check_equal_to_batch(design, range(1, 9), valid, received, record)
     assert counters.invalid == 1            # the NaN measurement
@@ -97,7 +97,7 @@ def test_bank_node_equals_batch(record):
 
 def test_observer_node_equals_batch(record):
     from uio_bank.nodes.observer import UioObserverNode
-    topic = messages.residual_topic(5)
+    topic = contract.residual_topic(5)
     design, _, valid, received = run_graph(UioObserverNode, [topic], record, 'observer:=5')
     check_equal_to_batch(design, [5], valid, received, record)
 

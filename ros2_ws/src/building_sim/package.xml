@@ -2,17 +2,13 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>building_sim</name>
-  <version>0.1.0</version>
-  <description>Three-story shear-frame building simulator: plant model, ground motions, fault injection, sensor noise, /clock.</description>
+  <version>0.2.0</version>
+  <description>The simulated building: plant, ground motions, fault injection, sensor noise, scenarios, and the simulator node.</description>
   <maintainer email="sil-fdi@example.com">SIL FDI maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>sil_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

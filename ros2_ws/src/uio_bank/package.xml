@@ -2,19 +2,15 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>uio_bank</name>
-  <version>0.1.0</version>
-  <description>Unknown input observer synthesis, analysis and the eight-observer residual bank.</description>
+  <version>0.2.0</version>
+  <description>Unknown input observer synthesis, analysis and the residual bank, with the bank and single-observer nodes.</description>
   <maintainer email="sil-fdi@example.com">SIL FDI maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>building_sim</exec_depend>
-  <exec_depend>lqr_controller</exec_depend>  <!-- building_sim.simulation.simulate closes the loop with its LQR -->
+  <exec_depend>sil_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -1,7 +1,7 @@
-"""The simulated building, one sample at a time, and an offline closed-loop run.
+"""The simulated building, one sample at a time, and an offline run of a whole record.
 
 :class:`BuildingSimulator` is what the simulator node steps; :func:`simulate` runs the same
-object with the LQR controller in a plain loop, so a run over topics and an offline run
+object with a given command law in a plain loop, so a run over topics and an offline run
 compute exactly the same numbers.
 """
 
@@ -12,10 +12,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from sil_common.contract import sample_time_ns
+from sil_common.model import BuildingModel, discretise, load_model
 
 from building_sim.faults import FaultInjector, component_names
-from building_sim.messages import sample_time_ns
-from building_sim.model import BuildingModel, discretise, load_model
 from building_sim.scenario import Scenario
 
 
@@ -131,21 +131,14 @@ class SimulationRecord:
 
 
 def simulate(params: Mapping[str, Any], scenario: Scenario,
-             controller: Any | None = None,
-             command: Callable[[np.ndarray], np.ndarray] | None = None) -> SimulationRecord:
-    """Run a scenario in closed loop offline.
+             command: Callable[[np.ndarray], np.ndarray]) -> SimulationRecord:
+    """Run a scenario offline with ``command`` (a function y_k -> u_k, e.g. a controller's
+    ``step``, or zero for the uncontrolled building) closing the loop.
 
-    By default the LQR controller of the parameters closes the loop; pass ``controller``
-    (an object with ``step(y) -> u``) or ``command`` (a function y -> u, e.g. zero for the
-    uncontrolled building) to change it.
+    The plant package knows no controller: ``fdi_evaluation.closed_loop.simulate`` closes
+    the loop with the LQR of the parameter file.
     """
     simulator = BuildingSimulator(params, scenario)
-    if command is None:
-        if controller is None:
-            from lqr_controller.lqr import LqrController
-            _, model = load_model(params)
-            controller = LqrController.from_parameters(params, model)
-        command = controller.step
     n, m = simulator.model.n_stories, simulator.model.n_dampers
     count = simulator.n_samples
     measurement = np.empty((count, n))

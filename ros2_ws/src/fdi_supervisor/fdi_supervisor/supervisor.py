@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from sil_common.parameters import ParameterError, get_float, get_float_list
 
-from building_sim.parameters import ParameterError, get_float, get_float_list
 from fdi_supervisor.evaluation import (
     CALIBRATION_SETTINGS,
     EvaluationConstants,

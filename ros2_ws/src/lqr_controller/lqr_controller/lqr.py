@@ -20,9 +20,8 @@ from typing import Any
 
 import numpy as np
 from scipy.linalg import solve_discrete_are
-
-from building_sim.model import DiscreteModel
-from building_sim.parameters import ParameterError, get_float
+from sil_common.model import DiscreteModel
+from sil_common.parameters import ParameterError, get_float
 
 
 def dlqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray

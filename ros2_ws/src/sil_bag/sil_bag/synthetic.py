@@ -8,8 +8,8 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import AccelStamped
 from rosgraph_msgs.msg import Clock
+from sil_common import contract
 
-from building_sim import messages
 from sil_bag.topics import residual_topics
 
 
@@ -34,31 +34,31 @@ def contract_messages(k: int, sample_time_ns: int, n: int = 3, m: int = 3,
                       fault_from: int | None = None) -> dict[str, object]:
     """One message per contract topic for sample k (stamp k*Ts)."""
     time_ns = k * sample_time_ns
-    stamp = messages.ns_to_stamp(time_ns)
-    stories, dampers = messages.story_names(n), messages.damper_names(m)
+    stamp = contract.ns_to_stamp(time_ns)
+    stories, dampers = contract.story_names(n), contract.damper_names(m)
     ground = AccelStamped()
     ground.header.stamp = stamp
-    ground.accel.linear.x = float(values_of(messages.GROUND_ACCELERATION, k, 1)[0])
+    ground.accel.linear.x = float(values_of(contract.GROUND_ACCELERATION, k, 1)[0])
     faulty = fault_from is not None and k >= fault_from
     components = [*(f'actuator_{i}' for i in range(1, m + 1)),
                   *(f'sensor_{j}' for j in range(1, n + 1))]
     ok, error = DiagnosticStatus.OK, DiagnosticStatus.ERROR
     result = {
-        messages.CLOCK: Clock(clock=stamp),
-        messages.MEASUREMENT: messages.joint_state(
-            time_ns, stories, velocity=values_of(messages.MEASUREMENT, k, n)),
-        messages.GROUND_ACCELERATION: ground,
-        messages.STATE: messages.joint_state(
+        contract.CLOCK: Clock(clock=stamp),
+        contract.MEASUREMENT: contract.joint_state(
+            time_ns, stories, velocity=values_of(contract.MEASUREMENT, k, n)),
+        contract.GROUND_ACCELERATION: ground,
+        contract.STATE: contract.joint_state(
             time_ns, stories, position=values_of('drift', k, n),
-            velocity=values_of(messages.STATE, k, n), effort=values_of('applied', k, m)),
-        messages.FAULT_TRUTH: _diagnostics(
+            velocity=values_of(contract.STATE, k, n), effort=values_of('applied', k, m)),
+        contract.FAULT_TRUTH: _diagnostics(
             stamp, components, lambda c: error if faulty and c == 'sensor_1' else ok, 'truth'),
-        messages.COMMAND: messages.joint_state(
-            time_ns, dampers, effort=values_of(messages.COMMAND, k, m)),
-        messages.DIAGNOSIS: _diagnostics(
+        contract.COMMAND: contract.joint_state(
+            time_ns, dampers, effort=values_of(contract.COMMAND, k, m)),
+        contract.DIAGNOSIS: _diagnostics(
             stamp, [*components, 'ground_motion', 'fdi'],
             lambda c: error if faulty and c in ('sensor_1', 'fdi') else ok, f'at {k}'),
     }
     for topic in residual_topics():
-        result[topic] = messages.joint_state(time_ns, stories, velocity=values_of(topic, k, n))
+        result[topic] = contract.joint_state(time_ns, stories, velocity=values_of(topic, k, n))
     return result

@@ -1,7 +1,7 @@
 """The topics of the interface contract and their message types (``interfaces.md``).
 
 One table for the recorder, the replay and the readers, built from the topic names of
-``building_sim.messages`` so a renamed topic changes in one place.
+``sil_common.contract`` so a renamed topic changes in one place.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 import struct
 
-from building_sim import messages
+from sil_common import contract
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
@@ -17,32 +17,32 @@ ACCEL_STAMPED = 'geometry_msgs/msg/AccelStamped'
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
 
 
-def residual_topics(n_observers: int = messages.N_OBSERVERS) -> list[str]:
-    return [messages.residual_topic(i) for i in range(1, n_observers + 1)]
+def residual_topics(n_observers: int = contract.N_OBSERVERS) -> list[str]:
+    return [contract.residual_topic(i) for i in range(1, n_observers + 1)]
 
 
-def contract_topics(n_observers: int = messages.N_OBSERVERS) -> dict[str, str]:
+def contract_topics(n_observers: int = contract.N_OBSERVERS) -> dict[str, str]:
     """Every topic of the contract -> its fully qualified message type."""
     topics = {
-        messages.CLOCK: CLOCK_TYPE,
-        messages.MEASUREMENT: JOINT_STATE,
-        messages.GROUND_ACCELERATION: ACCEL_STAMPED,
-        messages.STATE: JOINT_STATE,
-        messages.FAULT_TRUTH: DIAGNOSTIC_ARRAY,
-        messages.COMMAND: JOINT_STATE,
-        messages.DIAGNOSIS: DIAGNOSTIC_ARRAY,
+        contract.CLOCK: CLOCK_TYPE,
+        contract.MEASUREMENT: JOINT_STATE,
+        contract.GROUND_ACCELERATION: ACCEL_STAMPED,
+        contract.STATE: JOINT_STATE,
+        contract.FAULT_TRUTH: DIAGNOSTIC_ARRAY,
+        contract.COMMAND: JOINT_STATE,
+        contract.DIAGNOSIS: DIAGNOSTIC_ARRAY,
     }
     topics.update({topic: JOINT_STATE for topic in residual_topics(n_observers)})
     return topics
 
 
-def per_sample_topics(n_observers: int = messages.N_OBSERVERS) -> set[str]:
+def per_sample_topics(n_observers: int = contract.N_OBSERVERS) -> set[str]:
     """Topics with one message per sample k (stamp k*Ts): the ones gaps are counted on.
 
     ``/building/fault_truth`` and ``/fdi/diagnosis`` may be published on change only.
     """
-    return {messages.CLOCK, messages.MEASUREMENT, messages.GROUND_ACCELERATION,
-            messages.STATE, messages.COMMAND, *residual_topics(n_observers)}
+    return {contract.CLOCK, contract.MEASUREMENT, contract.GROUND_ACCELERATION,
+            contract.STATE, contract.COMMAND, *residual_topics(n_observers)}
 
 
 def message_class(msgtype: str):
@@ -63,4 +63,4 @@ def stamp_ns_of_cdr(data: bytes) -> int:
     encapsulation header; byte 1 of that header says the byte order.
     """
     sec, nanosec = (_STAMP if data[1] else _STAMP_BIG_ENDIAN).unpack_from(data, 4)
-    return sec * messages.NANOSECONDS_PER_SECOND + nanosec
+    return sec * contract.NANOSECONDS_PER_SECOND + nanosec

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from sil_common.model import DiscreteModel, load_model
+from sil_common.parameters import ParameterError, get_float, get_float_list, get_str
 
-from building_sim.model import DiscreteModel
-from building_sim.parameters import ParameterError, get_float, get_float_list, get_str
 from uio_bank.analysis import (
     band_peak_gain,
     dc_gain,
@@ -289,3 +289,11 @@ def isolation(bank: BankDesign) -> Isolation:
     rows = bank.usable & ~bank.structure[:, ground]
     faults = [j for j in range(len(names)) if j != ground]
     return Isolation(quiet=quiet, during_ground_motion=isolable(rows, faults))
+
+
+def bank_from_parameters(params: Mapping[str, Any]) -> BankDesign:
+    """The bank of a flat parameter mapping: the nominal model of the file, designed with
+    its ``uio.*`` settings (the one adapter from the parameter file to :func:`design_bank`;
+    the bank node, the supervisor and the offline chain all call it)."""
+    _, discrete_model = load_model(params)
+    return design_bank(discrete_model, params)

@@ -16,7 +16,7 @@ commands of /control/command. Parameters (``simulator.*`` in the parameter file)
 - ``required_subscribers``: ``topic=count`` entries to wait for before sample 0.
 - ``lockstep_timeout_s``: a lockstep run that makes no progress this long stops with an error.
 
-The per-sample streams go out as CDR bytes made by ``building_sim.cdr`` and the answers are
+The per-sample streams go out as CDR bytes made by ``sil_common.cdr`` and the answers are
 subscribed raw: rclpy's conversion of message objects was most of the CPU per sample.
 """
 
@@ -33,10 +33,10 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from sil_common import cdr, contract
+from sil_common.parameters import ParameterError, get_float, get_str
+from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 
-from building_sim import cdr, messages
-from building_sim.nodes.support import SAMPLE_QOS, node_parameters, run_node
-from building_sim.parameters import ParameterError, get_float, get_str
 from building_sim.scenario import load_scenario
 from building_sim.simulation import BuildingSimulator, PlantDivergedError, Sample
 
@@ -55,7 +55,7 @@ class SimulatorNode(Node):
         self.sim = BuildingSimulator(params, scenario)
         self.mode = get_str(params, 'simulator.mode', ('lockstep', 'realtime'))
         self.lockstep_topics = _string_list(params.get('simulator.lockstep_topics',
-                                                       [messages.COMMAND]))
+                                                       [contract.COMMAND]))
         self.lockstep_timeout_s = get_float(params, 'simulator.lockstep_timeout_s')
         if not self.lockstep_timeout_s > 0:
             raise ParameterError('simulator.lockstep_timeout_s must be positive, got '
@@ -65,30 +65,30 @@ class SimulatorNode(Node):
         self.max_lag_ns = {topic: lag * self.sim.sample_time_ns for topic, lag in _parse_counts(
             params.get('simulator.lockstep_max_lag', []), 'simulator.lockstep_max_lag').items()}
         n, m = self.sim.model.n_stories, self.sim.model.n_dampers
-        stories = messages.story_names(n)
+        stories = contract.story_names(n)
         self.measurement_bytes = cdr.JointStateEncoder(stories, n_velocity=n)
         self.state_bytes = cdr.JointStateEncoder(stories, n_position=n, n_velocity=n, n_effort=m)
         self.ground_bytes = cdr.AccelStampedEncoder()
 
-        self.clock_pub = self.create_publisher(Clock, messages.CLOCK, SAMPLE_QOS)
-        self.measurement_pub = self.create_publisher(JointState, messages.MEASUREMENT, SAMPLE_QOS)
-        self.ground_pub = self.create_publisher(AccelStamped, messages.GROUND_ACCELERATION,
+        self.clock_pub = self.create_publisher(Clock, contract.CLOCK, SAMPLE_QOS)
+        self.measurement_pub = self.create_publisher(JointState, contract.MEASUREMENT, SAMPLE_QOS)
+        self.ground_pub = self.create_publisher(AccelStamped, contract.GROUND_ACCELERATION,
                                                 SAMPLE_QOS)
-        self.state_pub = self.create_publisher(JointState, messages.STATE, SAMPLE_QOS)
-        self.truth_pub = self.create_publisher(DiagnosticArray, messages.FAULT_TRUTH, SAMPLE_QOS)
-        self.create_subscription(JointState, messages.COMMAND, self.on_command, SAMPLE_QOS,
+        self.state_pub = self.create_publisher(JointState, contract.STATE, SAMPLE_QOS)
+        self.truth_pub = self.create_publisher(DiagnosticArray, contract.FAULT_TRUTH, SAMPLE_QOS)
+        self.create_subscription(JointState, contract.COMMAND, self.on_command, SAMPLE_QOS,
                                  raw=True)
         # lockstep pacing and lag topics, only their stamps read; realtime never waits for
         # them, so it does not subscribe (no deliveries to pay for)
         if self.mode == 'lockstep':
             for topic in self.lockstep_topics:
-                if topic != messages.COMMAND:
+                if topic != contract.COMMAND:
                     self.create_subscription(
                         JointState, topic, lambda data, t=topic: self.on_lockstep(t, data),
                         SAMPLE_QOS, raw=True)
             for topic in self.max_lag_ns:
-                msg_type = DiagnosticArray if topic in (messages.DIAGNOSIS,
-                                                        messages.FAULT_TRUTH) else JointState
+                msg_type = DiagnosticArray if topic in (contract.DIAGNOSIS,
+                                                        contract.FAULT_TRUTH) else JointState
                 self.create_subscription(msg_type, topic,
                                          lambda data, t=topic: self.on_lagging(t, data),
                                          SAMPLE_QOS, raw=True)
@@ -117,9 +117,9 @@ class SimulatorNode(Node):
     # -- readiness and supervision ------------------------------------------------------
     def unmet(self) -> list[str]:
         """The required_subscribers entries not met yet, as 'topic (have/need)'."""
-        publishers = {messages.CLOCK: self.clock_pub, messages.MEASUREMENT: self.measurement_pub,
-                      messages.GROUND_ACCELERATION: self.ground_pub,
-                      messages.STATE: self.state_pub, messages.FAULT_TRUTH: self.truth_pub}
+        publishers = {contract.CLOCK: self.clock_pub, contract.MEASUREMENT: self.measurement_pub,
+                      contract.GROUND_ACCELERATION: self.ground_pub,
+                      contract.STATE: self.state_pub, contract.FAULT_TRUTH: self.truth_pub}
         missing = []
         for topic, count in self.required.items():
             publisher = publishers.get(topic)
@@ -187,7 +187,7 @@ class SimulatorNode(Node):
             return
         if stamp == self.sim.index * self.sim.sample_time_ns:
             self.pending = command
-        self.arrive(messages.COMMAND, stamp)
+        self.arrive(contract.COMMAND, stamp)
 
     def on_lockstep(self, topic: str, data: bytes) -> None:
         stamp = self.read_stamp(data)
@@ -296,7 +296,7 @@ class SimulatorNode(Node):
             effort=self.sim.applied_force.tolist()))
         truth = self.sim.fault_truth(sample.index)
         if truth != self.last_truth or sample.index % TRUTH_EVERY_SAMPLES == 0:
-            self.truth_pub.publish(fault_truth_message(messages.ns_to_stamp(time_ns), truth))
+            self.truth_pub.publish(fault_truth_message(contract.ns_to_stamp(time_ns), truth))
             self.last_truth = truth
 
 

@@ -3,7 +3,7 @@
 
 Publishes at once on every change of decision, every 100 samples otherwise (10 Hz of
 sim time at 1 kHz), and, from a wall-clock watchdog, STALE when data stops. The ten
-per-sample streams are subscribed raw and decoded by ``building_sim.cdr`` (no rclpy message
+per-sample streams are subscribed raw and decoded by ``sil_common.cdr`` (no rclpy message
 conversion); the low-rate /fdi/diagnosis stays a typed DiagnosticArray.
 """
 
@@ -16,9 +16,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-
-from building_sim import cdr
-from building_sim.messages import (
+from sil_common import cdr
+from sil_common.contract import (
     COMMAND,
     DIAGNOSIS,
     MEASUREMENT,
@@ -27,11 +26,12 @@ from building_sim.messages import (
     ns_to_stamp,
     residual_topic,
 )
-from building_sim.nodes.support import SAMPLE_QOS, node_parameters, run_node
-from building_sim.parameters import get_float
-from fdi_supervisor import offline
-from fdi_supervisor.supervisor import Diagnosis, Supervisor
+from sil_common.parameters import get_float
+from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
+
+from fdi_supervisor.supervisor import Diagnosis, Supervisor, SupervisorConfig
 from fdi_supervisor.synchroniser import Synchroniser
+from uio_bank.bank import bank_from_parameters
 
 PERIODIC_SAMPLES = 100        # publish at least every 100 samples (10 Hz of sim time)
 WATCHDOG_PERIOD_S = 0.1       # wall clock
@@ -53,8 +53,9 @@ class SupervisorNode(Node):
         super().__init__('supervisor', automatically_declare_parameters_from_overrides=True,
                          **kwargs)
         params = node_parameters(self)
-        bank = offline.design(params)
-        self.supervisor = Supervisor(offline.supervisor_config(params, bank))
+        bank = bank_from_parameters(params)
+        self.supervisor = Supervisor(SupervisorConfig.from_parameters(
+            params, bank, bank.kind, bank.n_outputs))
         self.stale_timeout_s = get_float(params, 'supervisor.stale_timeout_s')
         n = len(bank.usable)
         self.topics = [residual_topic(i) for i in range(1, n + 1)] + [MEASUREMENT, COMMAND]

@@ -2,7 +2,7 @@
 
 Subscribes /building/measurement, publishes /control/command; the LQR gain, the Kalman
 estimator and the force limit come from the ``controller.*`` parameters. Both streams are
-CDR bytes (``building_sim.cdr``): no rclpy message conversion on the 1 kHz path.
+CDR bytes (``sil_common.cdr``): no rclpy message conversion on the 1 kHz path.
 """
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from sil_common import cdr, contract
+from sil_common.model import load_model
+from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 
-from building_sim import cdr, messages
-from building_sim.model import load_model
-from building_sim.nodes.support import SAMPLE_QOS, node_parameters, run_node
 from lqr_controller.lqr import LqrController
 
 
@@ -24,12 +24,12 @@ class ControllerNode(Node):
         params = node_parameters(self)
         _, model = load_model(params)
         self.controller = LqrController.from_parameters(params, model)
-        self.command_bytes = cdr.JointStateEncoder(messages.damper_names(model.n_inputs),
+        self.command_bytes = cdr.JointStateEncoder(contract.damper_names(model.n_inputs),
                                                    n_effort=model.n_inputs)
         self.last_stamp_ns = -1
         self.rejected = 0
-        self.publisher = self.create_publisher(JointState, messages.COMMAND, SAMPLE_QOS)
-        self.create_subscription(JointState, messages.MEASUREMENT, self.on_measurement,
+        self.publisher = self.create_publisher(JointState, contract.COMMAND, SAMPLE_QOS)
+        self.create_subscription(JointState, contract.MEASUREMENT, self.on_measurement,
                                  SAMPLE_QOS, raw=True)
 
     def on_measurement(self, data: bytes) -> None:

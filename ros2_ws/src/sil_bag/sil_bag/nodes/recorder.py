@@ -18,10 +18,10 @@ from pathlib import Path
 
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
+from sil_common.contract import sample_time_ns
+from sil_common.parameters import get_float
+from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 
-from building_sim.messages import sample_time_ns
-from building_sim.nodes.support import SAMPLE_QOS, node_parameters, run_node
-from building_sim.parameters import get_float
 from sil_bag.topics import contract_topics, message_class, per_sample_topics, stamp_ns_of_cdr
 from sil_bag.writer import BagWriter, GapCounter
 

@@ -1,21 +1,21 @@
 """UIO bank node: every observer of the bank in one process, one vectorised step per sample.
 
 Subscribes /building/measurement (y_k) and /control/command (u_k), pairs them by stamp
-(uio_bank.pairing) and publishes /uio/residual_1..N: JointState, ``velocity`` = r_k (m/s),
+(sil_common.pairing) and publishes /uio/residual_1..N: JointState, ``velocity`` = r_k (m/s),
 names story_1..n, stamp t_k. The bank design comes from the ``uio.*`` parameters. All
-streams are CDR bytes (``building_sim.cdr``): no rclpy message conversion per sample.
+streams are CDR bytes (``sil_common.cdr``): no rclpy message conversion per sample.
 """
 
 from __future__ import annotations
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from sil_common import cdr, contract
+from sil_common.model import load_model
+from sil_common.pairing import StampPairer
+from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 
-from building_sim import cdr, messages
-from building_sim.model import load_model
-from building_sim.nodes.support import SAMPLE_QOS, node_parameters, run_node
 from uio_bank.bank import design_bank
-from uio_bank.pairing import StampPairer
 from uio_bank.runtime import ResidualBank
 
 
@@ -28,16 +28,16 @@ class UioBankNode(Node):
         self.design = design_bank(model, params)
         self.bank = ResidualBank(self.design, observers if observers is not None
                                  else self.selected_observers(params))
-        self.residual_bytes = cdr.JointStateEncoder(messages.story_names(model.n_outputs),
+        self.residual_bytes = cdr.JointStateEncoder(contract.story_names(model.n_outputs),
                                                     n_velocity=model.n_outputs)
         self.pairer = StampPairer(model.n_outputs, model.n_inputs)
         self.rejected = 0
-        self.publishers_ = [self.create_publisher(JointState, messages.residual_topic(i),
+        self.publishers_ = [self.create_publisher(JointState, contract.residual_topic(i),
                                                   SAMPLE_QOS) for i in self.bank.observers]
-        self.create_subscription(JointState, messages.MEASUREMENT,
+        self.create_subscription(JointState, contract.MEASUREMENT,
                                  lambda data: self.on_bytes(data, 'velocity', True), SAMPLE_QOS,
                                  raw=True)
-        self.create_subscription(JointState, messages.COMMAND,
+        self.create_subscription(JointState, contract.COMMAND,
                                  lambda data: self.on_bytes(data, 'effort', False), SAMPLE_QOS,
                                  raw=True)
         blind = [o.number for o in self.design.observers if not self.design.usable[o.number - 1]]
@@ -59,7 +59,7 @@ class UioBankNode(Node):
 
     def on_sample(self, msg: JointState, values, is_measurement: bool) -> None:
         """Typed entry point (benchmarks/bench_uio.py hands messages over directly)."""
-        self.on_values(messages.stamp_to_ns(msg.header.stamp), values, is_measurement)
+        self.on_values(contract.stamp_to_ns(msg.header.stamp), values, is_measurement)
 
     def on_values(self, stamp: int, values, is_measurement: bool) -> None:
         counters = self.pairer.counters

@@ -3,8 +3,9 @@
 
 from __future__ import annotations
 
-from building_sim.nodes.support import run_node
-from building_sim.parameters import ParameterError, get_float
+from sil_common.parameters import ParameterError, get_float
+from sil_common.ros import run_node
+
 from uio_bank.nodes.bank import UioBankNode
 
 

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
-from building_sim.parameters import ParameterError, get_float, get_float_list
+from sil_common.parameters import ParameterError, get_float, get_float_list
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402  (after choosing the Agg backend)
 import numpy as np  # noqa: E402
 
-from sil_bag.analysis import NS, Analysis, BagRecord  # noqa: E402
+from fdi_evaluation.bag_analysis import NS, Analysis, BagRecord  # noqa: E402
 
 ONSET_STYLE = dict(color='tab:red', linestyle='--', linewidth=1.0)
 

@@ -1,42 +1,54 @@
 """Offline runs of the whole monitor: simulator + LQR + UIO bank + supervisor (no rclpy).
 
-Used by the calibration command, the evaluation benchmark and the tests; the graph nodes
-call the same cores one sample at a time.
+Used by the calibration command, the evaluation benchmark, the bag tools and the tests;
+the graph nodes call the same cores one sample at a time, so a lockstep run over topics
+and an offline run compute the same numbers.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from sil_common.model import load_model
+from sil_common.parameters import get_float, get_str
 
-from building_sim.model import load_model
-from building_sim.parameters import get_float, get_str
-from building_sim.simulation import SimulationRecord, simulate
+from building_sim.scenario import Scenario
+from building_sim.simulation import SimulationRecord
+from building_sim.simulation import simulate as simulate_plant
 from fdi_supervisor.calibration import Calibration, Record, calibrate
 from fdi_supervisor.evaluation import CALIBRATION_SETTINGS
 from fdi_supervisor.supervisor import DiagnosisRecord, SupervisorConfig, supervise
+from lqr_controller.lqr import LqrController
+from uio_bank.bank import BANK_KINDS, bank_from_parameters
+from uio_bank.runtime import run_bank
+
+
+def simulate(params: Mapping[str, Any], scenario: Scenario,
+             command: Callable[[np.ndarray], np.ndarray] | None = None) -> SimulationRecord:
+    """Run a scenario in closed loop offline: the LQR controller of the parameters, or
+    ``command`` (a function y -> u, e.g. zero for the uncontrolled building)."""
+    if command is None:
+        _, model = load_model(params)
+        command = LqrController.from_parameters(params, model).step
+    return simulate_plant(params, scenario, command)
 
 
 def bank_kind(params: Mapping[str, Any]) -> str:
     """The bank the parameter file selects (``uio.bank``); names the calibration too."""
-    from uio_bank.bank import BANK_KINDS
     return get_str(params, 'uio.bank', BANK_KINDS)
 
 
 def design(params: Mapping[str, Any]):
-    """The BankDesign of the parameters (same call as the uio_bank node makes)."""
-    from uio_bank.bank import design_bank
-    _, discrete_model = load_model(params)
-    return design_bank(discrete_model, params)
+    """The BankDesign of the parameters (the same call as the uio_bank node makes)."""
+    return bank_from_parameters(params)
 
 
 def residual_array(bank, measurement: np.ndarray, command: np.ndarray) -> np.ndarray:
     """Residuals of every observer over a record as one (N, n_obs, p) array."""
-    from uio_bank.runtime import run_bank
     return np.stack(run_bank(bank, measurement, command), axis=1)
 
 

@@ -13,8 +13,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from sil_common import contract
 
-from building_sim import messages
 from sil_bag.reader import (
     BagError,
     JointStates,
@@ -56,9 +56,9 @@ class BagRecord:
         return self.time_ns / NS
 
 
-MONITOR_TOPICS = [messages.MEASUREMENT, messages.COMMAND, messages.FAULT_TRUTH,
-                  messages.DIAGNOSIS, *residual_topics()]
-RESPONSE_TOPICS = [messages.GROUND_ACCELERATION, messages.STATE]
+MONITOR_TOPICS = [contract.MEASUREMENT, contract.COMMAND, contract.FAULT_TRUTH,
+                  contract.DIAGNOSIS, *residual_topics()]
+RESPONSE_TOPICS = [contract.GROUND_ACCELERATION, contract.STATE]
 # Reading is split over processes only for bags long enough to pay for the fork.
 PARALLEL_MIN_SPAN_NS = 5 * NS
 
@@ -135,9 +135,9 @@ def load_record(path: Path | str, response: bool = False, workers: int = 1,
 
 def _build_record(parts: dict, response: bool) -> BagRecord:
     path = parts['path']
-    measurement, command = parts[messages.MEASUREMENT], parts[messages.COMMAND]
+    measurement, command = parts[contract.MEASUREMENT], parts[contract.COMMAND]
     if not len(measurement.stamp_ns) or not len(command.stamp_ns):
-        raise BagError(f'{path}: needs {messages.MEASUREMENT} and {messages.COMMAND}, '
+        raise BagError(f'{path}: needs {contract.MEASUREMENT} and {contract.COMMAND}, '
                        f'has {len(measurement.stamp_ns)} and {len(command.stamp_ns)} messages')
     # pair y_k with u_k by equal stamp (the graph's timing convention)
     time_ns, i_y, i_u = np.intersect1d(measurement.stamp_ns, command.stamp_ns,
@@ -152,12 +152,12 @@ def _build_record(parts: dict, response: bool) -> BagRecord:
         if states.velocity.shape[1] == p:
             residuals[i_t, o] = states.velocity[i_r]
     record = BagRecord(path, time_ns, measurement.velocity[i_y], command.effort[i_u],
-                       residuals, read_diagnostics(parts[messages.FAULT_TRUTH]),
-                       read_diagnostics(parts[messages.DIAGNOSIS]),
+                       residuals, read_diagnostics(parts[contract.FAULT_TRUTH]),
+                       read_diagnostics(parts[contract.DIAGNOSIS]),
                        dropped=len(measurement.stamp_ns) - len(time_ns), notes=parts['notes'])
     if response:
-        record.ground_time_ns, record.ground_acceleration = parts[messages.GROUND_ACCELERATION]
-        state = parts[messages.STATE]
+        record.ground_time_ns, record.ground_acceleration = parts[contract.GROUND_ACCELERATION]
+        state = parts[contract.STATE]
         record.state_time_ns, record.state_drift = state.stamp_ns, state.position
     return record
 
@@ -167,7 +167,7 @@ def analyze_bag(path: Path | str, params: Mapping[str, Any], workers: int = 1
     """load_record + analyze, with the bank designed while the workers read the bag.
 
     Returns the analysis and the seconds spent waiting for the bag's data."""
-    from fdi_supervisor.offline import design
+    from fdi_evaluation.closed_loop import design
     topics = MONITOR_TOPICS
     pool, futures = _start_reading(path, topics, workers)
     bank = design(params)
@@ -222,7 +222,7 @@ class Analysis:
 def analyze(record: BagRecord, params: Mapping[str, Any], bank=None) -> Analysis:
     """Residuals and diagnoses of the bag recomputed by the batch cores, and compared;
     ``bank``: the uio_bank design of ``params`` if already made."""
-    from fdi_supervisor.offline import design, residual_array, supervisor_config
+    from fdi_evaluation.closed_loop import design, residual_array, supervisor_config
     from fdi_supervisor.supervisor import supervise
 
     bank = bank if bank is not None else design(params)

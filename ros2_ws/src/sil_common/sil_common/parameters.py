@@ -22,7 +22,7 @@ class ParameterError(ValueError):
 
 def default_parameter_file() -> Path:
     """Path of the shipped parameter file (the paper's values)."""
-    return Path(str(resources.files('building_sim') / 'config' / 'sil_params.yaml'))
+    return Path(str(resources.files('sil_common') / 'config' / 'sil_params.yaml'))
 
 
 def _flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:

@@ -12,8 +12,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from sil_common import contract
 
-from building_sim import messages
 from sil_bag.reader import typestore
 from sil_bag.topics import (
     ACCEL_STAMPED,
@@ -38,7 +38,7 @@ class ContractSerializer:
         self.types = self.store.types
 
     def time(self, time_ns: int):
-        sec, nanosec = divmod(int(time_ns), messages.NANOSECONDS_PER_SECOND)
+        sec, nanosec = divmod(int(time_ns), contract.NANOSECONDS_PER_SECOND)
         return self.types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec)
 
     def header(self, time_ns: int):
@@ -88,14 +88,14 @@ def _truth_statuses(truth: Mapping[str, np.ndarray], k: int):
 def write_simulated_bag(path: Path | str, params: Mapping[str, Any], scenario, *,
                         overwrite: bool = False) -> Path:
     """Simulate ``scenario`` in closed loop with the monitor and write its bag."""
-    from fdi_supervisor.offline import design, diagnose, run
+    from fdi_evaluation.closed_loop import design, diagnose, run
 
     bank = design(params)
     closed_loop = run(params, bank, scenario)
     diagnosis = diagnose(params, bank, closed_loop)
     sim = closed_loop.simulation
     n, m = sim.measurement.shape[1], sim.command.shape[1]
-    stories, dampers = messages.story_names(n), messages.damper_names(m)
+    stories, dampers = contract.story_names(n), contract.damper_names(m)
     serializer = ContractSerializer()
     changes = {k: statuses for k, statuses in diagnosis.changes}
     current = None
@@ -105,19 +105,19 @@ def write_simulated_bag(path: Path | str, params: Mapping[str, Any], scenario, *
                    custom_data={'scenario': str(getattr(scenario, 'name', ''))}) as writer:
         for k, t in enumerate(time_ns):
             t = int(t)
-            writer.write(messages.CLOCK, t, serializer.clock(t))
-            writer.write(messages.MEASUREMENT, t,
+            writer.write(contract.CLOCK, t, serializer.clock(t))
+            writer.write(contract.MEASUREMENT, t,
                          serializer.joint_state(t, stories, velocity=sim.measurement[k]))
-            writer.write(messages.GROUND_ACCELERATION, t,
+            writer.write(contract.GROUND_ACCELERATION, t,
                          serializer.accel(t, sim.ground_acceleration[k]))
-            writer.write(messages.STATE, t, serializer.joint_state(
+            writer.write(contract.STATE, t, serializer.joint_state(
                 t, stories, position=sim.state[k, :n], velocity=sim.state[k, n:],
                 effort=sim.applied_force[k]))
             truth = _truth_statuses(sim.fault_active, k)
             if truth != last_truth or k % TRUTH_EVERY_SAMPLES == 0:
-                writer.write(messages.FAULT_TRUTH, t, serializer.diagnostics(t, truth))
+                writer.write(contract.FAULT_TRUTH, t, serializer.diagnostics(t, truth))
                 last_truth = truth
-            writer.write(messages.COMMAND, t,
+            writer.write(contract.COMMAND, t,
                          serializer.joint_state(t, dampers, effort=sim.command[k]))
             for o, topic in enumerate(residual_topics(len(bank.observers))):
                 writer.write(topic, t, serializer.joint_state(
@@ -126,6 +126,6 @@ def write_simulated_bag(path: Path | str, params: Mapping[str, Any], scenario, *
             if changed:
                 current = changes[k]
             if current is not None and (changed or k % DIAGNOSIS_EVERY_SAMPLES == 0):
-                writer.write(messages.DIAGNOSIS, t, serializer.diagnostics(
+                writer.write(contract.DIAGNOSIS, t, serializer.diagnostics(
                     t, [(s.name, s.level, s.message, tuple(s.values)) for s in current]))
     return Path(path)

@@ -14,8 +14,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from building_sim.messages import SAMPLE_QOS_DEPTH, SAMPLE_QOS_DURABILITY
-from building_sim.parameters import ParameterError, load_parameters, unknown_parameters
+from sil_common.contract import SAMPLE_QOS_DEPTH, SAMPLE_QOS_DURABILITY
+from sil_common.parameters import ParameterError, load_parameters, unknown_parameters
 
 # Per-sample streams at 1 kHz: reliable and deep enough for a second of backlog, so a
 # slow subscriber delays the graph instead of losing samples. Transient local: discovery

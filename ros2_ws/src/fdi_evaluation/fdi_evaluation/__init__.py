@@ -1,0 +1,1 @@
+"""Offline evaluation of the monitor: closed-loop runs, calibration, bag analysis, plots."""
