@@ -39,11 +39,11 @@ def cpu_seconds(pid: int) -> float:
 def bench_recorder(rate: int, seconds: float, workdir: Path) -> dict:
     import rclpy
     from rclpy.duration import Duration
-    from sil_common import contract
-    from sil_common.ros import SAMPLE_QOS, make_executor
 
     from sil_bag.synthetic import contract_messages
     from sil_bag.topics import contract_topics, message_class
+    from sil_common import contract
+    from sil_common.ros import SAMPLE_QOS, make_executor
 
     bag = workdir / f'recorder_{rate}'
     recorder = subprocess.Popen(
@@ -94,13 +94,12 @@ def bench_recorder(rate: int, seconds: float, workdir: Path) -> dict:
 
 
 def bench_analysis(workdir: Path) -> dict:
+    from building_sim.scenario import load_scenario
     from fdi_evaluation.bag_analysis import analyze, analyze_bag, load_record
     from fdi_evaluation.closed_loop import design
     from fdi_evaluation.simulated_bag import write_simulated_bag
-    from sil_common.parameters import load_parameters
-
-    from building_sim.scenario import load_scenario
     from sil_bag.reader import read_bag
+    from sil_common.parameters import load_parameters
 
     params = load_parameters()
     shipped = load_scenario('elcentro_sensor_fault')

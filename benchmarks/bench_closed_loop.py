@@ -62,11 +62,11 @@ def two_processes(scenario: Path, mode: str) -> dict:
 
 def one_process(scenario: Path) -> dict:
     import rclpy
-    from sil_common.parameters import default_parameter_file
-    from sil_common.ros import make_executor
 
     from building_sim.nodes.simulator import SimulatorNode
     from lqr_controller.nodes.controller import ControllerNode
+    from sil_common.parameters import default_parameter_file
+    from sil_common.ros import make_executor
     rclpy.init(args=['--ros-args', '--params-file', str(default_parameter_file()),
                      '-p', f'simulator.scenario:={scenario}',
                      '-p', "simulator.required_subscribers:=['/building/measurement=1']"])
@@ -90,10 +90,9 @@ def one_process(scenario: Path) -> dict:
 
 
 def offline(scenario: Path) -> dict:
+    from building_sim.scenario import load_scenario
     from fdi_evaluation.closed_loop import simulate
     from sil_common.parameters import load_parameters
-
-    from building_sim.scenario import load_scenario
     loaded = load_scenario(scenario)
     start = time.perf_counter()
     record = simulate(load_parameters(), loaded)

@@ -23,12 +23,11 @@ import numpy as np
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
-from fdi_evaluation import closed_loop as offline  # noqa: E402
-from sil_common.parameters import load_parameters  # noqa: E402
-
 from building_sim.faults import Fault  # noqa: E402
 from building_sim.scenario import load_scenario  # noqa: E402
+from fdi_evaluation import closed_loop as offline  # noqa: E402
 from fdi_supervisor.supervisor import ERROR, OK, STALE  # noqa: E402
+from sil_common.parameters import load_parameters  # noqa: E402
 
 BANKS = ('paper', 'robust')
 COMPONENTS = [f'actuator_{i}' for i in (1, 2, 3)] + [f'sensor_{j}' for j in (1, 2, 3)]

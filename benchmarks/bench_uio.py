@@ -25,7 +25,6 @@ if 'ROS_DOMAIN_ID' not in os.environ:
 
 from sil_common.model import load_model  # noqa: E402
 from sil_common.parameters import default_parameter_file, load_parameters  # noqa: E402
-
 from uio_bank.bank import design_bank  # noqa: E402
 from uio_bank.runtime import ResidualBank, run_bank  # noqa: E402
 
@@ -45,9 +44,9 @@ def node_costs(params_file: Path, kind: str, y: np.ndarray, u: np.ndarray, sampl
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests'))
     from ros_harness import Collector, spin_until
+
     from sil_common import contract
     from sil_common.ros import SAMPLE_QOS, make_executor
-
     from uio_bank.nodes.bank import UioBankNode
     rclpy.init(args=['--ros-args', '--params-file', str(params_file), '-p', f'uio.bank:={kind}'])
     try:

@@ -18,8 +18,9 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 
 def format_array(msg, with_values: bool) -> str:
-    from sil_common import contract
     from summary import LEVELS, OK, level_of
+
+    from sil_common import contract
     time_s = contract.stamp_to_ns(msg.header.stamp) / 1e9
     parts = [f'{s.name}={LEVELS.get(level_of(s), level_of(s))}' for s in msg.status]
     lines = [f't={time_s:9.3f} s  ' + ' '.join(parts)]
@@ -41,9 +42,10 @@ def main() -> int:
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
+    from summary import level_of
+
     from sil_common import contract
     from sil_common.ros import SAMPLE_QOS, make_executor
-    from summary import level_of
 
     rclpy.init()
     node = Node('echo_diagnosis')

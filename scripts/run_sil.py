@@ -132,14 +132,13 @@ def main() -> int:
     args = parser.parse_args()
 
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    from building_sim.scenario import ScenarioError, load_scenario
     from sil_common import contract
     from sil_common.parameters import (
         default_parameter_file,
         load_parameters,
         unknown_parameters,
     )
-
-    from building_sim.scenario import ScenarioError, load_scenario
 
     params_file = args.params or default_parameter_file()
     try:
@@ -308,11 +307,11 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
     ``recorder_in_process``: its bag writing (MCAP, zstd, in Python) would share this
     interpreter's GIL - measured 0.70-0.84x real time with it inside, 1.7x without."""
     import rclpy
-    from sil_common.ros import flush_publishers, make_executor
 
     from building_sim.nodes.simulator import SimulatorNode
     from fdi_supervisor.nodes.supervisor import SupervisorNode
     from lqr_controller.nodes.controller import ControllerNode
+    from sil_common.ros import flush_publishers, make_executor
     from uio_bank.nodes.bank import UioBankNode
     ros_args = ['--ros-args', '--params-file', str(params_file)]
     for item in sim_overrides:

@@ -8,6 +8,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+
 from sil_common import cdr, contract
 from sil_common.ros import SAMPLE_QOS
 

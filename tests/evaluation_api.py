@@ -7,10 +7,9 @@ import numpy as np
 
 
 def closed_loop_streams(scenario_name: str) -> dict[str, np.ndarray]:
+    from building_sim.scenario import load_scenario
     from fdi_evaluation import closed_loop as offline
     from sil_common.parameters import load_parameters
-
-    from building_sim.scenario import load_scenario
 
     params = load_parameters()
     bank = offline.design(params)

@@ -12,6 +12,7 @@ from contextlib import contextmanager
 
 import rclpy
 from rclpy.node import Node
+
 from sil_common.parameters import default_parameter_file
 from sil_common.ros import SAMPLE_QOS, make_executor
 

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sil_common.parameters import load_parameters, unknown_parameters
 from test_bag_support import write_synthetic_bag
 
 from building_sim.scenario import parse_scenario
 from building_sim.simulation import BuildingSimulator, PlantDivergedError
+from sil_common.parameters import load_parameters, unknown_parameters
 
 ROOT = Path(__file__).resolve().parent.parent
 INSTALL = ROOT / 'ros2_ws' / 'install'
@@ -60,7 +60,6 @@ def test_node_with_an_unparsable_params_file_is_a_one_line_error(tmp_path):
 
 def test_replay_of_a_bag_with_nothing_to_replay_is_a_one_line_error(tmp_path, capsys):
     from fdi_evaluation.simulated_bag import ContractSerializer
-
     from sil_bag.nodes import replay
     from sil_bag.writer import BagWriter
     with BagWriter(tmp_path / 'clock_only', {'/clock': 'rosgraph_msgs/msg/Clock'}) as writer:
@@ -86,9 +85,8 @@ def test_recover_refuses_to_write_over_its_input(tmp_path, capsys):
 def _closed_loop_bag_copy(tmp_path, keep) -> Path:
     """A 1 s closed-loop bag (sensor fault at 0.5 s) copied with only the messages
     ``keep(topic, log_time_ns)`` accepts."""
-    from fdi_evaluation.simulated_bag import write_simulated_bag
-
     from building_sim.scenario import load_scenario
+    from fdi_evaluation.simulated_bag import write_simulated_bag
     from sil_bag.reader import iter_time_ordered, read_bag
     from sil_bag.writer import BagWriter
     shipped = load_scenario('paper_sensor_fault')
@@ -169,7 +167,6 @@ def test_a_building_that_cannot_stand_is_refused_naming_the_parameter(key, value
 
 def test_a_structure_band_above_nyquist_is_refused():
     from sil_common.parameters import ParameterError
-
     from uio_bank.bank import DesignSettings
     with pytest.raises(ParameterError, match=r'uio.band_hz: .*<= 500 Hz \(Nyquist\)'):
         DesignSettings.from_parameters({**load_parameters(), 'uio.band_hz': [0.1, 2000.0]})

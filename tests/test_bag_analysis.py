@@ -9,15 +9,15 @@ import dataclasses
 import matplotlib.image
 import numpy as np
 import pytest
+
+from building_sim.scenario import load_scenario
 from fdi_evaluation.bag_analysis import analyze, load_record, summary_lines
 from fdi_evaluation.cli import analyze_main, plot_main
 from fdi_evaluation.simulated_bag import ContractSerializer, write_simulated_bag
-from sil_common import contract
-from sil_common.parameters import load_parameters
-
-from building_sim.scenario import load_scenario
 from sil_bag.reader import iter_time_ordered, read_bag
 from sil_bag.writer import BagWriter
+from sil_common import contract
+from sil_common.parameters import load_parameters
 
 FAULT_START_S = 1.5
 
@@ -35,7 +35,6 @@ def closed_loop(tmp_path_factory):
 
 def test_recomputed_residuals_equal_the_step_by_step_bank(closed_loop):
     from fdi_evaluation.closed_loop import design
-
     from uio_bank.runtime import ResidualBank
     path, params, _ = closed_loop
     analysis = analyze(load_record(path), params)

@@ -4,9 +4,9 @@ line on stderr naming the file and the problem, exit status 2, and no traceback.
 from __future__ import annotations
 
 import pytest
-from fdi_evaluation.cli import analyze_main, plot_main
 from test_bag_support import write_synthetic_bag
 
+from fdi_evaluation.cli import analyze_main, plot_main
 from sil_bag.cli import recover_main
 from sil_bag.nodes import replay
 
@@ -56,7 +56,6 @@ def test_bad_file_gives_one_line_error(tool, tmp_path, capsys):
 
 def test_analysis_of_a_bag_without_the_monitor_inputs_is_a_one_line_error(tmp_path, capsys):
     from fdi_evaluation.simulated_bag import ContractSerializer
-
     from sil_bag.writer import BagWriter
     with BagWriter(tmp_path / 'clock_only', {'/clock': 'rosgraph_msgs/msg/Clock'}) as writer:
         writer.write('/clock', 0, ContractSerializer().clock(0))

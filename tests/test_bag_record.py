@@ -13,7 +13,6 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
-from sil_common.ros import SAMPLE_QOS
 from test_bag_support import (
     SAMPLE_TIME_NS,
     fields_of,
@@ -24,6 +23,7 @@ from test_bag_support import (
 
 from sil_bag.reader import read_bag, read_joint_states
 from sil_bag.topics import contract_topics, per_sample_topics
+from sil_common.ros import SAMPLE_QOS
 
 SAMPLES = range(0, 600)
 

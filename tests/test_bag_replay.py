@@ -14,12 +14,7 @@ from functools import partial
 import numpy as np
 import pytest
 import rclpy
-from fdi_evaluation.bag_analysis import load_record
-from fdi_evaluation.simulated_bag import write_simulated_bag
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sil_common import contract
-from sil_common.parameters import default_parameter_file, load_parameters
-from sil_common.ros import make_executor
 from test_bag_support import (
     SAMPLE_TIME_NS,
     spin_until,
@@ -28,8 +23,13 @@ from test_bag_support import (
 )
 
 from building_sim.scenario import load_scenario
+from fdi_evaluation.bag_analysis import load_record
+from fdi_evaluation.simulated_bag import write_simulated_bag
 from sil_bag.reader import RawTopic, read_bag, read_diagnostics, read_joint_states
 from sil_bag.topics import message_class, per_sample_topics, residual_topics, stamp_ns_of_cdr
+from sil_common import contract
+from sil_common.parameters import default_parameter_file, load_parameters
+from sil_common.ros import make_executor
 
 SAMPLES = range(0, 300)
 INSTALL = os.path.join(os.path.dirname(__file__), '..', 'ros2_ws', 'install')

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import rclpy
 from rclpy.duration import Duration
-from sil_common.ros import SAMPLE_QOS, make_executor
 
 from sil_bag.synthetic import contract_messages
 from sil_bag.topics import contract_topics, message_class
+from sil_common.ros import SAMPLE_QOS, make_executor
 
 SAMPLE_TIME_NS = 1_000_000
 ACK = Duration(seconds=10)
@@ -109,7 +109,6 @@ def write_synthetic_bag(path: Path, samples: range, overwrite: bool = False) -> 
     """A bag written without ROS: per-sample JointState topics (measurement, command,
     residuals) and /clock with values_of(topic, k); returns {topic: {stamp: values}}."""
     from fdi_evaluation.simulated_bag import ContractSerializer
-
     from sil_bag.synthetic import values_of
     from sil_bag.topics import residual_topics
     from sil_bag.writer import BagWriter

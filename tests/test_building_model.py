@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from scipy.signal import cont2discrete
+
 from sil_common.model import BuildingModel, discretise, load_model
 from sil_common.parameters import ParameterError, load_parameters
 

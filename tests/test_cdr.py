@@ -11,6 +11,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+
 from sil_common import cdr
 from sil_common.contract import joint_state, ns_to_stamp, stamp_to_ns
 
@@ -238,11 +239,10 @@ def measurement_bytes(stamp_ns: int, y) -> bytes:
 
 
 def test_controller_node_rejects_bad_bytes_and_keeps_its_estimate(ros):
-    from sil_common.model import load_model
-    from sil_common.parameters import load_parameters
-
     from lqr_controller.lqr import LqrController
     from lqr_controller.nodes.controller import ControllerNode
+    from sil_common.model import load_model
+    from sil_common.parameters import load_parameters
     node = ControllerNode()
     node.publisher = Published()
     reference = LqrController.from_parameters(load_parameters(), load_model(load_parameters())[1])
@@ -262,7 +262,6 @@ def test_controller_node_rejects_bad_bytes_and_keeps_its_estimate(ros):
 def test_bank_node_counts_bad_bytes_as_invalid(ros):
     from sil_common.model import load_model
     from sil_common.parameters import load_parameters
-
     from uio_bank.bank import design_bank
     from uio_bank.nodes.bank import UioBankNode
     from uio_bank.runtime import ResidualBank
@@ -285,10 +284,9 @@ def test_bank_node_counts_bad_bytes_as_invalid(ros):
 
 
 def test_supervisor_node_gives_stale_on_bad_bytes(ros):
-    from sil_common.contract import COMMAND, MEASUREMENT, residual_topic
-
     from fdi_supervisor.nodes.supervisor import SupervisorNode
     from fdi_supervisor.supervisor import STALE
+    from sil_common.contract import COMMAND, MEASUREMENT, residual_topic
     node = SupervisorNode()
     node.publisher = Published()
     residual = cdr.JointStateEncoder(['story_1', 'story_2', 'story_3'], n_velocity=3)

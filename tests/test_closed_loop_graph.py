@@ -2,16 +2,16 @@
 
 import numpy as np
 import pytest
-from fdi_evaluation.closed_loop import simulate
 from ros_harness import Collector, ros_graph, spin_until
 from sensor_msgs.msg import JointState
-from sil_common import contract
-from sil_common.parameters import load_parameters
-from sil_common.ros import SAMPLE_QOS
 
 from building_sim.nodes.simulator import SimulatorNode
 from building_sim.scenario import load_scenario
+from fdi_evaluation.closed_loop import simulate
 from lqr_controller.nodes.controller import ControllerNode
+from sil_common import contract
+from sil_common.parameters import load_parameters
+from sil_common.ros import SAMPLE_QOS
 
 SCENARIO = """\
 description: short El Centro run with a sensor and an actuator fault

@@ -3,10 +3,10 @@
 import control
 import numpy as np
 import pytest
-from sil_common.model import load_model
-from sil_common.parameters import ParameterError, load_parameters
 
 from lqr_controller.lqr import LqrController, LqrDesign, dlqr
+from sil_common.model import load_model
+from sil_common.parameters import ParameterError, load_parameters
 
 
 @pytest.fixture(scope='module')

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
+
 from sil_common.parameters import default_parameter_file
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -139,6 +140,7 @@ def test_echo_diagnosis_prints_changes_and_stops_cleanly():
     line per change of decision, a clean exit on Ctrl-C."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
     from sil_common import contract
     from sil_common.ros import SAMPLE_QOS, make_executor
     echo = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'echo_diagnosis.py')],

@@ -2,8 +2,6 @@
 
 import numpy as np
 import pytest
-from fdi_evaluation.closed_loop import simulate
-from sil_common.parameters import load_parameters
 
 from building_sim.faults import Fault
 from building_sim.ground_motion import GroundMotion, elcentro_record
@@ -15,6 +13,8 @@ from building_sim.scenario import (
     parse_scenario,
     shipped_scenarios,
 )
+from fdi_evaluation.closed_loop import simulate
+from sil_common.parameters import load_parameters
 
 TS = 1e-3
 

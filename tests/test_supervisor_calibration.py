@@ -4,10 +4,10 @@ import shutil
 
 import numpy as np
 import pytest
-from fdi_evaluation import closed_loop as offline
-from sil_common.parameters import ParameterError, default_parameter_file, load_parameters
 
+from fdi_evaluation import closed_loop as offline
 from fdi_supervisor.calibration import Calibration, write_calibration
+from sil_common.parameters import ParameterError, default_parameter_file, load_parameters
 
 
 def fake_calibration(rng, n_obs=8, p=3):

@@ -8,16 +8,16 @@ right component with its onset, and equals the offline batch chain sample by sam
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from fdi_evaluation import closed_loop as offline
 from ros_harness import Collector, ros_graph, spin_until
-from sil_common import contract
-from sil_common.parameters import load_parameters
 
 from building_sim.nodes.simulator import SimulatorNode
 from building_sim.scenario import load_scenario
+from fdi_evaluation import closed_loop as offline
 from fdi_supervisor.nodes.supervisor import SupervisorNode
 from fdi_supervisor.supervisor import ERROR, supervise
 from lqr_controller.nodes.controller import ControllerNode
+from sil_common import contract
+from sil_common.parameters import load_parameters
 from uio_bank.nodes.bank import UioBankNode
 
 SCENARIOS = {

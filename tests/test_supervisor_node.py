@@ -10,9 +10,14 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from fdi_evaluation import closed_loop as offline  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+
+from building_sim.faults import Fault  # noqa: E402
+from building_sim.scenario import load_scenario  # noqa: E402
+from fdi_evaluation import closed_loop as offline  # noqa: E402
+from fdi_supervisor.nodes.supervisor import SupervisorNode  # noqa: E402
+from fdi_supervisor.supervisor import STALE, supervise  # noqa: E402
 from sil_common.contract import (  # noqa: E402
     COMMAND,
     DIAGNOSIS,
@@ -25,11 +30,6 @@ from sil_common.contract import (  # noqa: E402
 )
 from sil_common.parameters import load_parameters  # noqa: E402
 from sil_common.ros import SAMPLE_QOS, make_executor  # noqa: E402
-
-from building_sim.faults import Fault  # noqa: E402
-from building_sim.scenario import load_scenario  # noqa: E402
-from fdi_supervisor.nodes.supervisor import SupervisorNode  # noqa: E402
-from fdi_supervisor.supervisor import STALE, supervise  # noqa: E402
 
 WALL_DEADLINE_S = 120.0
 

@@ -7,12 +7,12 @@ Closed loop: building_sim.simulation.simulate with the LQR controller (no sensor
 
 import numpy as np
 import pytest
-from fdi_evaluation.closed_loop import simulate
-from sil_common.model import load_model
-from sil_common.parameters import load_parameters
 
 from building_sim.faults import Fault
 from building_sim.scenario import SensorNoise, load_scenario
+from fdi_evaluation.closed_loop import simulate
+from sil_common.model import load_model
+from sil_common.parameters import load_parameters
 from uio_bank.bank import GROUND_MOTION, design_bank, isolation
 from uio_bank.runtime import run_bank
 

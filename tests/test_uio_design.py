@@ -7,9 +7,9 @@ full-order simulation of eq. 11/13 against the realised residual generator.
 import control
 import numpy as np
 import pytest
+
 from sil_common.model import load_model
 from sil_common.parameters import load_parameters
-
 from uio_bank.analysis import h2_norm, pbh_detectability, rank_condition
 from uio_bank.design import UIODesignError, augment_sensor_fault, design_uio
 

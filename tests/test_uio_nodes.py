@@ -4,16 +4,16 @@ counted. An EventsExecutor is spun by the test with a finite timeout; no sleeps.
 
 import numpy as np
 import pytest
-from fdi_evaluation.closed_loop import simulate
 from rclpy.node import Node
 from ros_harness import Collector, ros_graph, spin_until
 from sensor_msgs.msg import JointState
-from sil_common import contract
-from sil_common.parameters import ParameterError, load_parameters
-from sil_common.ros import SAMPLE_QOS
 
 from building_sim.faults import Fault
 from building_sim.scenario import load_scenario
+from fdi_evaluation.closed_loop import simulate
+from sil_common import contract
+from sil_common.parameters import ParameterError, load_parameters
+from sil_common.ros import SAMPLE_QOS
 from uio_bank.runtime import run_bank
 
 N_SAMPLES = 400

@@ -3,13 +3,13 @@ stamp pairing never mixes k and k-1 and counts what it drops."""
 
 import numpy as np
 import pytest
+
+from building_sim.faults import Fault
+from building_sim.scenario import load_scenario
 from fdi_evaluation.closed_loop import simulate
 from sil_common.model import load_model
 from sil_common.pairing import StampPairer
 from sil_common.parameters import load_parameters
-
-from building_sim.faults import Fault
-from building_sim.scenario import load_scenario
 from uio_bank.bank import design_bank
 from uio_bank.runtime import ResidualBank, run_bank
 

@@ -12,11 +12,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sil_common.contract import sample_time_ns
-from sil_common.model import BuildingModel, discretise, load_model
 
 from building_sim.faults import FaultInjector, component_names
 from building_sim.scenario import Scenario
+from sil_common.contract import sample_time_ns
+from sil_common.model import BuildingModel, discretise, load_model
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sil_common import contract
 
 from sil_bag.reader import (
     BagError,
@@ -26,6 +25,7 @@ from sil_bag.reader import (
     read_joint_states,
 )
 from sil_bag.topics import ACCEL_STAMPED, JOINT_STATE, contract_topics, residual_topics
+from sil_common import contract
 
 NS = 1_000_000_000
 ERROR_LEVEL = 2       # diagnostic_msgs/DiagnosticStatus.ERROR

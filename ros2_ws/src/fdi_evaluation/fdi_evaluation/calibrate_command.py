@@ -17,11 +17,11 @@ import sys
 import warnings
 
 import numpy as np
-from sil_common.parameters import ParameterError, default_parameter_file, load_parameters
 
 from building_sim.scenario import ScenarioError, load_scenario
 from fdi_evaluation import closed_loop as offline
 from fdi_supervisor.calibration import write_calibration
+from sil_common.parameters import ParameterError, default_parameter_file, load_parameters
 
 CALIBRATION_SEED = 1000
 

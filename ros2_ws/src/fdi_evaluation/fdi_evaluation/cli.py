@@ -16,10 +16,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from sil_common.parameters import ParameterError, load_parameters
-
 from sil_bag.reader import BagError
 from sil_bag.writer import BagWriteError
+from sil_common.parameters import ParameterError, load_parameters
 
 # The paper's figures 2-5 and the shipped scenarios that reproduce them.
 PAPER_FIGURES = {'fig2': 'fault_free', 'fig3': 'paper_sensor_fault',

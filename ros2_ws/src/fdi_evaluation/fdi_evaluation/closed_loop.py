@@ -13,8 +13,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sil_common.model import load_model
-from sil_common.parameters import get_float, get_str
 
 from building_sim.scenario import Scenario
 from building_sim.simulation import SimulationRecord
@@ -23,6 +21,8 @@ from fdi_supervisor.calibration import Calibration, Record, calibrate
 from fdi_supervisor.evaluation import CALIBRATION_SETTINGS
 from fdi_supervisor.supervisor import DiagnosisRecord, SupervisorConfig, supervise
 from lqr_controller.lqr import LqrController
+from sil_common.model import load_model
+from sil_common.parameters import get_float, get_str
 from uio_bank.bank import BANK_KINDS, bank_from_parameters
 from uio_bank.runtime import run_bank
 

@@ -15,9 +15,9 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+
 from sil_common.model import load_model
 from sil_common.parameters import ParameterError, load_parameters
-
 from uio_bank.bank import GROUND_MOTION, BankDesign, DesignSettings, design_bank, isolation
 from uio_bank.design import UIODesignError
 

@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sil_common import contract
 
 from sil_bag.reader import typestore
 from sil_bag.topics import (
@@ -24,6 +23,7 @@ from sil_bag.topics import (
     residual_topics,
 )
 from sil_bag.writer import BagWriter
+from sil_common import contract
 
 TRUTH_EVERY_SAMPLES = 100      # as the simulator node: on change and every 100 samples
 DIAGNOSIS_EVERY_SAMPLES = 100  # the contract: on change and at least 10 Hz

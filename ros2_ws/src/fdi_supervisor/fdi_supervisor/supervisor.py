@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from sil_common.parameters import ParameterError, get_float, get_float_list
 
 from fdi_supervisor.evaluation import (
     CALIBRATION_SETTINGS,
@@ -40,6 +39,7 @@ from fdi_supervisor.isolation import (
     IsolationState,
     Isolator,
 )
+from sil_common.parameters import ParameterError, get_float, get_float_list
 
 # diagnostic_msgs/DiagnosticStatus levels (bytes in the message), without importing ROS.
 OK, WARN, ERROR, STALE = 0, 1, 2, 3

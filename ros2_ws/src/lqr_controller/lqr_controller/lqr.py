@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 from scipy.linalg import solve_discrete_are
+
 from sil_common.model import DiscreteModel
 from sil_common.parameters import ParameterError, get_float
 

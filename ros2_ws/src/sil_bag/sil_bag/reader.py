@@ -25,10 +25,10 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
-from sil_common import cdr
 
 from sil_bag.topics import ACCEL_STAMPED, JOINT_STATE, stamp_ns_of_cdr
 from sil_bag.writer import jazzy_typestore
+from sil_common import cdr
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 METADATA_FILE = 'metadata.yaml'

@@ -10,9 +10,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
-from sil_common.contract import CLOCK
-
 from sil_bag.reader import Bag, iter_time_ordered
+from sil_common.contract import CLOCK
 
 
 @dataclass

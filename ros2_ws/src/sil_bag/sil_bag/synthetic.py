@@ -8,9 +8,9 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import AccelStamped
 from rosgraph_msgs.msg import Clock
-from sil_common import contract
 
 from sil_bag.topics import residual_topics
+from sil_common import contract
 
 
 def values_of(topic: str, k: int, size: int) -> np.ndarray:

@@ -29,6 +29,7 @@ from rosbags.interfaces import (
 )
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
+
 from sil_common.contract import SAMPLE_QOS_DEPTH, SAMPLE_QOS_DURABILITY
 
 ROSBAG2_VERSION = 9  # what rosbag2 of Jazzy writes

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
 from sil_common.model import DiscreteModel, load_model
 from sil_common.parameters import ParameterError, get_float, get_float_list, get_str
-
 from uio_bank.analysis import (
     band_peak_gain,
     dc_gain,

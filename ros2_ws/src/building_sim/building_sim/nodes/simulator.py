@@ -33,12 +33,12 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from sil_common import cdr, contract
-from sil_common.parameters import ParameterError, get_float, get_str
-from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 
 from building_sim.scenario import load_scenario
 from building_sim.simulation import BuildingSimulator, PlantDivergedError, Sample
+from sil_common import cdr, contract
+from sil_common.parameters import ParameterError, get_float, get_str
+from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 
 TRUTH_EVERY_SAMPLES = 100
 LINGER_S = 0.5

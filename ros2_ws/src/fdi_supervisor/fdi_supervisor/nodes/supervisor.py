@@ -16,6 +16,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+
+from fdi_supervisor.supervisor import Diagnosis, Supervisor, SupervisorConfig
+from fdi_supervisor.synchroniser import Synchroniser
 from sil_common import cdr
 from sil_common.contract import (
     COMMAND,
@@ -28,9 +31,6 @@ from sil_common.contract import (
 )
 from sil_common.parameters import get_float
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
-
-from fdi_supervisor.supervisor import Diagnosis, Supervisor, SupervisorConfig
-from fdi_supervisor.synchroniser import Synchroniser
 from uio_bank.bank import bank_from_parameters
 
 PERIODIC_SAMPLES = 100        # publish at least every 100 samples (10 Hz of sim time)

@@ -10,11 +10,11 @@ from __future__ import annotations
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+
+from lqr_controller.lqr import LqrController
 from sil_common import cdr, contract
 from sil_common.model import load_model
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
-
-from lqr_controller.lqr import LqrController
 
 
 class ControllerNode(Node):

@@ -18,12 +18,12 @@ from pathlib import Path
 
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
-from sil_common.contract import sample_time_ns
-from sil_common.parameters import get_float
-from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 
 from sil_bag.topics import contract_topics, message_class, per_sample_topics, stamp_ns_of_cdr
 from sil_bag.writer import BagWriter, GapCounter
+from sil_common.contract import sample_time_ns
+from sil_common.parameters import get_float
+from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 
 DRAIN_IDLE_S = 0.3   # stop this long after the last message once asked to stop
 DRAIN_MAX_S = 5.0    # ...but never later than this

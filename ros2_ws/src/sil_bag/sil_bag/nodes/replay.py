@@ -21,13 +21,13 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
-from sil_common.contract import CLOCK, ns_to_stamp, sample_time_ns
-from sil_common.parameters import get_float
-from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 
 from sil_bag.reader import BagError, read_bag
 from sil_bag.replay_core import PaceGate, replay_topics, sample_groups, wall_offset_s
 from sil_bag.topics import contract_topics, message_class, stamp_ns_of_cdr
+from sil_common.contract import CLOCK, ns_to_stamp, sample_time_ns
+from sil_common.parameters import get_float
+from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 
 ACK_TIMEOUT = Duration(seconds=10)
 

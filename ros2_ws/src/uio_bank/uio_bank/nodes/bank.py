@@ -10,11 +10,11 @@ from __future__ import annotations
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+
 from sil_common import cdr, contract
 from sil_common.model import load_model
 from sil_common.pairing import StampPairer
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
-
 from uio_bank.bank import design_bank
 from uio_bank.runtime import ResidualBank
 

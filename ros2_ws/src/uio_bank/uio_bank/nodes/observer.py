@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from sil_common.parameters import ParameterError, get_float
 from sil_common.ros import run_node
-
 from uio_bank.nodes.bank import UioBankNode
 
 
