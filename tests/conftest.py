@@ -8,9 +8,14 @@ import sys
 
 import pytest
 
-# Set before rclpy is imported anywhere: each pytest run talks only to itself.
+# Set before rclpy is imported anywhere: each pytest run talks only to itself, and each
+# pytest-xdist worker (gw0, gw1, ...) of a run gets a domain of its own next to the run's.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 100)))
+_worker = os.environ.get('PYTEST_XDIST_WORKER', '')
+if _worker.startswith('gw'):
+    os.environ['ROS_DOMAIN_ID'] = str(
+        (int(os.environ['ROS_DOMAIN_ID']) + 1 + int(_worker[2:])) % 101 + 1)
 
 
 @pytest.fixture(autouse=True)
