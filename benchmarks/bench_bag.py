@@ -50,7 +50,7 @@ def bench_recorder(rate: int, seconds: float, workdir: Path) -> dict:
         [sys.executable, '-m', 'sil_bag.nodes.recorder', '-o', str(bag)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         env=dict(os.environ, PYTHONUNBUFFERED='1'))
-    types = contract_topics()
+    types = contract_topics(contract.n_observers(3, 3))   # what the recorder records
     node = rclpy.create_node('bench_publisher')
     executor = make_executor()
     executor.add_node(node)

@@ -133,7 +133,6 @@ def main() -> int:
 
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     from building_sim.scenario import ScenarioError, load_scenario
-    from sil_common import contract
     from sil_common.parameters import (
         default_parameter_file,
         load_parameters,
@@ -177,14 +176,17 @@ def main() -> int:
     if problem:
         print(f'error: {problem}', file=sys.stderr)
         return 2
-    bank_nodes = 1 if args.bank == 'one' or args.single_process else contract.N_OBSERVERS
-    sim_overrides = simulator_overrides(scenario_name, args.mode, bank_nodes, record)
+    n_observers = bank_size(params_file)
+    bank_nodes = 1 if args.bank == 'one' or args.single_process else n_observers
+    sim_overrides = simulator_overrides(scenario_name, args.mode, n_observers, bank_nodes,
+                                        record)
+    recorded = recorded_topics(n_observers, bank_nodes)
 
     from summary import DiagnosisWatcher, print_summary
     watcher_factory = functools.partial(DiagnosisWatcher, measure_latency=bool(args.stats))
     ros_args = ['--ros-args', '--params-file', str(params_file)]
     if args.single_process:
-        return run_single_process(params_file, sim_overrides, record, bag, scenario,
+        return run_single_process(params_file, sim_overrides, record, recorded, bag, scenario,
                                   watcher_factory, print_summary, args.stats,
                                   recorder_in_process=args.recorder_in_process,
                                   graph=Graph(log_dir), ros_args=ros_args)
@@ -214,9 +216,10 @@ def main() -> int:
                 graph.start(f'uio_observer_{i}', executable('uio_bank', 'uio_observer')
                             + ros_args + ['-p', f'observer:={i}', '-r',
                                           f'__node:=uio_observer_{i}'])
-        graph.start('supervisor', executable('fdi_supervisor', 'supervisor') + ros_args)
+        split = [] if bank_nodes == 1 else ['-p', 'supervisor.residual_input:=split']
+        graph.start('supervisor', executable('fdi_supervisor', 'supervisor') + ros_args + split)
         if record:
-            start_recorder(graph, bag, ros_args)
+            start_recorder(graph, bag, ros_args, recorded)
         graph.start('simulator', executable('building_sim', 'simulator') + ros_args
                     + [arg for item in sim_overrides for arg in ('-p', item)], echo=True)
         simulator = graph.processes['simulator']
@@ -273,10 +276,33 @@ def write_stats(path: Path, figures: dict, watcher, exit_code: int) -> None:
     path.write_text(json.dumps(figures, indent=2))
 
 
-def simulator_overrides(scenario: str, mode: str, bank_nodes: int, record: bool) -> list[str]:
+def bank_size(params_file: Path) -> int:
+    """Observers of the bank of the parameter file's building (m + p + 2)."""
+    from sil_common import contract
+    from sil_common.model import load_model
+    from sil_common.parameters import load_parameters
+    _, model = load_model(load_parameters(params_file))
+    return contract.n_observers(model.n_inputs, model.n_outputs)
+
+
+def residual_streams(n_observers: int, bank_nodes: int) -> list[str]:
+    """The residual topics of this run: /uio/residuals of the one-node bank, or the
+    eight-node form's /uio/residual_1..N."""
+    from sil_common import contract
+    return [contract.RESIDUALS] if bank_nodes == 1 else contract.residual_topics(n_observers)
+
+
+def recorded_topics(n_observers: int, bank_nodes: int) -> list[str]:
+    """What the recorder records: the contract without /clock, residuals in this run's form."""
+    from sil_bag.topics import contract_topics
+    return list(contract_topics(n_observers, residuals='merged' if bank_nodes == 1 else 'split'))
+
+
+def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: int,
+                        record: bool) -> list[str]:
     """``-p`` values that make the simulator wait for the whole graph, then pace it."""
     from sil_common import contract
-    residuals = [contract.residual_topic(i) for i in range(1, contract.N_OBSERVERS + 1)]
+    residuals = residual_streams(n_observers, bank_nodes)
     # who listens to the measurement: controller, bank node(s), supervisor, recorder
     listeners = 1 + bank_nodes + 1 + (1 if record else 0)
     # topics the simulator does not publish count publishers: the node behind them is up
@@ -284,22 +310,22 @@ def simulator_overrides(scenario: str, mode: str, bank_nodes: int, record: bool)
                 f'{contract.DIAGNOSIS}=1'] + [f'{topic}=1' for topic in residuals]
     if record:
         required += [f'{contract.STATE}=1', f'{contract.GROUND_ACCELERATION}=1',
-                     f'{contract.FAULT_TRUTH}=1', f'{contract.CLOCK}=1']
-    # lockstep also waits for the residuals, so no observer falls behind the plant (the bank
-    # node publishes residual 8 last: waiting for it alone saves seven subscriptions), and
+                     f'{contract.FAULT_TRUTH}=1']
+    # lockstep also waits for the residuals, so no observer falls behind the plant, and
     # keeps the supervisor within 500 samples, half its queue depth
-    lockstep = [contract.COMMAND] + (residuals[-1:] if bank_nodes == 1 else residuals)
+    lockstep = [contract.COMMAND] + residuals
     return [f'simulator.scenario:={scenario}', f'simulator.mode:={mode}',
             f"simulator.lockstep_topics:=[{','.join(repr(t) for t in lockstep)}]",
             f"simulator.lockstep_max_lag:=['{contract.DIAGNOSIS}=500']",
             f"simulator.required_subscribers:=[{','.join(repr(r) for r in required)}]"]
 
 
-def start_recorder(graph: Graph, bag: Path, ros_args: list[str]) -> None:
-    graph.start('recorder', executable('sil_bag', 'recorder') + ['-o', str(bag)] + ros_args)
+def start_recorder(graph: Graph, bag: Path, ros_args: list[str], topics: list[str]) -> None:
+    graph.start('recorder', executable('sil_bag', 'recorder') + ['-o', str(bag), '--topics',
+                                                                 *topics] + ros_args)
 
 
-def run_single_process(params_file, sim_overrides, record, bag, scenario,
+def run_single_process(params_file, sim_overrides, record, recorded, bag, scenario,
                        watcher_factory, print_summary, stats_path, *,
                        recorder_in_process: bool, graph: Graph, ros_args: list[str]) -> int:
     """Simulator, controller, bank and supervisor in this process on one EventsExecutor:
@@ -322,10 +348,9 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
     nodes = [watcher, ControllerNode(), UioBankNode(), SupervisorNode()]
     if record and recorder_in_process:
         from sil_bag.nodes.recorder import Recorder
-        from sil_bag.topics import contract_topics
-        nodes.append(Recorder(bag, contract_topics(), overwrite=False))
+        nodes.append(Recorder(bag, recorded, overwrite=False))
     elif record:
-        start_recorder(graph, bag, ros_args)
+        start_recorder(graph, bag, ros_args, recorded)
     simulator = SimulatorNode()
     nodes.append(simulator)
     for node in nodes:

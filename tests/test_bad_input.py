@@ -59,11 +59,11 @@ def test_node_with_an_unparsable_params_file_is_a_one_line_error(tmp_path):
 
 
 def test_replay_of_a_bag_with_nothing_to_replay_is_a_one_line_error(tmp_path, capsys):
-    from fdi_evaluation.simulated_bag import ContractSerializer
     from sil_bag.nodes import replay
     from sil_bag.writer import BagWriter
+    from sil_common import cdr
     with BagWriter(tmp_path / 'clock_only', {'/clock': 'rosgraph_msgs/msg/Clock'}) as writer:
-        writer.write('/clock', 0, ContractSerializer().clock(0))
+        writer.write('/clock', 0, cdr.encode_clock(0))
     assert replay.main(['replay', str(tmp_path / 'clock_only')]) == 2
     assert 'nothing to replay' in capsys.readouterr().err
     write_synthetic_bag(tmp_path / 'good', range(10))

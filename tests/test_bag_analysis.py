@@ -13,10 +13,10 @@ import pytest
 from building_sim.scenario import load_scenario
 from fdi_evaluation.bag_analysis import analyze, load_record, summary_lines
 from fdi_evaluation.cli import analyze_main, plot_main
-from fdi_evaluation.simulated_bag import ContractSerializer, write_simulated_bag
+from fdi_evaluation.simulated_bag import write_simulated_bag
 from sil_bag.reader import iter_time_ordered, read_bag
 from sil_bag.writer import BagWriter
-from sil_common import contract
+from sil_common import cdr, contract
 from sil_common.parameters import load_parameters
 
 FAULT_START_S = 1.5
@@ -71,17 +71,18 @@ def test_a_tampered_residual_is_found(closed_loop, tmp_path):
     """Observer 3's residual rewritten with an offset: only observer 3 differs, by it."""
     path, params, _ = closed_loop
     bag = read_bag(path)
-    serializer = ContractSerializer()
     record = load_record(path)
+    n_obs, p = record.residuals.shape[1:]
+    encoder = cdr.JointStateEncoder(contract.residual_names(n_obs, p), n_velocity=n_obs * p)
     offset = 1e-6
     tampered = tmp_path / 'tampered'
     index = {int(t): k for k, t in enumerate(record.time_ns)}
     with BagWriter(tampered, bag.types) as writer:
         for time_ns, topic, data in iter_time_ordered(bag):
-            if topic == contract.residual_topic(3):
-                data = serializer.joint_state(time_ns, contract.story_names(3),
-                                              velocity=record.residuals[index[time_ns], 2]
-                                              + offset)
+            if topic == contract.RESIDUALS:
+                residuals = record.residuals[index[time_ns]].copy()
+                residuals[2] += offset
+                data = encoder.encode(time_ns, velocity=residuals.ravel().tolist())
             writer.write(topic, time_ns, data)
     analysis = analyze(load_record(tampered), params)
     difference = analysis.residual_difference

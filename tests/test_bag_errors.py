@@ -55,10 +55,10 @@ def test_bad_file_gives_one_line_error(tool, tmp_path, capsys):
 
 
 def test_analysis_of_a_bag_without_the_monitor_inputs_is_a_one_line_error(tmp_path, capsys):
-    from fdi_evaluation.simulated_bag import ContractSerializer
     from sil_bag.writer import BagWriter
+    from sil_common import cdr
     with BagWriter(tmp_path / 'clock_only', {'/clock': 'rosgraph_msgs/msg/Clock'}) as writer:
-        writer.write('/clock', 0, ContractSerializer().clock(0))
+        writer.write('/clock', 0, cdr.encode_clock(0))
     assert analyze_main([str(tmp_path / 'clock_only')]) == 2
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and 'clock_only' in error[0] and '/building/measurement' in error[0]

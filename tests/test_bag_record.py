@@ -14,6 +14,8 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 from test_bag_support import (
+    N_OBSERVERS,
+    RECORDED,
     SAMPLE_TIME_NS,
     fields_of,
     publish_samples,
@@ -22,7 +24,8 @@ from test_bag_support import (
 )
 
 from sil_bag.reader import read_bag, read_joint_states
-from sil_bag.topics import contract_topics, per_sample_topics
+from sil_bag.topics import per_sample_topics
+from sil_common import contract
 from sil_common.ros import SAMPLE_QOS
 
 SAMPLES = range(0, 600)
@@ -50,11 +53,12 @@ def test_metadata_is_what_rosbag2_of_jazzy_writes(recorded):
     assert info['storage_identifier'] == 'mcap'
     assert info['relative_file_paths'] == ['bag.mcap']
     topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
-    assert set(topics) == set(contract_topics())
+    assert set(topics) == set(RECORDED)
+    assert contract.CLOCK not in topics    # rosbag2 makes a clock on play; replay publishes it
     store = get_typestore(Stores.ROS2_JAZZY)
     for name, topic in topics.items():
         metadata = topic['topic_metadata']
-        assert metadata['type'] == contract_topics()[name]
+        assert metadata['type'] == RECORDED[name]
         assert metadata['serialization_format'] == 'cdr'
         assert metadata['type_description_hash'] == store.hash_rihs01(metadata['type'])
         assert metadata['offered_qos_profiles'][0]['reliability'] == 'reliable'
@@ -90,7 +94,7 @@ def test_every_sample_of_every_topic_recorded_without_gaps(recorded):
             message = store.deserialize_cdr(data, connection.msgtype)
             stamps[connection.topic].append(fields_of(message)['stamp'])
     expected = [k * SAMPLE_TIME_NS for k in SAMPLES]
-    for topic in per_sample_topics():
+    for topic in per_sample_topics(N_OBSERVERS) & set(RECORDED):
         assert sorted(stamps[topic]) == expected, topic
 
 
@@ -128,7 +132,7 @@ def test_bulk_decoding_equals_publication(recorded):
     bag, published, _ = recorded
     contents = read_bag(bag)
     assert contents.complete and not contents.notes
-    for topic, msgtype in contract_topics().items():
+    for topic, msgtype in RECORDED.items():
         if msgtype != 'sensor_msgs/msg/JointState':
             continue
         states = read_joint_states(contents.raw(topic))

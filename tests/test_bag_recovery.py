@@ -15,6 +15,8 @@ from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 from rosbags.rosbag2 import Reader
 from test_bag_support import (
+    N_OBSERVERS,
+    RECORDED,
     SAMPLE_TIME_NS,
     publish_samples,
     start_recorder,
@@ -117,7 +119,7 @@ def test_recorder_killed_leaves_a_readable_prefix(tmp_path):
     contents = read_bag(bag)
     assert not contents.complete
     lengths = set()
-    for topic in per_sample_topics():
+    for topic in per_sample_topics(N_OBSERVERS) & set(RECORDED):
         stamps = [stamp_ns_of_cdr(data) for data in contents.raw(topic).data]
         # a prefix without holes: samples 0..K-1 of every per-sample topic
         assert list(stamps) == [k * SAMPLE_TIME_NS for k in range(len(stamps))], topic

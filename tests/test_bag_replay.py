@@ -16,6 +16,7 @@ import pytest
 import rclpy
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from test_bag_support import (
+    N_OBSERVERS,
     SAMPLE_TIME_NS,
     spin_until,
     stop_process,
@@ -26,7 +27,7 @@ from building_sim.scenario import load_scenario
 from fdi_evaluation.bag_analysis import load_record
 from fdi_evaluation.simulated_bag import write_simulated_bag
 from sil_bag.reader import RawTopic, read_bag, read_diagnostics, read_joint_states
-from sil_bag.topics import message_class, per_sample_topics, residual_topics, stamp_ns_of_cdr
+from sil_bag.topics import message_class, per_sample_topics, stamp_ns_of_cdr
 from sil_common import contract
 from sil_common.parameters import default_parameter_file, load_parameters
 from sil_common.ros import make_executor
@@ -126,7 +127,7 @@ def test_replay_of_chosen_topics_only(ros, synthetic_bag):
     for topic in chosen:
         assert collector.received[topic] == bag.raw(topic).data
     assert len(collector.received[contract.CLOCK]) == len(SAMPLES)
-    assert all(not collector.received[t] for t in residual_topics())
+    assert all(not collector.received[t] for t in contract.residual_topics(N_OBSERVERS))
 
 
 def _node(package: str, executable: str) -> subprocess.Popen:
@@ -166,7 +167,7 @@ def _replay_through_monitor(bag_path):
     """Replay measurement + command of a bag through uio_bank and supervisor nodes; the
     residual and diagnosis messages they publish."""
     record = load_record(bag_path)
-    outputs = {**{t: 'sensor_msgs/msg/JointState' for t in residual_topics()},
+    outputs = {contract.RESIDUALS: 'sensor_msgs/msg/JointState',
                contract.DIAGNOSIS: 'diagnostic_msgs/msg/DiagnosticArray'}
     collector = Collector(outputs)
     nodes = [_node('uio_bank', 'uio_bank'), _node('fdi_supervisor', 'supervisor')]
@@ -183,11 +184,11 @@ def _replay_through_monitor(bag_path):
                          # both nodes subscribe to measurement and command; the supervisor
                          # and this test to the residuals, this test to the diagnosis
                          '--wait-for', f'{contract.MEASUREMENT}=2', f'{contract.COMMAND}=2',
-                         *(f'{t}=2' for t in residual_topics()), f'{contract.DIAGNOSIS}=1',
+                         f'{contract.RESIDUALS}=2', f'{contract.DIAGNOSIS}=1',
                          '--wait-timeout', '60')
         try:
-            spin_until(collector.executor, lambda: all(
-                len(collector.received[t]) >= len(record.time_ns) for t in residual_topics()),
+            spin_until(collector.executor, lambda: (
+                len(collector.received[contract.RESIDUALS]) >= len(record.time_ns)),
                 timeout_s=120)
             # the end: the supervisor's watchdog says no sample came for its stale timeout
             spin_until(collector.executor, lambda: _watchdog_after_data(
@@ -209,17 +210,20 @@ def _replay_through_monitor(bag_path):
 def _assert_monitor_reproduces(bag_path):
     record, received = _replay_through_monitor(bag_path)
     index = {int(t): k for k, t in enumerate(record.time_ns)}
-    for o, topic in enumerate(residual_topics()):
-        stamps = [stamp_ns_of_cdr(d) for d in received[topic]]
-        assert stamps == [int(t) for t in record.time_ns], topic
-        values = read_joint_states(RawTopic(topic, 'sensor_msgs/msg/JointState',
-                                            np.array(stamps), received[topic])).velocity
+    topic = contract.RESIDUALS
+    stamps = [stamp_ns_of_cdr(d) for d in received[topic]]
+    assert stamps == [int(t) for t in record.time_ns], topic
+    states = read_joint_states(RawTopic(topic, 'sensor_msgs/msg/JointState',
+                                        np.array(stamps), received[topic]))
+    n_obs, p = contract.residual_shape(states.names)
+    values = states.velocity.reshape(-1, n_obs, p)
+    for o in range(n_obs):
         recorded = record.residuals[[index[s] for s in stamps], o]
         # the node steps one sample at a time, the bag's residuals came from the batch
         # core or another run of the node: equal to rounding, relative to their size
         scale = np.abs(recorded).max()
-        np.testing.assert_allclose(values, recorded, rtol=1e-9, atol=1e-9 * scale,
-                                   err_msg=topic)
+        np.testing.assert_allclose(values[:, o], recorded, rtol=1e-9, atol=1e-9 * scale,
+                                   err_msg=f'observer {o + 1}')
     # diagnoses: every decision the node published equals the bag's decision then
     in_bag = _decisions(record.diagnosis)
     bag_stamps = np.array([s for s, _ in in_bag])
@@ -265,7 +269,10 @@ def test_a_bag_recorded_from_the_graph_is_complete_and_replays_through_the_monit
                          env=_env(), text=True, capture_output=True, timeout=300)
     assert run.returncode == 0, run.stdout + run.stderr
     bag = read_bag(bag_path)
-    for topic in per_sample_topics():
+    # the one-node bank's form, without /clock (a replay makes the clock again)
+    assert contract.RESIDUALS in bag.types and contract.CLOCK not in bag.types
+    assert not set(contract.residual_topics(N_OBSERVERS)) & set(bag.types)
+    for topic in per_sample_topics(N_OBSERVERS) & set(bag.types):
         stamps = sorted(stamp_ns_of_cdr(d) for d in bag.raw(topic).data)
         assert stamps == [k * SAMPLE_TIME_NS for k in range(3000)], topic
     record = _assert_monitor_reproduces(bag_path)

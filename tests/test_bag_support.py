@@ -15,9 +15,14 @@ from rclpy.duration import Duration
 
 from sil_bag.synthetic import contract_messages
 from sil_bag.topics import contract_topics, message_class
+from sil_common import contract
 from sil_common.ros import SAMPLE_QOS, make_executor
 
 SAMPLE_TIME_NS = 1_000_000
+# the shipped building: 3 stories, 3 dampers, a bank of 8 observers
+N_OBSERVERS = contract.n_observers(3, 3)
+# what the recorder records by default: the contract without /clock, residuals in both forms
+RECORDED = contract_topics(N_OBSERVERS)
 ACK = Duration(seconds=10)
 CONDITION_TIMEOUT_S = 30.0
 
@@ -53,8 +58,8 @@ def publish_samples(samples: range, topics=None, fault_from=None, ack_every: int
     Returns {topic: {stamp_ns: message}} of what was published. Every ``ack_every``
     samples it waits for the reliable subscribers' acknowledgements (flow control).
     """
-    topics = topics or list(contract_topics())
-    types = contract_topics()
+    topics = topics or list(RECORDED)
+    types = contract_topics(N_OBSERVERS, clock=True)
     node = rclpy.create_node('bag_test_publisher')
     executor = make_executor()
     executor.add_node(node)
@@ -108,24 +113,23 @@ def fields_of(message) -> dict:
 def write_synthetic_bag(path: Path, samples: range, overwrite: bool = False) -> dict:
     """A bag written without ROS: per-sample JointState topics (measurement, command,
     residuals) and /clock with values_of(topic, k); returns {topic: {stamp: values}}."""
-    from fdi_evaluation.simulated_bag import ContractSerializer
     from sil_bag.synthetic import values_of
-    from sil_bag.topics import residual_topics
     from sil_bag.writer import BagWriter
+    from sil_common import cdr
 
-    serializer = ContractSerializer()
-    joint_topics = ['/building/measurement', '/control/command', *residual_topics()]
+    joint_topics = ['/building/measurement', '/control/command',
+                    *contract.residual_topics(N_OBSERVERS)]
     types = {'/clock': 'rosgraph_msgs/msg/Clock',
              **{t: 'sensor_msgs/msg/JointState' for t in joint_topics}}
     written: dict[str, dict[int, list[float]]] = {t: {} for t in types}
     with BagWriter(path, types, overwrite=overwrite) as writer:
         for k in samples:
             t = k * SAMPLE_TIME_NS
-            writer.write('/clock', t, serializer.clock(t))
+            writer.write('/clock', t, cdr.encode_clock(t))
             written['/clock'][t] = []
             for topic in joint_topics:
                 values = values_of(topic, k, 3)
-                writer.write(topic, t, serializer.joint_state(
+                writer.write(topic, t, cdr.encode_joint_state(
                     t, ['story_1', 'story_2', 'story_3'], velocity=values))
                 written[topic][t] = list(values)
     return written

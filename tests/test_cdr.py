@@ -277,37 +277,31 @@ def test_bank_node_counts_bad_bytes_as_invalid(ros):
     node.on_bytes(measurement_bytes(0, y), 'velocity', True)
     node.on_bytes(command.encode(0, effort=u.tolist()), 'effort', False)
     assert node.pairer.counters.released == 1
-    for published, residual in zip(node.publishers_, reference.step(y, u), strict=True):
-        (data,) = published
-        np.testing.assert_array_equal(cdr.decode_joint_state(data).velocity, residual)
+    ((data,),) = node.publishers_       # one /uio/residuals message: every observer
+    np.testing.assert_array_equal(cdr.decode_joint_state(data).velocity,
+                                  np.concatenate(reference.step(y, u)))
     node.destroy_node()
 
 
 def test_supervisor_node_gives_stale_on_bad_bytes(ros):
     from fdi_supervisor.nodes.supervisor import SupervisorNode
     from fdi_supervisor.supervisor import STALE
-    from sil_common.contract import COMMAND, MEASUREMENT, residual_topic
+    from sil_common.contract import COMMAND, MEASUREMENT, RESIDUALS, residual_names
     node = SupervisorNode()
     node.publisher = Published()
-    residual = cdr.JointStateEncoder(['story_1', 'story_2', 'story_3'], n_velocity=3)
+    residual = cdr.JointStateEncoder(residual_names(8, 3), n_velocity=24)
     command = cdr.JointStateEncoder(['damper_1', 'damper_2', 'damper_3'], n_effort=3)
-    node.on_message(residual_topic(1), 'velocity', b'not cdr at all')   # dropped, counted
+    node.on_message(RESIDUALS, 'velocity', b'not cdr at all')   # dropped, counted
     assert node.undecodable == 1 and not node.publisher
-    streams = node.topics
-    for topic in streams:
-        if topic == residual_topic(2):
-            data = residual.encode(0, velocity=[0.0, 0.0, 0.0])[:29]    # stamp 0, body cut
-        elif topic == COMMAND:
-            data = command.encode(0, effort=[0.0, 0.0, 0.0])
-        elif topic == MEASUREMENT:
-            data = measurement_bytes(0, [0.0, 0.0, 0.0])
-        else:
-            data = residual.encode(0, velocity=[0.0, 0.0, 0.0])
-        node.on_message(topic, 'effort' if topic == COMMAND else 'velocity', data)
+    assert node.topics == [RESIDUALS, MEASUREMENT, COMMAND]
+    node.on_message(RESIDUALS, 'velocity', residual.encode(0, velocity=[0.0] * 24)[:29])
+    node.on_message(COMMAND, 'effort', command.encode(0, effort=[0.0, 0.0, 0.0]))
+    node.on_message(MEASUREMENT, 'velocity', measurement_bytes(0, [0.0, 0.0, 0.0]))
     assert node.undecodable == 2 and node.samples == 1
-    (diagnosis,) = node.publisher
-    assert all(status.level == bytes([STALE]) for status in diagnosis.status)
-    assert any('wrong sizes' in status.message for status in diagnosis.status)
+    (data,) = node.publisher
+    _, statuses = cdr.decode_diagnostic_array(data)
+    assert all(status.level == STALE for status in statuses)
+    assert any('wrong sizes' in status.message for status in statuses)
     node.destroy_node()
 
 

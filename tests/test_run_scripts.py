@@ -128,7 +128,8 @@ def test_single_process_run_gives_the_same_samples_as_separate_processes(run_fil
     from sil_bag.reader import read_bag
     from sil_bag.topics import per_sample_topics, stamp_ns_of_cdr
     separate, single = read_bag(bags['separate']), read_bag(bags['single'])
-    for topic in per_sample_topics():
+    assert set(separate.types) == set(single.types)
+    for topic in per_sample_topics(8) & set(separate.types):
         by_stamp = [{stamp_ns_of_cdr(d): d for d in bag.raw(topic).data}
                     for bag in (separate, single)]
         assert len(by_stamp[0]) == 1500, topic

@@ -55,16 +55,16 @@ def test_graph_diagnosis_names_the_fault_and_equals_batch(name, tmp_path):
     path = tmp_path / f'{name}.yaml'
     path.write_text(text)
     with ros_graph(f'simulator.scenario:={path}',
-                   "simulator.lockstep_topics:=['/control/command','/uio/residual_8']",
+                   "simulator.lockstep_topics:=['/control/command','/uio/residuals']",
                    "simulator.required_subscribers:=['/building/measurement=3',"
-                   "'/control/command=1','/uio/residual_8=1']") as executor:
+                   "'/control/command=1','/uio/residuals=1']") as executor:
         collector = Collector({contract.DIAGNOSIS: DiagnosticArray})
         supervisor, bank_node = SupervisorNode(), UioBankNode()
         nodes = [collector, supervisor, bank_node, ControllerNode()]
         for node in nodes:
             executor.add_node(node)
         # the bank must see the supervisor's subscriptions before sample 0 is published
-        topics = [contract.residual_topic(i) for i in range(1, 9)] + [contract.COMMAND]
+        topics = [contract.RESIDUALS, contract.COMMAND]
         spin_until(executor, lambda: all(bank_node.count_subscribers(t) >= 1 for t in topics)
                    and collector.count_publishers(contract.DIAGNOSIS) >= 1)
         nodes.append(SimulatorNode())

@@ -22,9 +22,10 @@ from sil_common.contract import (  # noqa: E402
     COMMAND,
     DIAGNOSIS,
     MEASUREMENT,
+    RESIDUALS,
     damper_names,
     joint_state,
-    residual_topic,
+    residual_names,
     stamp_to_ns,
     story_names,
 )
@@ -66,7 +67,7 @@ def test_node_publishes_the_batch_decisions(record, ros):
     source.create_subscription(DiagnosticArray, DIAGNOSIS, received.append, SAMPLE_QOS)
     n_obs = residuals.shape[1]
     pubs = {t: source.create_publisher(JointState, t, SAMPLE_QOS)
-            for t in [residual_topic(i) for i in range(1, n_obs + 1)] + [MEASUREMENT, COMMAND]}
+            for t in [RESIDUALS, MEASUREMENT, COMMAND]}
     executor = make_executor()
     executor.add_node(node)
     executor.add_node(source)
@@ -78,9 +79,8 @@ def test_node_publishes_the_batch_decisions(record, ros):
     stories, dampers = story_names(3), damper_names(3)
     times = run.time_ns
     for k, t in enumerate(times):
-        for i in range(n_obs):
-            pubs[residual_topic(i + 1)].publish(joint_state(int(t), stories,
-                                                            velocity=residuals[k, i]))
+        pubs[RESIDUALS].publish(joint_state(int(t), residual_names(n_obs, 3),
+                                            velocity=residuals[k].ravel()))
         pubs[COMMAND].publish(joint_state(int(t), dampers, effort=sim.command[k]))
         pubs[MEASUREMENT].publish(joint_state(int(t), stories, velocity=sim.measurement[k]))
         while node.samples < k + 1:   # the node has processed sample k
@@ -98,8 +98,9 @@ def test_node_publishes_the_batch_decisions(record, ros):
         got = [(s.name, s.level[0], s.message) for s in message.status]
         assert got == [(s.name, s.level, s.message) for s in expected], k
         values = {kv.key: kv.value for kv in message.status[-1].values}
-        assert float(values['J_1']) == pytest.approx(batch.evaluation[k, 0], rel=1e-5) \
-            or np.isnan(batch.evaluation[k, 0])
+        for i in range(n_obs):    # the contract's format of J_i and Th_i ('nan' if none)
+            assert values[f'J_{i + 1}'] == f'{batch.evaluation[k, i]:.6g}', (k, i)
+            assert values[f'Th_{i + 1}'] == f'{batch.threshold[k, i]:.6g}', (k, i)
     # published at once on every change of decision, and at least every 100 samples
     assert {k for k, _ in batch.changes} <= set(stamps)
     assert max(np.diff(stamps)) <= 100

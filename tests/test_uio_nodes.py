@@ -85,10 +85,18 @@ def check_equal_to_batch(design, observers, valid, received, record):
 
 
 def test_bank_node_equals_batch(record):
+    """The one-node bank: one /uio/residuals message per sample, every observer in it."""
     from uio_bank.nodes.bank import UioBankNode
-    topics = [contract.residual_topic(i) for i in range(1, 9)]
-    design, counters, valid, received = run_graph(UioBankNode, topics, record)
-    check_equal_to_batch(design, range(1, 9), valid, received, record)
+    design, counters, valid, received = run_graph(UioBankNode, [contract.RESIDUALS], record)
+    msgs = received[contract.RESIDUALS]
+    n_obs = design.n_observers
+    assert [contract.stamp_to_ns(m.header.stamp) for m in msgs] == [k * 1_000_000 for k in valid]
+    assert all(list(m.name) == contract.residual_names(n_obs, 3) for m in msgs)
+    got = np.array([m.velocity for m in msgs]).reshape(len(msgs), n_obs, 3)
+    expected = run_bank(design, record.measurement[valid], record.command[valid])
+    for o in range(n_obs):
+        scale = max(np.abs(expected[o]).max(), 1e-300)
+        assert np.max(np.abs(got[:, o] - expected[o])) <= 1e-10 * scale, o + 1
     assert counters.invalid == 1            # the NaN measurement
     assert counters.unpaired == 2           # its command, and the measurement without one
     assert counters.out_of_order == 1       # the stale duplicate

@@ -29,12 +29,6 @@ SENSOR_KINDS = ('bias', 'drift', 'gain', 'stuck', 'intermittent')
 ACTUATOR_KINDS = ('additive', 'loss_of_effectiveness', 'stuck')
 
 
-def component_names(n_stories: int, n_dampers: int) -> list[str]:
-    """Names of the monitored components, as on /fdi/diagnosis and /building/fault_truth."""
-    return ([f'actuator_{i}' for i in range(1, n_dampers + 1)]
-            + [f'sensor_{j}' for j in range(1, n_stories + 1)])
-
-
 @dataclass(frozen=True)
 class Fault:
     component: str                 # 'sensor_j' or 'actuator_i', numbered from 1

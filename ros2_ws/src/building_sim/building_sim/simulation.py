@@ -13,9 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from building_sim.faults import FaultInjector, component_names
+from building_sim.faults import FaultInjector
 from building_sim.scenario import Scenario
-from sil_common.contract import sample_time_ns
+from sil_common.contract import component_names, sample_time_ns
 from sil_common.model import BuildingModel, discretise, load_model
 
 

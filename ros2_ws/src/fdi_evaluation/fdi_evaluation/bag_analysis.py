@@ -24,7 +24,7 @@ from sil_bag.reader import (
     read_diagnostics,
     read_joint_states,
 )
-from sil_bag.topics import ACCEL_STAMPED, JOINT_STATE, contract_topics, residual_topics
+from sil_bag.topics import ACCEL_STAMPED, JOINT_STATE, TopicSelection, observer_of_topic
 from sil_common import contract
 
 NS = 1_000_000_000
@@ -56,8 +56,9 @@ class BagRecord:
         return self.time_ns / NS
 
 
+# the residuals in either form: /uio/residuals, or /uio/residual_1..N (TopicSelection)
 MONITOR_TOPICS = [contract.MEASUREMENT, contract.COMMAND, contract.FAULT_TRUTH,
-                  contract.DIAGNOSIS, *residual_topics()]
+                  contract.DIAGNOSIS, contract.RESIDUALS]
 RESPONSE_TOPICS = [contract.GROUND_ACCELERATION, contract.STATE]
 # Reading is split over processes only for bags long enough to pay for the fork.
 PARALLEL_MIN_SPAN_NS = 5 * NS
@@ -65,10 +66,10 @@ PARALLEL_MIN_SPAN_NS = 5 * NS
 
 def _decode_part(path, topics: list[str], time_range) -> dict:
     """Read (part of) a bag and decode its per-sample topics to arrays (runs in a worker)."""
-    bag = read_bag(path, topics, time_range)
+    bag = read_bag(path, TopicSelection(topics), time_range)
     part: dict[str, Any] = {'notes': bag.notes, 'path': bag.path}
-    types = contract_topics()
-    for topic in topics:
+    types = contract_topics_types(bag.types)
+    for topic in sorted(set(topics) | {t for t in bag.types if observer_of_topic(t)}):
         raw = bag.raw(topic)  # empty if the bag lacks it; a wrong type is a BagError
         if types[topic] == JOINT_STATE:
             part[topic] = read_joint_states(raw)
@@ -79,8 +80,17 @@ def _decode_part(path, topics: list[str], time_range) -> dict:
     return part
 
 
+def contract_topics_types(bag_types: Mapping[str, str]) -> dict[str, str]:
+    """The message type each monitor topic must have: the contract's, whatever the bag says
+    (a wrong type then fails to decode with a one-line error naming the topic)."""
+    from sil_bag.topics import contract_topics
+    observers = [observer_of_topic(t) for t in bag_types]
+    return contract_topics(max([o for o in observers if o] + [0]), clock=True)
+
+
 def _merge(parts: list[dict], topics: list[str]) -> dict:
     merged = {'notes': parts[0]['notes'], 'path': parts[0]['path']}
+    topics = [t for t in parts[0] if t not in ('notes', 'path')]
     for topic in topics:
         pieces = [p[topic] for p in parts]
         first = pieces[0]
@@ -142,15 +152,7 @@ def _build_record(parts: dict, response: bool) -> BagRecord:
     # pair y_k with u_k by equal stamp (the graph's timing convention)
     time_ns, i_y, i_u = np.intersect1d(measurement.stamp_ns, command.stamp_ns,
                                        return_indices=True)
-    p = measurement.velocity.shape[1]
-    residuals = np.full((len(time_ns), len(residual_topics()), p), np.nan)
-    for o, topic in enumerate(residual_topics()):
-        states = parts[topic]
-        if not len(states.stamp_ns):
-            continue
-        _, i_t, i_r = np.intersect1d(time_ns, states.stamp_ns, return_indices=True)
-        if states.velocity.shape[1] == p:
-            residuals[i_t, o] = states.velocity[i_r]
+    residuals = _residuals(parts, time_ns, measurement.velocity.shape[1])
     record = BagRecord(path, time_ns, measurement.velocity[i_y], command.effort[i_u],
                        residuals, read_diagnostics(parts[contract.FAULT_TRUTH]),
                        read_diagnostics(parts[contract.DIAGNOSIS]),
@@ -160,6 +162,33 @@ def _build_record(parts: dict, response: bool) -> BagRecord:
         state = parts[contract.STATE]
         record.state_time_ns, record.state_drift = state.stamp_ns, state.position
     return record
+
+
+def _residuals(parts: dict, time_ns: np.ndarray, p: int) -> np.ndarray:
+    """(N, n_obs, p) residuals as recorded, from /uio/residuals or, when the bag has none,
+    from /uio/residual_1..N; NaN where a sample is absent."""
+    merged = parts.get(contract.RESIDUALS)
+    if merged is not None and len(merged.stamp_ns):
+        n_obs, n_out = contract.residual_shape(merged.names)
+        if n_out != p:
+            raise BagError(f'{parts["path"]}: {contract.RESIDUALS} has {n_out} outputs per '
+                           f'observer, {contract.MEASUREMENT} {p}')
+        residuals = np.full((len(time_ns), n_obs, p), np.nan)
+        _, i_t, i_r = np.intersect1d(time_ns, merged.stamp_ns, return_indices=True)
+        residuals[i_t] = merged.velocity[i_r].reshape(-1, n_obs, p)
+        return residuals
+    split = sorted((observer_of_topic(t), t) for t in parts if isinstance(t, str)
+                   and observer_of_topic(t))
+    n_obs = split[-1][0] if split else 0
+    residuals = np.full((len(time_ns), n_obs, p), np.nan)
+    for number, topic in split:
+        states = parts[topic]
+        if not len(states.stamp_ns):
+            continue
+        _, i_t, i_r = np.intersect1d(time_ns, states.stamp_ns, return_indices=True)
+        if states.velocity.shape[1] == p:
+            residuals[i_t, number - 1] = states.velocity[i_r]
+    return residuals
 
 
 def analyze_bag(path: Path | str, params: Mapping[str, Any], workers: int = 1

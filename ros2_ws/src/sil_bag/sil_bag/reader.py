@@ -153,7 +153,10 @@ def read_bag(path: Path | str, topics: Iterable[str] | None = None,
     (start, stop) ns, stop excluded, reads part of a closed rosbag2 bag (bag_time_range).
     """
     bag_path, mcap_path = resolve_bag(path)
-    wanted = None if topics is None else set(topics)
+    # a frozenset (e.g. topics.ResidualSelection, which also matches topics by pattern) is
+    # used as given
+    wanted = None if topics is None else (topics if isinstance(topics, frozenset)
+                                          else frozenset(topics))
     complete = _check_magic(mcap_path)
     notes: list[str] = []
     if not (bag_path / METADATA_FILE).exists() and bag_path.is_dir():

@@ -9,7 +9,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import AccelStamped
 from rosgraph_msgs.msg import Clock
 
-from sil_bag.topics import residual_topics
 from sil_common import contract
 
 
@@ -32,7 +31,8 @@ def _diagnostics(stamp: Time, names, level_of, detail: str) -> DiagnosticArray:
 
 def contract_messages(k: int, sample_time_ns: int, n: int = 3, m: int = 3,
                       fault_from: int | None = None) -> dict[str, object]:
-    """One message per contract topic for sample k (stamp k*Ts)."""
+    """One message per contract topic (both residual forms, and /clock) for sample k
+    (stamp k*Ts)."""
     time_ns = k * sample_time_ns
     stamp = contract.ns_to_stamp(time_ns)
     stories, dampers = contract.story_names(n), contract.damper_names(m)
@@ -59,6 +59,10 @@ def contract_messages(k: int, sample_time_ns: int, n: int = 3, m: int = 3,
             stamp, [*components, 'ground_motion', 'fdi'],
             lambda c: error if faulty and c in ('sensor_1', 'fdi') else ok, f'at {k}'),
     }
-    for topic in residual_topics():
+    n_obs = contract.n_observers(m, n)
+    result[contract.RESIDUALS] = contract.joint_state(
+        time_ns, contract.residual_names(n_obs, n),
+        velocity=values_of(contract.RESIDUALS, k, n_obs * n))
+    for topic in contract.residual_topics(n_obs):
         result[topic] = contract.joint_state(time_ns, stories, velocity=values_of(topic, k, n))
     return result

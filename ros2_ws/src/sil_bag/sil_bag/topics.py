@@ -1,7 +1,9 @@
 """The topics of the interface contract and their message types (``interfaces.md``).
 
 One table for the recorder, the replay and the readers, built from the topic names of
-``sil_common.contract`` so a renamed topic changes in one place.
+``sil_common.contract`` so a renamed topic changes in one place. The bank's size (the
+number of per-observer topics of the eight-node form) follows from the building:
+``contract.n_observers(m, p)``.
 """
 
 from __future__ import annotations
@@ -17,32 +19,60 @@ ACCEL_STAMPED = 'geometry_msgs/msg/AccelStamped'
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
 
 
-def residual_topics(n_observers: int = contract.N_OBSERVERS) -> list[str]:
-    return [contract.residual_topic(i) for i in range(1, n_observers + 1)]
+def residual_topics(n_observers: int) -> list[str]:
+    """The eight-node form's ``/uio/residual_1..N``."""
+    return contract.residual_topics(n_observers)
 
 
-def contract_topics(n_observers: int = contract.N_OBSERVERS) -> dict[str, str]:
-    """Every topic of the contract -> its fully qualified message type."""
-    topics = {
-        contract.CLOCK: CLOCK_TYPE,
+def contract_topics(n_observers: int, *, residuals: str = 'both',
+                    clock: bool = False) -> dict[str, str]:
+    """Topics of the contract -> their fully qualified message types.
+
+    ``residuals``: ``'merged'`` (``/uio/residuals`` of the one-node bank), ``'split'``
+    (``/uio/residual_1..N`` of the eight-node form) or ``'both'``. ``/clock`` only with
+    ``clock=True``: it is not recorded (a replay publishes it again).
+    """
+    if residuals not in ('merged', 'split', 'both'):
+        raise ValueError(f'residuals={residuals!r}: need merged, split or both')
+    topics = {contract.CLOCK: CLOCK_TYPE} if clock else {}
+    topics.update({
         contract.MEASUREMENT: JOINT_STATE,
         contract.GROUND_ACCELERATION: ACCEL_STAMPED,
         contract.STATE: JOINT_STATE,
         contract.FAULT_TRUTH: DIAGNOSTIC_ARRAY,
         contract.COMMAND: JOINT_STATE,
         contract.DIAGNOSIS: DIAGNOSTIC_ARRAY,
-    }
-    topics.update({topic: JOINT_STATE for topic in residual_topics(n_observers)})
+    })
+    if residuals in ('merged', 'both'):
+        topics[contract.RESIDUALS] = JOINT_STATE
+    if residuals in ('split', 'both'):
+        topics.update({topic: JOINT_STATE for topic in residual_topics(n_observers)})
     return topics
 
 
-def per_sample_topics(n_observers: int = contract.N_OBSERVERS) -> set[str]:
+class TopicSelection(frozenset):
+    """Topics to read from a bag: these names, and every ``/uio/residual_<i>`` of the
+    eight-node form whatever the bank's size (a reader does not know it before reading)."""
+
+    def __contains__(self, topic) -> bool:
+        return frozenset.__contains__(self, topic) or observer_of_topic(topic) is not None
+
+
+def observer_of_topic(topic: str) -> int | None:
+    """i of ``/uio/residual_<i>``, else None."""
+    prefix = contract.residual_topic(0)[:-1]
+    number = topic[len(prefix):] if topic.startswith(prefix) else ''
+    return int(number) if number.isdigit() and number[0] != '0' else None
+
+
+def per_sample_topics(n_observers: int) -> set[str]:
     """Topics with one message per sample k (stamp k*Ts): the ones gaps are counted on.
 
     ``/building/fault_truth`` and ``/fdi/diagnosis`` may be published on change only.
     """
     return {contract.CLOCK, contract.MEASUREMENT, contract.GROUND_ACCELERATION,
-            contract.STATE, contract.COMMAND, *residual_topics(n_observers)}
+            contract.STATE, contract.COMMAND, contract.RESIDUALS,
+            *residual_topics(n_observers)}
 
 
 def message_class(msgtype: str):

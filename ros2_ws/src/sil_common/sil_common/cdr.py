@@ -159,6 +159,27 @@ class AccelStampedEncoder:
         return self._struct.pack(CDR_LE, *_split_stamp(stamp_ns), self._run, *linear, *angular)
 
 
+def encode_diagnostic_array(stamp_ns: int, statuses: Sequence, frame_id: str = '') -> bytes:
+    """``diagnostic_msgs/msg/DiagnosticArray`` bytes of ``statuses`` (objects or tuples with
+    name, level, message, hardware_id, values as in ``sil_common.contract.Status``)."""
+    writer = _Writer()
+    writer.body += _STAMP.pack(*_split_stamp(stamp_ns))
+    writer.string(frame_id)
+    writer.u32(len(statuses))
+    for name, level, message, hardware_id, values in statuses:
+        if not 0 <= int(level) <= 255:
+            raise ValueError(f'status {name!r}: level {level} is not a byte')
+        writer.body.append(int(level))
+        writer.string(name)
+        writer.string(message)
+        writer.string(hardware_id)
+        writer.u32(len(values))
+        for key, value in values:
+            writer.string(key)
+            writer.string(value)
+    return CDR_LE + bytes(writer.body)
+
+
 # -- decoding --------------------------------------------------------------------------------
 def _check_encapsulation(data: bytes) -> None:
     if len(data) < _HEADER_SIZE + _STAMP.size:
@@ -204,6 +225,13 @@ def _string(data: bytes, pos: int, what: str) -> tuple[str, int]:
         return data[pos:end - 1].decode('utf-8'), end
     except UnicodeDecodeError:
         raise ValueError(f'{what} at offset {pos} is not UTF-8') from None
+
+
+def _u32(data: bytes, pos: int, what: str) -> tuple[int, int]:
+    pos += -pos & 3
+    if pos + 4 > len(data):
+        raise _truncated(data, what, pos, 4)
+    return _U32.unpack_from(data, pos)[0], pos + 4
 
 
 def _double_span(data: bytes, pos: int, what: str) -> tuple[int, int]:
@@ -310,3 +338,38 @@ def joint_state_values(data: bytes, field: str) -> tuple[int | None, np.ndarray,
     except ValueError:
         stamp_ns = None
     return stamp_ns, _EMPTY, problem
+
+
+class DiagnosticStatusFields(NamedTuple):
+    name: str
+    level: int
+    message: str
+    hardware_id: str
+    values: tuple[tuple[str, str], ...]
+
+
+def decode_diagnostic_array(data: bytes) -> tuple[int, tuple[DiagnosticStatusFields, ...]]:
+    """(stamp_ns, statuses) of ``diagnostic_msgs/msg/DiagnosticArray`` bytes."""
+    _check_encapsulation(data)
+    stamp_ns = _read_stamp(data)
+    pos = _HEADER_SIZE + _STAMP.size
+    _, pos = _string(data, pos, 'header.frame_id')
+    count, pos = _u32(data, pos, 'status count')
+    statuses = []
+    for index in range(count):
+        what = f'status[{index}]'
+        if pos >= len(data):
+            raise _truncated(data, what, pos, 1)
+        level = data[pos]
+        name, pos = _string(data, pos + 1, what + '.name')
+        message, pos = _string(data, pos, what + '.message')
+        hardware_id, pos = _string(data, pos, what + '.hardware_id')
+        n_values, pos = _u32(data, pos, what + '.values count')
+        values = []
+        for v in range(n_values):
+            key, pos = _string(data, pos, f'{what}.values[{v}].key')
+            value, pos = _string(data, pos, f'{what}.values[{v}].value')
+            values.append((key, value))
+        statuses.append(DiagnosticStatusFields(name, level, message, hardware_id,
+                                               tuple(values)))
+    return stamp_ns, tuple(statuses)

@@ -1,12 +1,15 @@
-"""Topic names, QoS and message conversions shared by every node of the graph.
+"""The interface contract of the graph in code: topics, names, levels, rates, builders.
 
-The contract is ``shared/design/interfaces.md``. Only message packages are imported here
-(no rclpy), so offline tools can build and read the same messages.
+The contract is ``docs/interfaces.md``. Every node and every offline writer (simulated
+bags, analysis) takes topic names, status names, levels, publication rates and the content
+of the diagnostic messages from here, so a graph-recorded bag and an offline bag of the
+same scenario carry the same messages. Only message packages are imported (no rclpy).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
+from typing import NamedTuple
 
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
@@ -18,7 +21,7 @@ STATE = '/building/state'
 FAULT_TRUTH = '/building/fault_truth'
 COMMAND = '/control/command'
 DIAGNOSIS = '/fdi/diagnosis'
-N_OBSERVERS = 8
+RESIDUALS = '/uio/residuals'       # one message per sample: every observer's residual
 # how the supervisor's wall-clock watchdog STALE messages on /fdi/diagnosis begin, so that
 # tools can tell them from decisions on data
 WAITING_FOR_DATA = 'waiting for data'
@@ -32,8 +35,117 @@ SAMPLE_QOS_DURABILITY = 'TRANSIENT_LOCAL'    # member name in rclpy and rosbags 
 
 
 def residual_topic(observer: int) -> str:
-    """``/uio/residual_<observer>``, observers numbered from 1 as in the paper."""
+    """``/uio/residual_<observer>`` of the eight-node form, observers numbered from 1."""
     return f'/uio/residual_{observer}'
+
+
+def residual_topics(n_observers: int) -> list[str]:
+    return [residual_topic(i) for i in range(1, n_observers + 1)]
+
+
+def n_observers(n_dampers: int, n_sensors: int) -> int:
+    """Size of the bank: one observer per damper, the ground motion, one per sensor, and
+    the last one (paper numbering: 1..m actuators, m+1 ground, m+2..m+1+p sensors)."""
+    return n_dampers + 1 + n_sensors + 1
+
+
+def residual_names(n_observers: int, n_outputs: int) -> list[str]:
+    """``name`` of a ``/uio/residuals`` message: ``observer_<i>/story_<j>``, observer-major."""
+    return [f'observer_{i}/story_{j}' for i in range(1, n_observers + 1)
+            for j in range(1, n_outputs + 1)]
+
+
+def residual_shape(names: Sequence[str]) -> tuple[int, int]:
+    """(observers, outputs) of a ``/uio/residuals`` name list; ValueError if it is not the
+    complete observer-major grid that :func:`residual_names` makes."""
+    if not names:
+        raise ValueError('/uio/residuals message without names')
+    last = names[-1]
+    try:
+        observer, story = last.split('/')
+        n_obs, n_out = int(observer.removeprefix('observer_')), int(story.removeprefix('story_'))
+    except ValueError:
+        raise ValueError(f'/uio/residuals name {last!r} is not observer_<i>/story_<j>') from None
+    if list(names) != residual_names(n_obs, n_out):
+        raise ValueError(f'/uio/residuals names are not the observer-major grid of {n_obs} '
+                         f'observers x {n_out} outputs')
+    return n_obs, n_out
+
+
+# -- status names and levels of /fdi/diagnosis and /building/fault_truth -------------------
+# diagnostic_msgs/DiagnosticStatus levels (a byte in the message)
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+LEVEL_NAMES = {OK: 'OK', WARN: 'WARN', ERROR: 'ERROR', STALE: 'STALE'}
+GROUND_MOTION = 'ground_motion'
+SUMMARY = 'fdi'
+# the simulator publishes /building/fault_truth on every change and at least every
+# TRUTH_PERIOD_SAMPLES samples; the supervisor /fdi/diagnosis on every change of decision
+# and at least every DIAGNOSIS_PERIOD_SAMPLES samples it decided (10 Hz at 1 kHz)
+TRUTH_PERIOD_SAMPLES = 100
+DIAGNOSIS_PERIOD_SAMPLES = 100
+
+
+def truth_due(index: int, changed: bool) -> bool:
+    """Whether the fault truth of sample ``index`` (0-based) is published."""
+    return changed or index % TRUTH_PERIOD_SAMPLES == 0
+
+
+def diagnosis_due(index: int, changed: bool) -> bool:
+    """Whether the decision on the ``index``-th decided sample (0-based) is published: on
+    every change, and on every DIAGNOSIS_PERIOD_SAMPLES-th sample (99, 199, ...)."""
+    return changed or (index + 1) % DIAGNOSIS_PERIOD_SAMPLES == 0
+
+
+def actuator_names(n_dampers: int) -> list[str]:
+    return [f'actuator_{i}' for i in range(1, n_dampers + 1)]
+
+
+def sensor_names(n_sensors: int) -> list[str]:
+    return [f'sensor_{j}' for j in range(1, n_sensors + 1)]
+
+
+def component_names(n_stories: int, n_dampers: int) -> list[str]:
+    """Names of the monitored components, as on /fdi/diagnosis and /building/fault_truth."""
+    return actuator_names(n_dampers) + sensor_names(n_stories)
+
+
+class Status(NamedTuple):
+    """One ``diagnostic_msgs/DiagnosticStatus`` as plain values; ``values`` (key, value)."""
+
+    name: str
+    level: int
+    message: str
+    hardware_id: str
+    values: tuple[tuple[str, str], ...] = ()
+
+
+def fault_truth_statuses(truth: Mapping[str, bool]) -> list[Status]:
+    """/building/fault_truth: per component ERROR = fault active, OK = healthy; the
+    ground motion WARN while the ground moves."""
+    statuses = []
+    for name, active in truth.items():
+        if name == GROUND_MOTION:
+            level, text = (WARN, 'ground motion present') if active else (OK, 'ground at rest')
+        else:
+            level, text = (ERROR, 'fault injected') if active else (OK, 'healthy')
+        statuses.append(Status(name, level, text, name))
+    return statuses
+
+
+def diagnosis_statuses(statuses: Iterable, evaluation: Sequence[float],
+                       threshold: Sequence[float]) -> list[Status]:
+    """/fdi/diagnosis: the supervisor's statuses (objects with name, level, message and
+    values), the summary status ``fdi`` extended by J_i and Th_i of every observer."""
+    out = []
+    for status in statuses:
+        values = tuple(status.values)
+        if status.name == SUMMARY:
+            values += tuple(pair for i, (j, th) in enumerate(zip(evaluation, threshold,
+                                                                 strict=True), 1)
+                            for pair in ((f'J_{i}', f'{j:.6g}'), (f'Th_{i}', f'{th:.6g}')))
+        out.append(Status(status.name, int(status.level), status.message, status.name,
+                          values))
+    return out
 
 
 NANOSECONDS_PER_SECOND = 1_000_000_000

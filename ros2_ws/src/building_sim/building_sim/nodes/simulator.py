@@ -26,7 +26,7 @@ import threading
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
 from rclpy.clock import Clock as WallClock
 from rclpy.clock import ClockType
@@ -40,7 +40,6 @@ from sil_common import cdr, contract
 from sil_common.parameters import ParameterError, get_float, get_str
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 
-TRUTH_EVERY_SAMPLES = 100
 LINGER_S = 0.5
 WAIT_REPORT_S = 5.0                 # say what is missing while waiting this long
 PROGRESS_EVERY_SAMPLES = 5000      # a progress line every 5 s of simulated time
@@ -295,25 +294,10 @@ class SimulatorNode(Node):
             time_ns, position=state[:n], velocity=state[n:],
             effort=self.sim.applied_force.tolist()))
         truth = self.sim.fault_truth(sample.index)
-        if truth != self.last_truth or sample.index % TRUTH_EVERY_SAMPLES == 0:
-            self.truth_pub.publish(fault_truth_message(contract.ns_to_stamp(time_ns), truth))
+        if contract.truth_due(sample.index, truth != self.last_truth):
+            self.truth_pub.publish(cdr.encode_diagnostic_array(
+                time_ns, contract.fault_truth_statuses(truth)))
             self.last_truth = truth
-
-
-def fault_truth_message(stamp, truth: dict[str, bool]) -> DiagnosticArray:
-    """/building/fault_truth: ERROR = fault active, OK = healthy; ground motion WARN."""
-    array = DiagnosticArray()
-    array.header.stamp = stamp
-    for name, active in truth.items():
-        status = DiagnosticStatus(name=name, hardware_id=name)
-        if name == 'ground_motion':
-            status.level = DiagnosticStatus.WARN if active else DiagnosticStatus.OK
-            status.message = 'ground motion present' if active else 'ground at rest'
-        else:
-            status.level = DiagnosticStatus.ERROR if active else DiagnosticStatus.OK
-            status.message = 'fault injected' if active else 'healthy'
-        array.status.append(status)
-    return array
 
 
 def _string_list(value) -> list[str]:

@@ -1,10 +1,13 @@
-"""Supervisor node: /uio/residual_1..8 + /building/measurement + /control/command ->
-/fdi/diagnosis (interfaces.md). One core call per sample: ``Supervisor.step``.
+"""Supervisor node: /uio/residuals + /building/measurement + /control/command ->
+/fdi/diagnosis (docs/interfaces.md). One core call per sample: ``Supervisor.step``.
 
-Publishes at once on every change of decision, every 100 samples otherwise (10 Hz of
-sim time at 1 kHz), and, from a wall-clock watchdog, STALE when data stops. The ten
-per-sample streams are subscribed raw and decoded by ``sil_common.cdr`` (no rclpy message
-conversion); the low-rate /fdi/diagnosis stays a typed DiagnosticArray.
+Three deliveries per sample: the one-node bank's /uio/residuals (every observer in one
+message), and the measured outputs and commands its adaptive thresholds need. With
+``supervisor.residual_input: split`` it takes the eight-node form's /uio/residual_1..N
+instead. Publishes at once on every change of decision, every
+``contract.DIAGNOSIS_PERIOD_SAMPLES`` samples otherwise (10 Hz of sim time at 1 kHz), and,
+from a wall-clock watchdog, STALE when data stops. Everything is CDR bytes made and read
+by ``sil_common.cdr`` with the content of ``sil_common.contract`` (no rclpy conversion).
 """
 
 from __future__ import annotations
@@ -12,40 +15,33 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from fdi_supervisor.supervisor import Diagnosis, Supervisor, SupervisorConfig
 from fdi_supervisor.synchroniser import Synchroniser
-from sil_common import cdr
+from sil_common import cdr, contract
 from sil_common.contract import (
     COMMAND,
     DIAGNOSIS,
     MEASUREMENT,
     NO_COMPLETE_SAMPLE,
     WAITING_FOR_DATA,
-    ns_to_stamp,
-    residual_topic,
 )
-from sil_common.parameters import get_float
+from sil_common.parameters import get_float, get_str
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 from uio_bank.bank import bank_from_parameters
 
-PERIODIC_SAMPLES = 100        # publish at least every 100 samples (10 Hz of sim time)
 WATCHDOG_PERIOD_S = 0.1       # wall clock
+RESIDUAL_INPUTS = ('merged', 'split')
 
 
-def to_message(diagnosis: Diagnosis) -> DiagnosticArray:
-    message = DiagnosticArray()
-    message.header.stamp = ns_to_stamp(diagnosis.time_ns)
-    for status in diagnosis.statuses:
-        values = diagnosis.summary_values() if status.name == 'fdi' else status.values
-        message.status.append(DiagnosticStatus(
-            level=bytes([status.level]), name=status.name, message=status.message,
-            hardware_id=status.name, values=[KeyValue(key=k, value=v) for k, v in values]))
-    return message
+def to_bytes(diagnosis: Diagnosis) -> bytes:
+    """The /fdi/diagnosis message of a decision (the contract's one builder)."""
+    return cdr.encode_diagnostic_array(diagnosis.time_ns, contract.diagnosis_statuses(
+        diagnosis.statuses, diagnosis.evaluation, diagnosis.threshold))
 
 
 class SupervisorNode(Node):
@@ -57,8 +53,11 @@ class SupervisorNode(Node):
         self.supervisor = Supervisor(SupervisorConfig.from_parameters(
             params, bank, bank.kind, bank.n_outputs))
         self.stale_timeout_s = get_float(params, 'supervisor.stale_timeout_s')
-        n = len(bank.usable)
-        self.topics = [residual_topic(i) for i in range(1, n + 1)] + [MEASUREMENT, COMMAND]
+        self.n_observers, self.n_outputs = len(bank.usable), bank.n_outputs
+        self.merged = get_str(params, 'supervisor.residual_input', RESIDUAL_INPUTS) == 'merged'
+        residual_topics = ([contract.RESIDUALS] if self.merged
+                           else contract.residual_topics(self.n_observers))
+        self.topics = residual_topics + [MEASUREMENT, COMMAND]
         self.sync = Synchroniser(self.topics)
         self.publisher = self.create_publisher(DiagnosticArray, DIAGNOSIS, SAMPLE_QOS)
         for topic in self.topics:
@@ -84,16 +83,24 @@ class SupervisorNode(Node):
             if stamp is None:
                 return
         for time_ns, parts in self.sync.add(topic, stamp, values):
-            residuals = [parts[t] for t in self.topics[:-2]]
-            if len({r.shape for r in residuals}) != 1:
-                residuals = np.full((len(residuals), 0), np.nan)   # sizes differ: STALE
+            residuals = self.residual_array([parts[t] for t in self.topics[:-2]])
             diagnosis = self.supervisor.step(time_ns, residuals, parts[MEASUREMENT],
                                              parts[COMMAND])
+            if contract.diagnosis_due(self.samples, diagnosis.changed):
+                self.publisher.publish(to_bytes(diagnosis))
             self.samples += 1
             self.last_sample_wall = time.monotonic()
             self.last_time_ns = max(self.last_time_ns, time_ns)
-            if diagnosis.changed or self.samples % PERIODIC_SAMPLES == 0:
-                self.publisher.publish(to_message(diagnosis))
+
+    def residual_array(self, parts: list[np.ndarray]) -> np.ndarray:
+        """(n_obs, p) residuals of one sample; of another size: NaN, so the core says STALE."""
+        if self.merged:
+            flat = parts[0]
+            if flat.size == self.n_observers * self.n_outputs:
+                return flat.reshape(self.n_observers, self.n_outputs)
+        elif len({r.shape for r in parts}) == 1:
+            return np.stack(parts)
+        return np.full((self.n_observers, 0), np.nan)
 
     def watchdog(self) -> None:
         now = time.monotonic()
@@ -106,7 +113,7 @@ class SupervisorNode(Node):
         missing = self.sync.pending_streams()
         if missing:
             reason += f' (missing: {", ".join(missing)})'
-        self.publisher.publish(to_message(self.supervisor.stale(self.last_time_ns, reason)))
+        self.publisher.publish(to_bytes(self.supervisor.stale(self.last_time_ns, reason)))
 
 
 def main(args=None):

@@ -2,8 +2,11 @@
 
     recorder [-o DIR] [--overwrite] [--topics T ...] [--ros-args --params-file FILE]
 
-Bag time stamps are the messages' sample times (header.stamp, or /clock's clock), like
-``ros2 bag record --use-sim-time``. At exit it reports per-sample topics' counts and gaps.
+Bag time stamps are the messages' sample times (header.stamp), like ``ros2 bag record
+--use-sim-time``. By default every contract topic but ``/clock`` (a replay publishes the
+clock again, as ``ros2 bag play --clock`` does), with the residuals in both forms (the
+one-node bank's /uio/residuals and the eight-node /uio/residual_1..N): a form nobody
+publishes costs nothing. At exit it reports per-sample topics' counts and gaps.
 """
 
 from __future__ import annotations
@@ -21,7 +24,9 @@ from rclpy.utilities import remove_ros_args
 
 from sil_bag.topics import contract_topics, message_class, per_sample_topics, stamp_ns_of_cdr
 from sil_bag.writer import BagWriter, GapCounter
+from sil_common import contract
 from sil_common.contract import sample_time_ns
+from sil_common.model import load_model
 from sil_common.parameters import get_float
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 
@@ -30,11 +35,13 @@ DRAIN_MAX_S = 5.0    # ...but never later than this
 
 
 class Recorder(Node):
-    def __init__(self, output: Path, topics: dict[str, str], overwrite: bool):
+    def __init__(self, output: Path, topics: list[str] | None, overwrite: bool):
+        """``topics``: contract topic names to record, None for every one but /clock."""
         super().__init__('recorder', automatically_declare_parameters_from_overrides=True)
         params = node_parameters(self)
+        topics = chosen_topics(topics, bank_size(params))
         self.gaps = GapCounter(sample_time_ns(get_float(params, 'sample_time_s')),
-                               per_sample_topics() & set(topics))
+                               per_sample_topics(bank_size(params)) & set(topics))
         self.writer = BagWriter(output, topics, overwrite=overwrite,
                                 qos_depth=SAMPLE_QOS.depth)
         for topic, msgtype in topics.items():
@@ -88,23 +95,34 @@ def parse_arguments(argv: list[str]) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+def bank_size(params) -> int:
+    """Observers of the bank the parameter file describes (the eight-node form's topics)."""
+    _, model = load_model(params)
+    return contract.n_observers(model.n_inputs, model.n_outputs)
+
+
+def chosen_topics(names: list[str] | None, n_observers: int) -> dict[str, str]:
+    """Topic -> type of the topics to record; ValueError naming any that is not in the
+    contract."""
+    available = contract_topics(n_observers, clock=True)
+    names = names or [t for t in available if t != contract.CLOCK]
+    unknown = [t for t in names if t not in available]
+    if unknown:
+        raise ValueError(f'not contract topics: {", ".join(unknown)}')
+    return {t: available[t] for t in names}
+
+
 def main(args=None):
     argv = sys.argv if args is None else args
     options = parse_arguments(remove_ros_args(argv)[1:])
-    available = contract_topics()
-    chosen = options.topics or list(available)
-    unknown = [t for t in chosen if t not in available]
-    if unknown:
-        print(f'error: not contract topics: {", ".join(unknown)}', file=sys.stderr)
-        return 2
     output = options.output or default_bag_path()
     if output.exists() and not options.overwrite:
         print(f'error: {output}: exists already; give --overwrite to replace it',
               file=sys.stderr)
         return 2
-    topics = {t: available[t] for t in chosen}
+
     def make_recorder() -> Recorder:
-        recorder = Recorder(output, topics, options.overwrite)
+        recorder = Recorder(output, options.topics, options.overwrite)
         # On SIGINT/SIGTERM keep spinning until the DDS queues are drained (no message
         # for DRAIN_IDLE_S), so samples already acknowledged to publishers are not lost;
         # these replace run_node's handlers, which would stop the executor at once.

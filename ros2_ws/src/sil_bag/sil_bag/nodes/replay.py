@@ -46,7 +46,7 @@ class Replay(Node):
         if options.pace_topic:
             ts_ns = sample_time_ns(get_float(node_parameters(self), 'sample_time_s'))
             self.gate = PaceGate(options.pace_lag, ts_ns)
-            msgtype = contract_topics().get(options.pace_topic, 'sensor_msgs/msg/JointState')
+            msgtype = contract_topics(0).get(options.pace_topic, 'sensor_msgs/msg/JointState')
             self.create_subscription(message_class(msgtype), options.pace_topic,
                                      lambda data: self.gate.answered(stamp_ns_of_cdr(data)),
                                      SAMPLE_QOS, raw=True)

@@ -56,6 +56,7 @@
       release_time_s: 0.0            # no alarm this long releases an isolated fault; 0 latches
       ground_motion_level_m_s: 5.0e-3   # e_y above this: shaking, reported as excitation
       stale_timeout_s: 0.5           # node: no complete sample this long (wall clock) -> STALE
+      residual_input: merged         # node: /uio/residuals (merged) or /uio/residual_1..N (split)
       # calibration settings: the window_s, excitation_time_constant_s, false_alarm_probability
       # and excitation_safety_factor it was made with; change one and `calibrate` again
       # >>> calibration (written by `calibrate`, per uio.bank; do not edit by hand)

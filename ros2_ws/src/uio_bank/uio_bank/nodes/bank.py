@@ -1,13 +1,16 @@
 """UIO bank node: every observer of the bank in one process, one vectorised step per sample.
 
 Subscribes /building/measurement (y_k) and /control/command (u_k), pairs them by stamp
-(sil_common.pairing) and publishes /uio/residual_1..N: JointState, ``velocity`` = r_k (m/s),
-names story_1..n, stamp t_k. The bank design comes from the ``uio.*`` parameters. All
-streams are CDR bytes (``sil_common.cdr``): no rclpy message conversion per sample.
+(sil_common.pairing) and publishes one /uio/residuals per sample: JointState, ``name``
+observer_<i>/story_<j>, ``velocity`` = every observer's r_k (m/s), stamp t_k. The
+single-observer node (observer.py) publishes its /uio/residual_<i> instead (``name``
+story_1..n). The bank design comes from the ``uio.*`` parameters. All streams are CDR
+bytes (``sil_common.cdr``): no rclpy message conversion per sample.
 """
 
 from __future__ import annotations
 
+import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -28,12 +31,19 @@ class UioBankNode(Node):
         self.design = design_bank(model, params)
         self.bank = ResidualBank(self.design, observers if observers is not None
                                  else self.selected_observers(params))
-        self.residual_bytes = cdr.JointStateEncoder(contract.story_names(model.n_outputs),
-                                                    n_velocity=model.n_outputs)
+        p = model.n_outputs
+        if observers is None and self.selected_observers(params) is None:
+            # the one-node bank: every residual of a sample in one message
+            names = contract.residual_names(len(self.bank.observers), p)
+            self.publishers_ = [self.create_publisher(JointState, contract.RESIDUALS,
+                                                      SAMPLE_QOS)]
+        else:
+            names = contract.story_names(p)
+            self.publishers_ = [self.create_publisher(JointState, contract.residual_topic(i),
+                                                      SAMPLE_QOS) for i in self.bank.observers]
+        self.residual_bytes = cdr.JointStateEncoder(names, n_velocity=len(names))
         self.pairer = StampPairer(model.n_outputs, model.n_inputs)
         self.rejected = 0
-        self.publishers_ = [self.create_publisher(JointState, contract.residual_topic(i),
-                                                  SAMPLE_QOS) for i in self.bank.observers]
         self.create_subscription(JointState, contract.MEASUREMENT,
                                  lambda data: self.on_bytes(data, 'velocity', True), SAMPLE_QOS,
                                  raw=True)
@@ -66,8 +76,14 @@ class UioBankNode(Node):
         before = counters.unpaired + counters.out_of_order + counters.invalid
         add = self.pairer.add_measurement if is_measurement else self.pairer.add_command
         for time_ns, y, u in add(stamp, values):
-            for publisher, residual in zip(self.publishers_, self.bank.step(y, u), strict=True):
-                publisher.publish(self.residual_bytes.encode(time_ns, velocity=residual.tolist()))
+            residuals = self.bank.step(y, u)
+            if len(self.publishers_) == 1:
+                self.publishers_[0].publish(self.residual_bytes.encode(
+                    time_ns, velocity=np.concatenate(residuals).tolist()))
+            else:
+                for publisher, residual in zip(self.publishers_, residuals, strict=True):
+                    publisher.publish(self.residual_bytes.encode(time_ns,
+                                                                 velocity=residual.tolist()))
         if counters.unpaired + counters.out_of_order + counters.invalid > before:
             self.warn_skipped()
 

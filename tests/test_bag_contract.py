@@ -1,0 +1,114 @@
+"""One contract, two writers: the bag the node graph records (scripts/run_sil.py, lockstep)
+and the bag the offline chain writes (fdi_evaluation.simulated_bag) of the same scenario
+carry the same messages, topic by topic: the same topics, stamps and bytes of every
+per-sample stream, the residuals to rounding (the node steps one sample at a time, the
+offline bank runs the whole record), and the same fault truth and diagnoses, values
+included."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from building_sim.scenario import load_scenario
+from fdi_evaluation.simulated_bag import write_simulated_bag
+from sil_bag.reader import read_bag, read_diagnostics, read_joint_states
+from sil_common import cdr, contract
+from sil_common.parameters import load_parameters
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIO = """\
+description: El Centro with a damper 2 force of 20 kN from 1.2 s (contract test)
+duration_s: 2.5
+ground_motion: {kind: elcentro, peak_m_s2: 1.0}
+sensor_noise: {std_m_s: 1.0e-4, seed: 11}
+faults:
+  - {component: actuator_2, kind: additive, start_s: 1.2, magnitude: 2.0e+4}
+"""
+EXACT = [contract.MEASUREMENT, contract.COMMAND, contract.STATE,
+         contract.GROUND_ACCELERATION]
+
+
+@pytest.fixture(scope='module')
+def bags(tmp_path_factory):
+    folder = tmp_path_factory.mktemp('contract')
+    scenario = folder / 'contract.yaml'
+    scenario.write_text(SCENARIO)
+    graph = folder / 'graph'
+    run = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_sil.py'), '--scenario',
+                          str(scenario), '--bag', str(graph)],
+                         env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'),
+                         text=True, capture_output=True, timeout=300)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    offline = write_simulated_bag(folder / 'offline', load_parameters(),
+                                  load_scenario(scenario))
+    return read_bag(graph), read_bag(offline)
+
+
+def test_the_same_topics_with_the_same_types(bags):
+    graph, offline = bags
+    assert graph.types == offline.types
+    assert contract.RESIDUALS in graph.types and contract.CLOCK not in graph.types
+
+
+@pytest.mark.parametrize('topic', EXACT)
+def test_per_sample_streams_are_byte_identical(bags, topic):
+    graph, offline = bags
+    assert len(offline.raw(topic)) == 2500
+    assert list(graph.raw(topic).log_time_ns) == list(offline.raw(topic).log_time_ns)
+    assert graph.raw(topic).data == offline.raw(topic).data
+
+
+def test_residuals_equal_to_rounding(bags):
+    graph, offline = bags
+    node, batch = (read_joint_states(b.raw(contract.RESIDUALS)) for b in bags)
+    assert node.names == batch.names == contract.residual_names(8, 3)
+    assert np.array_equal(node.stamp_ns, batch.stamp_ns)
+    scale = np.abs(batch.velocity).max(axis=0)
+    assert np.all(np.abs(node.velocity - batch.velocity) <= 1e-9 * scale + 1e-18)
+
+
+def _diagnostics(bag, topic):
+    return [(stamp, [(s.name, s.level, s.message, s.hardware_id, s.values)
+                     for s in cdr.decode_diagnostic_array(data)[1]])
+            for stamp, data in zip(bag.raw(topic).log_time_ns, bag.raw(topic).data,
+                                   strict=True)]
+
+
+def test_fault_truth_is_the_same_message_at_the_same_samples(bags):
+    graph, offline = (_diagnostics(b, contract.FAULT_TRUTH) for b in bags)
+    assert graph == offline
+    levels = {stamp: dict((name, level) for name, level, *_ in statuses)
+              for stamp, statuses in graph}
+    assert levels[1_200_000_000]['actuator_2'] == contract.ERROR
+    assert levels[1_100_000_000]['actuator_2'] == contract.OK
+    assert read_diagnostics(bags[0].raw(contract.FAULT_TRUTH))   # readable by the analysis
+
+
+def test_diagnoses_are_the_same_decisions_with_the_same_values(bags):
+    def on_samples(messages):   # the wall-clock watchdog's STALE after the run: not a sample
+        return [(s, st) for s, st in messages
+                if not dict((n, m) for n, _, m, *_ in st)['fdi'].startswith(
+                    contract.WATCHDOG_MESSAGES)]
+    graph, offline = (on_samples(_diagnostics(b, contract.DIAGNOSIS)) for b in bags)
+    assert [s for s, _ in graph] == [s for s, _ in offline]
+    isolated = False
+    for (stamp, node), (_, batch) in zip(graph, offline, strict=True):
+        assert [row[:4] for row in node] == [row[:4] for row in batch], stamp
+        for (name, *_, node_values), (*_, batch_values) in zip(node, batch, strict=True):
+            assert [k for k, _ in node_values] == [k for k, _ in batch_values]
+            for (key, a), (_, b) in zip(node_values, batch_values, strict=True):
+                if key.startswith(('J_', 'Th_')):   # step vs batch evaluation: to rounding
+                    assert float(a) == pytest.approx(float(b), rel=1e-5, nan_ok=True), key
+                else:
+                    assert a == b, (name, key)
+        isolated |= any(name == 'actuator_2' and level == contract.ERROR
+                        for name, level, *_ in node)
+    assert isolated
+    keys = [k for k, _ in graph[-1][1][-1][4]]
+    assert keys[-16:] == [f'{q}_{i}' for i in range(1, 9) for q in ('J', 'Th')]
