@@ -12,6 +12,9 @@ from dataclasses import dataclass
 
 from sil_bag.reader import Bag, iter_time_ordered
 from sil_common.contract import CLOCK
+from sil_common.pacing import PaceGate  # the replay's --pace-topic gate, shared with the simulator
+
+__all__ = ['PaceGate', 'SampleGroup', 'replay_topics', 'sample_groups', 'wall_offset_s']
 
 
 @dataclass
@@ -54,21 +57,3 @@ def sample_groups(bag: Bag, topics: list[str]) -> Iterator[SampleGroup]:
 def wall_offset_s(time_ns: int, start_ns: int, rate: float) -> float:
     """Seconds after the start of the replay at which bag time ``time_ns`` is due."""
     return (time_ns - start_ns) / 1e9 / rate
-
-
-class PaceGate:
-    """Flow control by a downstream topic: publish sample k only once the subscriber's
-    answer to sample k - lag has been seen, so a slow graph is never overrun."""
-
-    def __init__(self, lag_samples: int, sample_time_ns: int):
-        self.lag_ns = lag_samples * sample_time_ns
-        self.answered_ns: int | None = None
-
-    def answered(self, stamp_ns: int) -> None:
-        if self.answered_ns is None or stamp_ns > self.answered_ns:
-            self.answered_ns = stamp_ns
-
-    def may_publish(self, time_ns: int, first_ns: int) -> bool:
-        if time_ns - first_ns < self.lag_ns:
-            return True  # the first lag samples go out before any answer can exist
-        return self.answered_ns is not None and self.answered_ns >= time_ns - self.lag_ns

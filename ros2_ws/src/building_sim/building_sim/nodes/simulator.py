@@ -16,6 +16,8 @@ commands of /control/command. Parameters (``simulator.*`` in the parameter file)
 - ``required_subscribers``: ``topic=count`` entries to wait for before sample 0.
 - ``lockstep_timeout_s``: a lockstep run that makes no progress this long stops with an error.
 
+When to compute the next sample is decided by ``building_sim.pacing`` (pure, tested without
+DDS); this node only forwards its topics there and publishes what the plant gives back.
 The per-sample streams go out as CDR bytes made by ``sil_common.cdr`` and the answers are
 subscribed raw: rclpy's conversion of message objects was most of the CPU per sample.
 """
@@ -34,10 +36,11 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from building_sim.pacing import LockstepGate, PacingSettings, RealtimeDeadlines
 from building_sim.scenario import load_scenario
 from building_sim.simulation import BuildingSimulator, PlantDivergedError, Sample
 from sil_common import cdr, contract
-from sil_common.parameters import ParameterError, get_float, get_str
+from sil_common.parameters import get_str
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 
 TRUTH_EVERY_SAMPLES = 100
@@ -53,18 +56,15 @@ class SimulatorNode(Node):
         params = node_parameters(self)
         scenario = load_scenario(get_str(params, 'simulator.scenario'))
         self.sim = BuildingSimulator(params, scenario)
-        self.mode = get_str(params, 'simulator.mode', ('lockstep', 'realtime'))
-        self.lockstep_topics = _string_list(params.get('simulator.lockstep_topics',
-                                                       [contract.COMMAND]))
-        self.lockstep_timeout_s = get_float(params, 'simulator.lockstep_timeout_s')
-        if not self.lockstep_timeout_s > 0:
-            raise ParameterError('simulator.lockstep_timeout_s must be positive, got '
-                                 f'{self.lockstep_timeout_s:g}')
-        self.required = _parse_counts(params.get('simulator.required_subscribers', []),
-                                      'simulator.required_subscribers')
-        self.max_lag_ns = {topic: lag * self.sim.sample_time_ns for topic, lag in _parse_counts(
-            params.get('simulator.lockstep_max_lag', []), 'simulator.lockstep_max_lag').items()}
+        self.pacing = pacing = PacingSettings.from_parameters(params)
         n, m = self.sim.model.n_stories, self.sim.model.n_dampers
+        # one of the two pacers, by mode (building_sim.pacing)
+        self.gate = self.realtime = None
+        if pacing.mode == 'lockstep':
+            self.gate = LockstepGate(self.sim.sample_time_ns, pacing.lockstep_topics,
+                                     pacing.lockstep_max_lag, pacing.lockstep_timeout_s)
+        else:
+            self.realtime = RealtimeDeadlines(self.sim.sample_time_s, m)
         stories = contract.story_names(n)
         self.measurement_bytes = cdr.JointStateEncoder(stories, n_velocity=n)
         self.state_bytes = cdr.JointStateEncoder(stories, n_position=n, n_velocity=n, n_effort=m)
@@ -80,55 +80,47 @@ class SimulatorNode(Node):
                                  raw=True)
         # lockstep pacing and lag topics, only their stamps read; realtime never waits for
         # them, so it does not subscribe (no deliveries to pay for)
-        if self.mode == 'lockstep':
-            for topic in self.lockstep_topics:
+        if self.gate is not None:
+            for topic in pacing.lockstep_topics:
                 if topic != contract.COMMAND:
                     self.create_subscription(
                         JointState, topic, lambda data, t=topic: self.on_lockstep(t, data),
                         SAMPLE_QOS, raw=True)
-            for topic in self.max_lag_ns:
+            for topic in pacing.lockstep_max_lag:
                 msg_type = DiagnosticArray if topic in (contract.DIAGNOSIS,
                                                         contract.FAULT_TRUTH) else JointState
                 self.create_subscription(msg_type, topic,
                                          lambda data, t=topic: self.on_lagging(t, data),
                                          SAMPLE_QOS, raw=True)
-
-        self.lock = threading.Lock()
-        self.command = np.zeros(self.sim.model.n_dampers)   # latest command (realtime)
-        self.command_ns = -1
-        self.arrived: dict[str, int] = {}                    # topic -> latest stamp (lockstep)
-        self.pending: np.ndarray | None = None               # command answering sample k
-        self.started = False
-        self.finished = False
-        self.exit_code = 0
-        self.last_truth: dict[str, bool] = {}
-        self.late_commands = 0
-        self.overruns = 0
-        self.ignored_messages = 0
-        self.last_progress = time.monotonic()
-        self.wall_start = 0.0
-        self.get_logger().info(
-            f'scenario {scenario.name or "?"} ({scenario.duration_s:g} s, {self.sim.n_samples} '
-            f'samples), mode {self.mode}; waiting for {self.required or "no"} subscribers')
         # wall clock: must fire while no data (and no /clock) moves
         self.create_timer(0.05, self.on_watchdog,
                           clock=WallClock(clock_type=ClockType.STEADY_TIME))
 
-    # -- readiness and supervision ------------------------------------------------------
-    def unmet(self) -> list[str]:
-        """The required_subscribers entries not met yet, as 'topic (have/need)'."""
-        publishers = {contract.CLOCK: self.clock_pub, contract.MEASUREMENT: self.measurement_pub,
-                      contract.GROUND_ACCELERATION: self.ground_pub,
-                      contract.STATE: self.state_pub, contract.FAULT_TRUTH: self.truth_pub}
-        missing = []
-        for topic, count in self.required.items():
-            publisher = publishers.get(topic)
-            matched = (publisher.get_subscription_count() if publisher is not None
-                       else self.count_publishers(topic))
-            if matched < count:
-                missing.append(f'{topic} ({matched}/{count})')
-        return missing
+        self.started = False
+        self.finished = False
+        self.exit_code = 0
+        self.last_truth: dict[str, bool] = {}
+        self.undecodable = 0
+        self.last_report = time.monotonic()
+        self.wall_start = 0.0
+        self.get_logger().info(
+            f'scenario {scenario.name or "?"} ({scenario.duration_s:g} s, {self.sim.n_samples} '
+            f'samples), mode {pacing.mode}; waiting for {pacing.required_subscribers or "no"} '
+            'subscribers')
 
+    @property
+    def late_commands(self) -> int:
+        return self.realtime.late_commands if self.realtime is not None else 0
+
+    @property
+    def overruns(self) -> int:
+        return self.realtime.overruns if self.realtime is not None else 0
+
+    @property
+    def ignored_messages(self) -> int:
+        return self.undecodable + (self.gate.ignored if self.gate is not None else 0)
+
+    # -- start, supervision, end --------------------------------------------------------
     def on_watchdog(self) -> None:
         if self.finished:
             return
@@ -136,30 +128,44 @@ class SimulatorNode(Node):
             missing = self.unmet()
             if not missing:
                 self.start()
-            elif time.monotonic() - self.last_progress > WAIT_REPORT_S:
-                self.last_progress = time.monotonic()
+            elif time.monotonic() - self.last_report > WAIT_REPORT_S:
+                self.last_report = time.monotonic()
                 self.get_logger().info(f'still waiting for {", ".join(missing)}')
             return
-        if self.mode == 'lockstep' and \
-                time.monotonic() - self.last_progress > self.lockstep_timeout_s:
-            missing = [t for t in self.lockstep_topics
-                       if self.arrived.get(t, -1) != self.sim.index * self.sim.sample_time_ns]
+        if self.gate is not None and self.gate.stalled():
             self.get_logger().error(
                 f'lockstep stalled at t = {self.sim.time_s():.3f} s: no message stamped then on '
-                f'{", ".join(missing)} for {self.lockstep_timeout_s:g} s; stopping')
+                f'{", ".join(self.gate.missing())} for {self.pacing.lockstep_timeout_s:g} s; '
+                'stopping')
             self.exit_code = 1
             self.finish()
 
+    def unmet(self) -> list[str]:
+        """The required_subscribers entries not met yet, as 'topic (have/need)'."""
+        publishers = {contract.CLOCK: self.clock_pub, contract.MEASUREMENT: self.measurement_pub,
+                      contract.GROUND_ACCELERATION: self.ground_pub,
+                      contract.STATE: self.state_pub, contract.FAULT_TRUTH: self.truth_pub}
+        missing = []
+        for topic, count in self.pacing.required_subscribers.items():
+            publisher = publishers.get(topic)
+            matched = (publisher.get_subscription_count() if publisher is not None
+                       else self.count_publishers(topic))
+            if matched < count:
+                missing.append(f'{topic} ({matched}/{count})')
+        return missing
+
     def start(self) -> None:
         self.started = True
-        self.wall_start = self.last_progress = time.monotonic()   # the stall clock starts now
+        self.wall_start = time.monotonic()
         self.get_logger().info('all subscribers up: starting')
-        if self.mode == 'lockstep':
+        if self.gate is not None:
             self.publish_sample(self.sim.sample())
         else:
             threading.Thread(target=self.realtime_loop, daemon=True).start()
 
     def finish(self) -> None:
+        if self.gate is not None:
+            self.gate.close()
         wall = time.monotonic() - self.wall_start if self.started else 0.0
         simulated = self.sim.time_s()
         factor = simulated / wall if wall > 0 else 0.0
@@ -170,109 +176,65 @@ class SimulatorNode(Node):
         self.finished_at = time.monotonic()
         self.finished = True
 
-    # -- lockstep ----------------------------------------------------------------------
+    # -- messages in --------------------------------------------------------------------
     def on_command(self, data: bytes) -> None:
         stamp, command, problem = cdr.joint_state_values(data, 'effort')
-        if stamp is None or command.shape != self.command.shape or \
+        if stamp is None or command.shape != (self.sim.model.n_dampers,) or \
                 not np.all(np.isfinite(command)):
-            self.ignored_messages += 1
+            self.undecodable += 1
             self.get_logger().warning(f'ignoring malformed command stamped {stamp} ns'
                                       + (f': {problem}' if problem else ''),
                                       throttle_duration_sec=1.0)
             return
-        if self.mode == 'realtime':
-            with self.lock:
-                if stamp > self.command_ns:
-                    self.command, self.command_ns = command, stamp
-            return
-        if stamp == self.sim.index * self.sim.sample_time_ns:
-            self.pending = command
-        self.arrive(contract.COMMAND, stamp)
+        if self.realtime is not None:
+            self.realtime.hold(stamp, command)
+        else:
+            self.step(self.gate.command(stamp, command))
 
     def on_lockstep(self, topic: str, data: bytes) -> None:
         stamp = self.read_stamp(data)
         if stamp is not None:
-            self.arrive(topic, stamp)
+            self.step(self.gate.stamp(topic, stamp))
+
+    def on_lagging(self, topic: str, data: bytes) -> None:
+        stamp = self.read_stamp(data)
+        if stamp is not None:
+            self.step(self.gate.lag(topic, stamp))
 
     def read_stamp(self, data: bytes) -> int | None:
         try:
             return cdr.decode_stamp(data)
         except ValueError as error:
-            self.ignored_messages += 1
+            self.undecodable += 1
             self.get_logger().warning(f'ignoring a message: {error}', throttle_duration_sec=1.0)
             return None
 
-    def arrive(self, topic: str, stamp: int) -> None:
-        """A lockstep stream's message stamped ``stamp`` (only lockstep calls this)."""
-        if self.finished or not self.started:
-            return
-        expected = self.sim.index * self.sim.sample_time_ns
-        if stamp != expected:
-            self.ignored_messages += 1
-            return
-        self.arrived[topic] = stamp
-        self.try_advance()
+    # -- the plant ----------------------------------------------------------------------
+    def realtime_loop(self) -> None:
+        commands = self.realtime.commands(self.sim.n_samples)   # deadlines count from now
+        self.publish_sample(self.sim.sample())
+        for command in commands:
+            self.step(command)
+            if self.finished:
+                return
 
-    def on_lagging(self, topic: str, data: bytes) -> None:
-        stamp = self.read_stamp(data)
-        if stamp is None:
+    def step(self, command: np.ndarray | None) -> None:
+        """Sample k+1 from sample k and ``command`` (None: the gate still waits), then
+        publish it or, after the last sample or a diverged plant, end the run."""
+        if command is None:
             return
-        self.arrived[topic] = max(self.arrived.get(topic, -1), stamp)
-        if self.started and not self.finished:
-            self.try_advance()
-
-    def try_advance(self) -> None:
-        """Compute sample k+1 once every answer to sample k (and no lag too long) is in."""
-        expected = self.sim.index * self.sim.sample_time_ns
-        if self.pending is None or any(self.arrived.get(t) != expected
-                                       for t in self.lockstep_topics):
+        try:
+            self.sim.advance(command)
+        except PlantDivergedError as error:
+            self.get_logger().error(f'{error}; stopping')
+            self.exit_code = 1
+            self.finish()
             return
-        if any(self.arrived.get(t, -1) < expected - lag for t, lag in self.max_lag_ns.items()):
-            return
-        command, self.pending = self.pending, None
-        if not self.advance_plant(command):
-            return
-        self.last_progress = time.monotonic()
         self.report_progress()
         if self.sim.done:
             self.finish()
         else:
             self.publish_sample(self.sim.sample())
-
-    def advance_plant(self, command: np.ndarray) -> bool:
-        """One plant step; False (and the run stopped with an error) if it diverged."""
-        try:
-            self.sim.advance(command)
-            return True
-        except PlantDivergedError as error:
-            self.get_logger().error(f'{error}; stopping')
-            self.exit_code = 1
-            self.finish()
-            return False
-
-    # -- real time ---------------------------------------------------------------------
-    def realtime_loop(self) -> None:
-        period_s = self.sim.sample_time_s
-        origin = time.monotonic()
-        self.publish_sample(self.sim.sample())
-        for k in range(1, self.sim.n_samples + 1):
-            if self.finished:
-                return
-            delay = origin + k * period_s - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -period_s:
-                self.overruns += 1                # more than a period behind the wall clock
-            with self.lock:
-                command, stamp = self.command, self.command_ns
-            if stamp != (k - 1) * self.sim.sample_time_ns:
-                self.late_commands += 1           # the answer to k-1 is not here: hold the last
-            if not self.advance_plant(command):
-                return
-            self.report_progress()
-            if not self.sim.done:
-                self.publish_sample(self.sim.sample())
-        self.finish()
 
     def report_progress(self) -> None:
         if self.sim.index % PROGRESS_EVERY_SAMPLES == 0 and not self.sim.done:
@@ -281,8 +243,10 @@ class SimulatorNode(Node):
                                    f'{self.sim.scenario.duration_s:g} s simulated, real-time '
                                    f'factor {self.sim.time_s() / wall:.2f}')
 
-    # -- publishing --------------------------------------------------------------------
+    # -- messages out -------------------------------------------------------------------
     def publish_sample(self, sample: Sample) -> None:
+        if self.gate is not None:
+            self.gate.wait_for(sample.index)       # its answers count from now
         time_ns = sample.time_ns
         self.clock_pub.publish(cdr.encode_clock(time_ns))
         self.measurement_pub.publish(
@@ -314,25 +278,6 @@ def fault_truth_message(stamp, truth: dict[str, bool]) -> DiagnosticArray:
             status.message = 'fault injected' if active else 'healthy'
         array.status.append(status)
     return array
-
-
-def _string_list(value) -> list[str]:
-    """A list parameter; one string given where a list is expected is a list of one."""
-    return [value] if isinstance(value, str) else [str(v) for v in value]
-
-
-def _parse_counts(entries, key: str) -> dict[str, int]:
-    """``['topic=3', ...]`` -> ``{'topic': 3}`` (a bare topic counts 1)."""
-    counts: dict[str, int] = {}
-    for entry in _string_list(entries):
-        if not entry.strip():
-            continue
-        topic, _, count = entry.partition('=')
-        try:
-            counts[topic] = int(count or 1)
-        except ValueError:
-            raise ParameterError(f'{key}: {entry!r} is not topic=count') from None
-    return counts
 
 
 def main(args=None):
