@@ -124,23 +124,41 @@ def test_stalled_lockstep_stops_with_an_error_on_the_wall_clock(scenario_file):
         assert 0.3 <= simulator.finished_at - simulator.wall_start < 5
 
 
-def test_realtime_mode_publishes_every_sample_in_order(tmp_path):
+def test_realtime_mode_publishes_every_sample_in_order_and_counts_late_commands(tmp_path):
+    """Every sample goes out in order; the plant steps with the latest command it holds,
+    never a newer one than the answer to the previous sample nor an older one than it used
+    before; ``late_commands`` is exactly the number of steps that did not use the answer to
+    the previous sample, read back from the forces the plant applied (/building/state
+    effort at t_k is the force applied over [t_{k-1}, t_k); no actuator fault)."""
     path = tmp_path / 'short.yaml'
-    path.write_text('duration_s: 0.3\nground_motion: {kind: elcentro}\n')
+    path.write_text('duration_s: 0.3\nground_motion: {kind: elcentro}\n'
+                    'sensor_noise: {std_m_s: 1.0e-4, seed: 4}\n')   # no two commands equal
     with ros_graph(f'simulator.scenario:={path}', 'simulator.mode:=realtime',
                    "simulator.required_subscribers:=['/building/measurement=2',"
-                   "'/control/command=1']") as executor:
-        collector = Collector({contract.MEASUREMENT: JointState})
+                   "'/control/command=1','/building/state=1']") as executor:
+        topics = (contract.MEASUREMENT, contract.COMMAND, contract.STATE)
+        collector = Collector(dict.fromkeys(topics, JointState))
         simulator, controller = SimulatorNode(), ControllerNode()
         for node in (collector, simulator, controller):
             executor.add_node(node)
         spin_until(executor, lambda: simulator.finished
-                   and len(collector.messages[contract.MEASUREMENT]) == 300, timeout_s=30)
-        stamps = [contract.stamp_to_ns(m.header.stamp)
-                  for m in collector.messages[contract.MEASUREMENT]]
-        assert stamps == [k * 1_000_000 for k in range(300)]
-        # every sample either used the answer to the previous one or counted it late
-        assert 0 <= simulator.late_commands <= 299
+                   and all(len(collector.messages[t]) == 300 for t in topics), timeout_s=30)
+        for topic in topics:
+            stamps = [contract.stamp_to_ns(m.header.stamp) for m in collector.messages[topic]]
+            assert stamps == [k * 1_000_000 for k in range(300)], topic
         assert simulator.sim.index == 300
+        commands = [tuple(m.effort) for m in collector.messages[contract.COMMAND]]
+        assert len(set(commands)) == 300 and (0.0, 0.0, 0.0) not in commands
+        # forces applied stepping into samples 1..300 (the last one is not published)
+        applied = [tuple(m.effort) for m in collector.messages[contract.STATE][1:]]
+        applied.append(tuple(simulator.sim.applied_force))
+        answer_of = {command: j for j, command in enumerate(commands)}
+        answer_of[(0.0, 0.0, 0.0)] = -1                 # held before the first answer
+        used = [answer_of.get(force) for force in applied]
+        assert None not in used                         # every step used a command received
+        assert all(j <= k - 1 for k, j in enumerate(used, start=1))   # none from the future
+        assert used == sorted(used)                     # the latest held, never an older one
+        late = sum(j != k - 1 for k, j in enumerate(used, start=1))
+        assert simulator.late_commands == late
         for node in (collector, simulator, controller):
             node.destroy_node()
