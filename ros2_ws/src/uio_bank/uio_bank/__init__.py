@@ -1,1 +1,1 @@
-"""Unknown input observer synthesis, analysis and the eight-observer residual bank."""
+"""Unknown input observer synthesis, analysis and the residual bank (m + p + 2 observers)."""

@@ -1,22 +1,28 @@
-"""The eight-observer bank of the paper (section IV) and the robust variant.
+"""The bank of the paper (section IV) and the robust variant, sized by the model.
 
-Numbering (n stories = p sensors, m dampers; paper: n = m = 3):
-observers 1..m decoupled from actuator i, m+1 from the ground motion, m+2..m+1+p from
-sensor j (augmented state, eq. 24-25), m+p+2 the last one.
+Numbering (p sensors = n stories, m dampers; m + p + 2 observers, 8 on the paper's
+3-story, 3-damper building): observers 1..m decoupled from actuator i, m+1 from the
+ground motion, m+2..m+1+p from sensor j (augmented state, eq. 24-25), m+p+2 the last one.
 
 ``'paper'``: exactly the paper's unknown inputs; the last observer is decoupled from all
-dampers (E1 = B), which with p = m velocity outputs leaves no residual (C T = 0): it is
-blind and marked unusable. Every observer but #4 sees the ground motion.
+dampers (E1 = B). When rank(C B) = p (p = m velocity outputs, as in the paper) this
+leaves no residual (C T = 0): it is blind and marked unusable. Every observer but m+1
+sees the ground motion.
 ``'robust'``: every observer is also decoupled from the ground motion (E1 gets B_d), so a
-fault during an earthquake is isolated by the same rows. The ground acceleration acts
-exactly like damper forces (B_d = B L_u^-1 M 1: 1 m/s^2 = (-18, -12, -6) kN on the paper's
-building), so decoupling from all dampers already decouples from it and is blind either
-way; the robust bank's last observer is a plain observer (E1 empty) instead, sensitive
-to everything: the only row that sees the ground motion, which makes it isolable too.
+fault during an earthquake is isolated by the same rows. On the paper's building the
+ground acceleration acts exactly like damper forces (B_d = B L_u^-1 M 1: 1 m/s^2 =
+(-18, -12, -6) kN), so decoupling from all dampers already decouples from it and is
+blind either way; the robust bank's last observer is a plain observer (E1 empty)
+instead, sensitive to everything: the only row that sees the ground motion, which makes
+it isolable too.
 
 Fault inputs and units: ``actuator_i`` an additive damper force (N) on column i of B,
 ``sensor_j`` an additive error of sensor j (m/s), ``ground_motion`` the ground
 acceleration (m/s^2) through B_d. Gains are from these inputs to the residual (m/s).
+
+Cores take arrays and scalars: :func:`design_bank` a :class:`DiscreteModel` (A, B, B_d,
+C, sample_time) and a :class:`DesignSettings`; :func:`bank_from_parameters` is the one
+adapter from the parameter file.
 """
 
 from __future__ import annotations
@@ -54,44 +60,84 @@ def fault_names(n_dampers: int, n_sensors: int) -> tuple[str, ...]:
             + tuple(f'sensor_{j}' for j in range(1, n_sensors + 1)) + (GROUND_MOTION,))
 
 
-@dataclass(frozen=True)
-class DesignSettings:
-    """The ``uio.*`` parameters: bank kind, K1 method and weights, analysis settings."""
+def n_observers(n_dampers: int, n_sensors: int) -> int:
+    """Size of either bank: one per damper, the ground motion, one per sensor, the last."""
+    return n_dampers + 1 + n_sensors + 1
 
-    kind: str = 'robust'
-    k1_method: str = 'riccati'
-    process_weight: float = 1.0
-    noise_weight: float = 1e-2
-    bandwidth_rad_s: float = 50.0
-    structure_threshold: float = 1e-6
-    band_hz: tuple[float, float] = (0.1, 20.0)
-    measurement_noise_std_m_s: float = 1e-4
+
+def check_band(band_hz, sample_time: float | None = None) -> None:
+    """``[low, high]`` with 0 < low < high (<= Nyquist of ``sample_time`` s, if given),
+    else a one-line ParameterError."""
+    nyquist_hz = 0.5 / sample_time if sample_time else np.inf
+    if len(band_hz) != 2 or not 0 < band_hz[0] < band_hz[1] <= nyquist_hz:
+        limit = f' <= {nyquist_hz:g} Hz (Nyquist)' if sample_time else ''
+        raise ParameterError(f'parameter uio.band_hz: need [low, high] with 0 < low < '
+                             f'high{limit}, got {list(band_hz)}')
+
+
+@dataclass(frozen=True, kw_only=True)
+class DesignSettings:
+    """How the bank is designed and analysed; the ``uio.*`` keys of the parameter file.
+
+    No field has a default: the values live in the parameter file alone
+    (:meth:`from_parameters`); a notebook builds one by name. ``kind`` 'paper' | 'robust'
+    (``uio.bank``); ``k1_method`` 'riccati' (needs ``process_weight`` q and
+    ``noise_weight`` r, ``uio.k1_process_weight``/``uio.k1_noise_weight``) | 'place'
+    (needs ``bandwidth_rad_s``, ``uio.k1_bandwidth_rad_s``); ``structure_threshold``
+    (sensitive if the band gain > this x the largest over observers); ``band_hz`` (low,
+    high) of the gains; ``measurement_noise_std_m_s`` the sensor noise std (m/s) of the
+    residual RMS and fault-to-noise figures.
+    """
+
+    kind: str
+    k1_method: str
+    process_weight: float | None
+    noise_weight: float | None
+    bandwidth_rad_s: float | None
+    structure_threshold: float
+    band_hz: tuple[float, float]
+    measurement_noise_std_m_s: float
+
+    def __post_init__(self):
+        if self.kind not in BANK_KINDS:
+            raise ParameterError(f'parameter uio.bank: {self.kind!r} is not one of '
+                                 f'{", ".join(BANK_KINDS)}')
+        if self.k1_method not in K1_METHODS:
+            raise ParameterError(f'parameter uio.k1_method: {self.k1_method!r} is not one of '
+                                 f'{", ".join(K1_METHODS)}')
+        knobs = {'k1_process_weight': self.process_weight,
+                 'k1_noise_weight': self.noise_weight,
+                 'k1_bandwidth_rad_s': self.bandwidth_rad_s,
+                 'measurement_noise_std_m_s': self.measurement_noise_std_m_s}
+        needed = {'riccati': ('k1_process_weight', 'k1_noise_weight'),
+                  'place': ('k1_bandwidth_rad_s',)}[self.k1_method]
+        for key, value in knobs.items():
+            if (value is not None or key in needed) and not (value is not None and value > 0):
+                raise ParameterError(f'parameter uio.{key} must be positive, got {value}')
+        if not 0 < self.structure_threshold < 1:
+            raise ParameterError('parameter uio.structure_threshold must be in (0, 1)')
+        check_band(self.band_hz)
+        object.__setattr__(self, 'band_hz', (float(self.band_hz[0]), float(self.band_hz[1])))
+
+    @property
+    def k1_options(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`design_uio` (add ``sample_time``)."""
+        return dict(k1_method=self.k1_method, process_weight=self.process_weight,
+                    noise_weight=self.noise_weight, bandwidth_rad_s=self.bandwidth_rad_s)
 
     @classmethod
     def from_parameters(cls, params: Mapping[str, Any]) -> DesignSettings:
+        """The ``uio.*`` keys of a flat parameter mapping (``load_parameters()``)."""
         band = get_float_list(params, 'uio.band_hz')
-        nyquist_hz = 0.5 / get_float(params, 'sample_time_s')
-        if len(band) != 2 or not 0 < band[0] < band[1] <= nyquist_hz:
-            raise ParameterError(f'parameter uio.band_hz: need [low, high] with 0 < low < high '
-                                 f'<= {nyquist_hz:g} Hz (Nyquist), got {band}')
-        settings = cls(kind=get_str(params, 'uio.bank', BANK_KINDS),
-                       k1_method=get_str(params, 'uio.k1_method', K1_METHODS),
-                       process_weight=get_float(params, 'uio.k1_process_weight'),
-                       noise_weight=get_float(params, 'uio.k1_noise_weight'),
-                       bandwidth_rad_s=get_float(params, 'uio.k1_bandwidth_rad_s'),
-                       structure_threshold=get_float(params, 'uio.structure_threshold'),
-                       band_hz=(band[0], band[1]),
-                       measurement_noise_std_m_s=get_float(
-                           params, 'uio.measurement_noise_std_m_s'))
-        for key, value in (('k1_process_weight', settings.process_weight),
-                           ('k1_noise_weight', settings.noise_weight),
-                           ('k1_bandwidth_rad_s', settings.bandwidth_rad_s),
-                           ('measurement_noise_std_m_s', settings.measurement_noise_std_m_s)):
-            if value <= 0:
-                raise ParameterError(f'parameter uio.{key} must be positive, got {value}')
-        if not 0 < settings.structure_threshold < 1:
-            raise ParameterError('parameter uio.structure_threshold must be in (0, 1)')
-        return settings
+        check_band(band, get_float(params, 'sample_time_s'))
+        return cls(kind=get_str(params, 'uio.bank', BANK_KINDS),
+                   k1_method=get_str(params, 'uio.k1_method', K1_METHODS),
+                   process_weight=get_float(params, 'uio.k1_process_weight'),
+                   noise_weight=get_float(params, 'uio.k1_noise_weight'),
+                   bandwidth_rad_s=get_float(params, 'uio.k1_bandwidth_rad_s'),
+                   structure_threshold=get_float(params, 'uio.structure_threshold'),
+                   band_hz=(band[0], band[1]),
+                   measurement_noise_std_m_s=get_float(params, 'uio.measurement_noise_std_m_s'))
 
 
 @dataclass(frozen=True)
@@ -179,9 +225,7 @@ def _design_observers(model: DiscreteModel, settings: DesignSettings) -> list[Ob
     A, B, B_d, C, Ts = model.A, model.B, model.B_d, model.C, model.sample_time
     m, p = model.n_inputs, model.n_outputs
     robust = settings.kind == 'robust'
-    knobs = dict(k1_method=settings.k1_method, process_weight=settings.process_weight,
-                 noise_weight=settings.noise_weight, bandwidth_rad_s=settings.bandwidth_rad_s,
-                 sample_time=Ts)
+    knobs = dict(settings.k1_options, sample_time=Ts)
     ground = (GROUND_MOTION,) if robust else ()
     specs = []
     for i in range(m):
@@ -197,8 +241,8 @@ def _design_observers(model: DiscreteModel, settings: DesignSettings) -> list[Ob
         specs.append(('detection: no decoupling (sees every fault and the ground motion)',
                       (), (A, B, C, np.zeros((A.shape[0], 0)))))
     else:
-        specs.append(('all actuators (paper #8)', tuple(f'actuator_{i + 1}' for i in range(m)),
-                      (A, B, C, B)))
+        specs.append(("all actuators (the paper's last observer)",
+                      tuple(f'actuator_{i + 1}' for i in range(m)), (A, B, C, B)))
     observers = []
     for number, (role, decoupled, matrices) in enumerate(specs, start=1):
         try:
@@ -226,17 +270,19 @@ def observer_gains(design: UIODesign, model: DiscreteModel, band_hz, sample_time
     return np.array(peaks), np.array(dcs)
 
 
-def design_bank(discrete_model: DiscreteModel, params: Mapping[str, Any] | None = None, *,
-                settings: DesignSettings | None = None) -> BankDesign:
-    """Design the bank selected by ``uio.bank`` and compute its structure matrix.
+def design_bank(discrete_model: DiscreteModel,
+                settings: DesignSettings | Mapping[str, Any]) -> BankDesign:
+    """Design the bank of ``settings.kind`` for ``discrete_model`` and its structure matrix.
 
-    ``params`` is the flat parameter mapping (``load_parameters()``); ``settings``
-    overrides it (for reports and tests that compare designs).
+    ``discrete_model`` holds the arrays (``DiscreteModel(A, B, B_d, C, sample_time)``;
+    m = B columns dampers, p = C rows sensors, m + p + 2 observers). ``settings`` is a
+    :class:`DesignSettings`; a flat parameter mapping is also taken (read by
+    ``DesignSettings.from_parameters``) for callers that hold one - new code calls
+    :func:`bank_from_parameters`.
     """
-    if settings is None:
-        if params is None:
-            raise ParameterError('design_bank needs params or settings')
-        settings = DesignSettings.from_parameters(params)
+    if not isinstance(settings, DesignSettings):
+        settings = DesignSettings.from_parameters(settings)
+    check_band(settings.band_hz, discrete_model.sample_time)
     model = discrete_model
     observers = _design_observers(model, settings)
     Ts = model.sample_time

@@ -124,12 +124,22 @@ def _placed_gain(A_o, C_o, bandwidth_rad_s, sample_time):
     return place_poles(A_o.T, C_o.T, poles).gain_matrix.T
 
 
+def _positive(value) -> bool:
+    """A finite number > 0 (None, NaN, inf and non-numbers are not)."""
+    number = isinstance(value, (int, float, np.integer, np.floating))
+    return number and not isinstance(value, bool) and bool(np.isfinite(value) and value > 0)
+
+
 def design_uio(A: np.ndarray, B: np.ndarray, C: np.ndarray, E1: np.ndarray, *,
-               k1_method: str = 'riccati', process_weight: float = 1.0,
-               noise_weight: float = 1e-2, bandwidth_rad_s: float = 50.0,
+               k1_method: str, process_weight: float | None = None,
+               noise_weight: float | None = None, bandwidth_rad_s: float | None = None,
                sample_time: float | None = None, tol: float = RANK_TOL) -> UIODesign:
     """Design the UIO decoupled from ``E1`` (columns = unknown-input directions).
 
+    ``k1_method`` ``'riccati'`` needs ``process_weight`` q and ``noise_weight`` r,
+    ``'place'`` needs ``bandwidth_rad_s`` and ``sample_time`` (s); the other method's
+    knobs are ignored. There are no default values: the shipped ones are the ``uio.k1_*``
+    keys of the parameter file (one source of truth; ``bank.DesignSettings`` reads them).
     ``E1`` may have zero columns (a plain observer). Raises :class:`UIODesignError` when
     rank(C E1) != rank(E1), when (C, T A) has an unobservable mode outside the unit
     circle, or when the chosen K1 leaves a pole on or outside it.
@@ -143,11 +153,12 @@ def design_uio(A: np.ndarray, B: np.ndarray, C: np.ndarray, E1: np.ndarray, *,
         raise UIODesignError('model matrices contain NaN or inf')
     if k1_method not in K1_METHODS:
         raise UIODesignError(f'k1_method {k1_method!r} is not one of {", ".join(K1_METHODS)}')
-    if k1_method == 'riccati' and not (process_weight > 0 and noise_weight > 0):
+    if k1_method == 'riccati' and not (_positive(process_weight) and _positive(noise_weight)):
         raise UIODesignError(f'riccati weights must be positive, got q = {process_weight}, '
                              f'r = {noise_weight}')
-    if k1_method == 'place' and not (bandwidth_rad_s > 0 and sample_time and sample_time > 0):
-        raise UIODesignError('place needs bandwidth_rad_s > 0 and sample_time > 0')
+    if k1_method == 'place' and not (_positive(bandwidth_rad_s) and _positive(sample_time)):
+        raise UIODesignError(f'place needs bandwidth_rad_s > 0 and sample_time > 0, got '
+                             f'{bandwidth_rad_s} and {sample_time}')
 
     rank = rank_condition(C, E1, tol)
     if not rank.holds:
