@@ -3,6 +3,12 @@
 Pure numpy/scipy (no rclpy). Discrete-time systems are ``(A, B, C, D)`` tuples of arrays,
 ``x(k+1) = A x + B w``, ``r = C x + D w``. The functions follow the textbook names
 (FaultDetectionTools.jl ``FDIanalysis``/``FDIperformance``, python-control ``obsv``).
+
+Hand-written so that the runtime needs numpy/scipy only (python-control is a test
+dependency); ``tests/test_uio_analysis.py`` checks each against python-control
+(``frequency_response``, ``dcgain``, ``norm(sys, 2)``, ``series``, ``obsv``, ``dlyap``) or,
+where python-control needs slycot (``balred``, ``gram``, ``minreal``), against the
+defining properties, on seeded random stable systems and on the shipped bank.
 """
 
 from __future__ import annotations
