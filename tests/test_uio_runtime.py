@@ -3,6 +3,7 @@ stamp pairing never mixes k and k-1 and counts what it drops."""
 
 import numpy as np
 import pytest
+from building_variants import FIVE_STORY, TWO_STORY
 
 from building_sim.faults import Fault
 from building_sim.scenario import load_scenario
@@ -10,7 +11,7 @@ from fdi_evaluation.closed_loop import simulate
 from sil_common.model import load_model
 from sil_common.pairing import StampPairer
 from sil_common.parameters import load_parameters
-from uio_bank.bank import design_bank
+from uio_bank.bank import bank_from_parameters, design_bank
 from uio_bank.runtime import ResidualBank, run_bank
 
 
@@ -36,7 +37,7 @@ def stepped(bank, measurement, command, observers=None):
 def test_step_equals_batch_sample_by_sample(bank, record):
     batch = run_bank(bank, record.measurement, record.command)
     steps = stepped(bank, record.measurement, record.command)
-    assert steps.shape == (record.measurement.shape[0], bank.n_observers, 3)
+    assert steps.shape == (record.measurement.shape[0], bank.n_observers, bank.n_outputs)
     for i in range(bank.n_observers):
         scale = max(np.max(np.abs(batch[i])), 1e-300)
         assert np.max(np.abs(steps[:, i] - batch[i])) <= 1e-10 * scale, i + 1
@@ -49,7 +50,7 @@ def test_batch_equals_plain_state_space_loop(bank, record):
     for observer, residual in zip(bank.observers, batch, strict=True):
         g = observer.design.generator
         xi = np.zeros(g.order)
-        expected = np.empty((w.shape[0], 3))
+        expected = np.empty((w.shape[0], bank.n_outputs))
         for k, wk in enumerate(w):
             expected[k] = g.C @ xi + g.D @ wk
             xi = g.A @ xi + g.B @ wk
@@ -121,3 +122,28 @@ def test_pairing_never_mixes_samples():
     assert pairer.add_command(4, [0.0, 0.0]) == []          # wrong length
     assert pairer.counters.out_of_order == 1 and pairer.counters.invalid == 2
     assert 'NaN' not in pairer.last_problem and 'values' in pairer.last_problem
+
+
+@pytest.mark.parametrize('building, overrides, kind', [('two_story', TWO_STORY, 'paper'),
+                                                       ('five_story', FIVE_STORY, 'robust')],
+                         ids=['two_story-paper', 'five_story-robust'])
+def test_other_buildings_step_equals_batch(building, overrides, kind):
+    """A 2-story 2-damper and a 5-story 3-damper building in closed loop (El Centro, sensor
+    noise, a damper fault): m + p + 2 residuals of length p, step = batch sample by sample,
+    sizes in the error messages from the model."""
+    params = load_parameters(overrides=dict(overrides, **{'uio.bank': kind}))
+    bank = bank_from_parameters(params)
+    m, p = bank.n_inputs, bank.n_outputs
+    record = simulate(params, load_scenario('elcentro').replace(
+        duration_s=2.0, faults=(Fault('actuator_2', 'additive', 1.0, 5e4),)))
+    assert record.measurement.shape[1] == p and record.command.shape[1] == m
+    batch = run_bank(bank, record.measurement, record.command)
+    steps = stepped(bank, record.measurement, record.command)
+    assert steps.shape == (record.measurement.shape[0], m + p + 2, p)
+    for i in range(bank.n_observers):
+        scale = max(np.max(np.abs(batch[i])), 1e-300)
+        assert np.max(np.abs(steps[:, i] - batch[i])) <= 1e-10 * scale, (building, i + 1)
+    with pytest.raises(ValueError, match=f'y of length {p} and u of length {m}'):
+        ResidualBank(bank).step(np.zeros(p + 1), np.zeros(m))
+    with pytest.raises(ValueError, match=rf'command must be \(10, {m}\)'):
+        run_bank(bank, np.zeros((10, p)), np.zeros((10, m + 1)))
