@@ -365,3 +365,18 @@ def test_two_story_robust_bank_does_not_exist_and_says_why(params):
     assert np.any(np.abs(zeros + 1.0912) < 1e-3), zeros
     # the paper bank of the same building exists (observers decoupled from one input each)
     assert design_bank(model, dict(two_story, **{'uio.bank': 'paper'})).n_observers == 6
+
+
+def test_riccati_failure_is_a_one_line_error_that_names_the_observer(params):
+    """A 0.1 %-damped 5-story building: scipy's DARE finds no solution for one observer at
+    r = 1e6; the error names the bank, the observer and the remedy, which works."""
+    lightly_damped = shear_frame([2.0e6, 1.8e6, 1.6e6, 1.4e6, 1.2e6], [6e3] * 5,
+                                 damper_stories=[1, 3, 5], damping_ratios=(0.001, 0.001))
+    robust = dict(params, **lightly_damped, **{'uio.bank': 'robust'})
+    with pytest.raises(UIODesignError, match=r'^robust bank, observer \d+ \(.*\): riccati K1 '
+                                             r'failed on the \d+-state observable part .*'
+                                             r'r = 1e\+06\): .*smaller noise weight') as error:
+        bank_from_parameters(robust)
+    assert '\n' not in str(error.value)
+    smaller = bank_from_parameters(dict(robust, **{'uio.k1_noise_weight': 1e2}))
+    assert smaller.n_observers == 10

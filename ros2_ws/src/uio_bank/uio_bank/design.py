@@ -114,14 +114,29 @@ def _riccati_gain(A_o, C_o, process_weight, noise_weight):
     n, p = A_o.shape[0], C_o.shape[0]
     Q = process_weight * np.eye(n)
     R = noise_weight * np.eye(p)
-    P = solve_discrete_are(A_o.T, C_o.T, Q, R)
+    try:
+        P = solve_discrete_are(A_o.T, C_o.T, Q, R)
+    except (ValueError, np.linalg.LinAlgError) as error:
+        # scipy's QZ ordering fails when the Hamiltonian pencil has eigenvalues too close
+        # to the unit circle: lightly damped modes (|z| within ~1e-5 of 1) and a large r
+        radius = float(np.max(np.abs(np.linalg.eigvals(A_o)), initial=0.0))
+        reason = ' '.join(str(error).split()).rstrip('.')
+        raise UIODesignError(
+            f'riccati K1 failed on the {n}-state observable part of (C, T A) (spectral '
+            f'radius {radius:.6g}, q = {process_weight:g}, r = {noise_weight:g}): {reason}; '
+            f'k1_method place or a smaller noise weight may work') from None
     return A_o @ P @ C_o.T @ np.linalg.inv(C_o @ P @ C_o.T + R)
 
 
 def _placed_gain(A_o, C_o, bandwidth_rad_s, sample_time):
     n = A_o.shape[0]
     poles = np.exp(-bandwidth_rad_s * (1 + 0.1 * np.arange(n)) * sample_time)
-    return place_poles(A_o.T, C_o.T, poles).gain_matrix.T
+    try:
+        return place_poles(A_o.T, C_o.T, poles).gain_matrix.T
+    except ValueError as error:   # e.g. more repeated poles than outputs
+        reason = ' '.join(str(error).split()).rstrip('.')
+        raise UIODesignError(f'place K1 failed on the {n}-state observable part of (C, T A) '
+                             f'at {bandwidth_rad_s:g} rad/s: {reason}') from None
 
 
 def _positive(value) -> bool:
