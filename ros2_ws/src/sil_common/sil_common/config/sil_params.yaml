@@ -35,6 +35,8 @@
       lockstep_timeout_s: 10.0          # no progress this long (wall) stops the run
       required_subscribers: [/building/measurement=1]   # topic=count before sample 0
     uio:                             # unknown input observer bank (uio_bank, docs/uio.md)
+      # the only place these values are written: uio_bank.bank.DesignSettings reads them,
+      # design_uio has no defaults. Bank size m + p + 2 follows from building.*
       bank: robust                   # paper | robust (also decoupled from the ground motion)
       k1_method: riccati             # riccati (dual Kalman gain) | place (real poles)
       k1_process_weight: 1.0         # riccati: Q = q I on the observable part of (C, TA)
