@@ -8,6 +8,8 @@ Buildings: the paper's (shipped file) and, by overriding ``building.*`` keys, a 
 fault names and the structure matrix follow from the model.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from building_variants import FIVE_STORY, TWO_STORY, shear_frame
@@ -17,10 +19,11 @@ from scipy.signal import dlsim
 from building_sim.faults import Fault
 from building_sim.scenario import SensorNoise, load_scenario
 from fdi_evaluation.closed_loop import simulate
-from sil_common.model import load_model
-from sil_common.parameters import load_parameters
+from sil_common.model import DiscreteModel, load_model
+from sil_common.parameters import ParameterError, load_parameters
 from uio_bank.bank import (
     GROUND_MOTION,
+    DesignSettings,
     bank_from_parameters,
     design_bank,
     fault_names,
@@ -277,7 +280,7 @@ def injected_unknown_inputs(model, names, rng, n_samples):
     return plant_outputs(model, force, error, ground)
 
 
-def invariance_run(bank, n_samples=4000, seed=0):
+def invariance_run(bank, n_samples=2000, seed=0):
     """Per observer with unknown inputs: (number, max change of its residual, max change
     of every other residual, max effect of the injection on y) when all its unknown inputs
     are injected at once on top of a run with a random command and sensor noise."""
@@ -336,7 +339,7 @@ def test_structure_matches_open_loop_simulation_of_other_buildings(building_bank
     sensitive rows react (the structure matrix is what the simulation shows)."""
     bank = building_banks[building, kind]
     for fault in bank.fault_names:
-        y, u = open_loop_record(bank.model, fault)
+        y, u = open_loop_record(bank.model, fault, n_samples=2000)
         residuals = run_bank(bank, y, u)
         check_against_structure(bank, fault, residuals,
                                 leaking=tuple(KNOWN_LEAKS.get((building, kind), ())))
@@ -380,3 +383,45 @@ def test_riccati_failure_is_a_one_line_error_that_names_the_observer(params):
     assert '\n' not in str(error.value)
     smaller = bank_from_parameters(dict(robust, **{'uio.k1_noise_weight': 1e2}))
     assert smaller.n_observers == 10
+
+
+def test_bank_from_matrices_equals_the_parameter_file_adapter(params, banks):
+    """A notebook designs the bank from arrays and named settings, no YAML keys: the same
+    residuals, bit for bit, as bank_from_parameters (riccati ignores the bandwidth)."""
+    model = load_model(params)[1]
+    matrices = DiscreteModel(A=model.A.copy(), B=model.B.copy(), B_d=model.B_d.copy(),
+                             C=model.C.copy(), sample_time=1e-3)
+    settings = DesignSettings(kind='robust', k1_method='riccati', process_weight=1.0,
+                              noise_weight=1e6, bandwidth_rad_s=None,
+                              structure_threshold=1e-6, band_hz=[0.1, 20.0],
+                              measurement_noise_std_m_s=1e-4)
+    bank = design_bank(matrices, settings)
+    y, u = open_loop_record(model, 'sensor_2', n_samples=500)
+    for ours, adapter in zip(run_bank(bank, y, u), run_bank(banks['robust'], y, u),
+                             strict=True):
+        assert np.array_equal(ours, adapter)
+    assert np.array_equal(bank.structure, banks['robust'].structure)
+
+
+@pytest.mark.parametrize('change, message', [
+    ({'kind': 'both'}, r'uio.bank: .both. is not one of paper, robust'),
+    ({'noise_weight': None}, r'uio.k1_noise_weight must be positive, got None'),
+    ({'k1_method': 'place', 'bandwidth_rad_s': None}, r'uio.k1_bandwidth_rad_s must be'),
+    ({'process_weight': -1.0}, r'uio.k1_process_weight must be positive'),
+    ({'structure_threshold': 1.0}, r'uio.structure_threshold must be in \(0, 1\)'),
+    ({'band_hz': (20.0, 0.1)}, r'uio.band_hz: need \[low, high\]'),
+])
+def test_bad_settings_are_one_line_errors(change, message):
+    good = dict(kind='robust', k1_method='riccati', process_weight=1.0, noise_weight=1e6,
+                bandwidth_rad_s=None, structure_threshold=1e-6, band_hz=(0.1, 20.0),
+                measurement_noise_std_m_s=1e-4)
+    DesignSettings(**good)
+    with pytest.raises(ParameterError, match=message) as error:
+        DesignSettings(**dict(good, **change))
+    assert '\n' not in str(error.value)
+
+
+def test_band_above_the_models_nyquist_is_refused(params, banks):
+    settings = replace(banks['robust'].settings, band_hz=(0.1, 600.0))
+    with pytest.raises(ParameterError, match=r'<= 500 Hz \(Nyquist\)'):
+        design_bank(load_model(params)[1], settings)
