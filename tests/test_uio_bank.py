@@ -19,6 +19,7 @@ from scipy.signal import dlsim
 from building_sim.faults import Fault
 from building_sim.scenario import SensorNoise, load_scenario
 from fdi_evaluation.closed_loop import simulate
+from sil_common.contract import n_observers
 from sil_common.model import DiscreteModel, load_model
 from sil_common.parameters import ParameterError, load_parameters
 from uio_bank.bank import (
@@ -28,7 +29,6 @@ from uio_bank.bank import (
     design_bank,
     fault_names,
     isolation,
-    n_observers,
 )
 from uio_bank.design import UIODesignError, augment_sensor_fault
 from uio_bank.runtime import ResidualBank, run_bank

@@ -60,11 +60,6 @@ def fault_names(n_dampers: int, n_sensors: int) -> tuple[str, ...]:
             + tuple(f'sensor_{j}' for j in range(1, n_sensors + 1)) + (GROUND_MOTION,))
 
 
-def n_observers(n_dampers: int, n_sensors: int) -> int:
-    """Size of either bank: one per damper, the ground motion, one per sensor, the last."""
-    return n_dampers + 1 + n_sensors + 1
-
-
 def check_band(band_hz, sample_time: float | None = None) -> None:
     """``[low, high]`` with 0 < low < high (<= Nyquist of ``sample_time`` s, if given),
     else a one-line ParameterError."""
