@@ -15,10 +15,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from sil_common import cdr, contract
-from sil_common.model import load_model
 from sil_common.pairing import StampPairer
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
-from uio_bank.bank import design_bank
+from uio_bank.bank import bank_from_parameters
 from uio_bank.runtime import ResidualBank
 
 
@@ -27,8 +26,8 @@ class UioBankNode(Node):
     def __init__(self, node_name: str = 'uio_bank', observers: tuple[int, ...] | None = None):
         super().__init__(node_name, automatically_declare_parameters_from_overrides=True)
         params = node_parameters(self)
-        _, model = load_model(params)
-        self.design = design_bank(model, params)
+        self.design = bank_from_parameters(params)
+        model = self.design.model
         self.bank = ResidualBank(self.design, observers if observers is not None
                                  else self.selected_observers(params))
         p = model.n_outputs
