@@ -1,14 +1,19 @@
 #!/usr/bin/env python3
 """The whole graph at 1 kHz: real time, lockstep, one-node vs eight-process bank.
 
-    python benchmarks/bench_graph.py [--seconds 40] [--skip-eight]
+    python benchmarks/bench_graph.py [--seconds 40] [--skip-eight] [--only NAME ...]
 
-Runs scripts/run_sil.py on El Centro (shortened to --seconds) in each configuration, one
-after the other in one run, and prints side by side: real-time factor, late commands and
-overruns of the simulator, latency from measurement to diagnosis (p50, p99; measured in
-the run script's process), and whether the bag holds every sample of every per-sample
-topic. Targets (issue 6): realtime RTF >= 0.99 with every sample recorded; lockstep >= 2x
-real time as one process.
+Runs scripts/run_sil.py on El Centro at 1 m/s^2 (shortened to --seconds) in each
+configuration, one after the other in one run, and prints side by side: real-time
+factor, late commands and overruns of the simulator, latency from measurement to
+diagnosis (p50, p99; measured in the run script's process), whether the bag holds every
+sample of every per-sample topic, and the node CPU per sample (sum over the node
+processes). Targets (docs/performance.md): realtime, every node its own process,
+recorder on: RTF >= 0.99, 0 samples missing, late commands <= 0.5 %, latency p99 <=
+20 ms; lockstep separate processes >= 1.5x, one process + recorder process >= 2.5x, one
+process without a bag >= 5x; eight-process bank lockstep >= 0.5x; node CPU <= 1.0 ms per
+sample. The eight-process bank (eight residual topics, the old contract's deliveries per
+sample for the bank's output) runs in the same run as the reference.
 """
 
 from __future__ import annotations
@@ -24,17 +29,22 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
-PER_SAMPLE = ['/clock', '/building/measurement', '/building/ground_acceleration',
-              '/building/state', '/control/command'] + [f'/uio/residual_{i}' for i in range(1, 9)]
 
 
 def bag_complete(bag: Path, samples: int) -> str:
-    """'yes' if every per-sample topic has every stamp 0..N-1 exactly once."""
+    """'yes' if every per-sample topic of the bag has every stamp 0..N-1 exactly once."""
     from sil_bag.reader import read_bag
-    recorded = read_bag(bag, PER_SAMPLE)
-    missing = {topic: samples - len(recorded.raw(topic)) for topic in PER_SAMPLE}
-    lost = {t: n for t, n in missing.items() if n}
-    return 'yes' if not lost else 'NO: ' + ', '.join(f'{t} -{n}' for t, n in lost.items())
+    from sil_bag.topics import per_sample_topics, stamp_ns_of_cdr
+    recorded = read_bag(bag)
+    topics = sorted(per_sample_topics(64) & set(recorded.types))
+    expected = set(range(samples))
+    lost = {}
+    for topic in topics:
+        stamps = {stamp_ns_of_cdr(d) // 1_000_000 for d in recorded.raw(topic).data}
+        if stamps != expected or len(recorded.raw(topic)) != samples:
+            lost[topic] = samples - len(stamps & expected)
+    return (f'yes ({len(topics)} topics)' if not lost
+            else 'NO: ' + ', '.join(f'{t} -{n}' for t, n in lost.items()))
 
 
 def run(name: str, scenario: Path, workdir: Path, *options: str) -> dict:
@@ -59,6 +69,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seconds', type=float, default=40.0)
     parser.add_argument('--skip-eight', action='store_true', help='skip the 8-process bank')
+    parser.add_argument('--only', nargs='+', default=None,
+                        help='run only the configurations whose label contains one of these')
+    parser.add_argument('--foxglove', action='store_true',
+                        help='also the realtime run with the Foxglove bridge on')
     args = parser.parse_args()
     workdir = Path(tempfile.mkdtemp(prefix='bench_graph_'))
     scenario = workdir / 'elcentro.yaml'
@@ -75,19 +89,27 @@ def main() -> None:
     if not args.skip_eight:
         configurations += [('realtime, 8-process bank', ['--mode', 'realtime', '--bank', 'eight']),
                            ('lockstep, 8-process bank', ['--mode', 'lockstep', '--bank', 'eight'])]
+    if args.foxglove:
+        configurations.insert(1, ('realtime, 1-node, foxglove', ['--mode', 'realtime',
+                                                                 '--foxglove']))
+    if args.only:
+        configurations = [c for c in configurations if any(o in c[0] for o in args.only)]
     rows = [run(f'run{i}', scenario, workdir, *options) | {'label': label}
             for i, (label, options) in enumerate(configurations)]
     print(f'\nwhole graph + recorder, El Centro {args.seconds:g} s, {os.cpu_count()} cores')
-    print(f'{"configuration":<26} {"RTF":>6} {"late cmds":>10} {"overruns":>9} '
-          f'{"p50 ms":>7} {"p99 ms":>7}  every sample in bag')
+    print(f'{"configuration":<28} {"RTF":>6} {"late cmds":>10} {"overruns":>9} '
+          f'{"p50 ms":>7} {"p99 ms":>7} {"CPU ms/sample":>13}  every sample in bag')
     for row in rows:
         if row.get('failed'):
-            print(f'{row["label"]:<26} FAILED')
+            print(f'{row["label"]:<28} FAILED')
             continue
         p50, p99 = row['latency_p50_ms'], row['latency_p99_ms']
-        print(f'{row["label"]:<26} {row["real_time_factor"]:6.2f} {row["late_commands"]:10.0f} '
-              f'{row["overruns"]:9.0f} {p50 or float("nan"):7.2f} {p99 or float("nan"):7.2f}  '
-              f'{row["bag"]}')
+        cpu = row.get('cpu_s') or {}
+        per_sample = sum(cpu.values()) / row['samples'] * 1e3 if cpu else float('nan')
+        late = f'{row["late_commands"]:.0f} ({row["late_commands"] / row["samples"]:.1%})'
+        print(f'{row["label"]:<28} {row["real_time_factor"]:6.2f} {late:>10} '
+              f'{row["overruns"]:9.0f} {p50 or float("nan"):7.2f} {p99 or float("nan"):7.2f} '
+              f'{per_sample:13.2f}  {row["bag"]}')
     print('\nCPU seconds per node process (user + system) in the multi-process runs:')
     for row in rows:
         if row.get('cpu_s'):

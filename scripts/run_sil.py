@@ -21,6 +21,7 @@ import functools
 import json
 import os
 import re
+import resource
 import shutil
 import signal
 import subprocess
@@ -243,6 +244,11 @@ def main() -> int:
             while time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.05)
         cpu = graph.cpu_seconds()
+        if simulator.returncode is not None:
+            # the simulator has exited and been reaped (the only child so far): its CPU
+            # is what the reaped children used
+            usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu['simulator'] = usage.ru_utime + usage.ru_stime
     finally:
         graph.stop()
         executor.shutdown(timeout_sec=1.0)
