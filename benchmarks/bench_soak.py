@@ -90,8 +90,8 @@ def main() -> int:
           f'late commands {figures["late_commands"]:.0f} '
           f'({figures["late_commands"] / figures["samples"]:.2%}), '
           f'latency p50/p99 {figures["latency_p50_ms"]:.1f}/{figures["latency_p99_ms"]:.1f} ms')
-    print(f'{"node":<12} {"RSS at %.0f s (MB)" % first[0]:>20} {"at %.0f s (MB)" % last[0]:>16} '
-          f'{"growth (MB)":>12}  (target < 20 MB)')
+    head_first, head_last = f'RSS at {first[0]:.0f} s (MB)', f'at {last[0]:.0f} s (MB)'
+    print(f'{"node":<12} {head_first:>20} {head_last:>16} {"growth (MB)":>12}  (target < 20 MB)')
     worst = 0.0
     for name in NODES:
         if name in first[1] and name in last[1]:
