@@ -33,7 +33,8 @@ from building_sim.faults import Fault
 from building_sim.scenario import Scenario
 from building_sim.simulation import BuildingSimulator, SimulationRecord
 from fdi_evaluation import closed_loop, fast_kernels
-from fdi_supervisor.supervisor import DiagnosisRecord, supervise
+from fdi_evaluation.fast_supervisor import supervise_fast
+from fdi_supervisor.supervisor import DiagnosisRecord
 from lqr_controller.lqr import LqrController
 from sil_common.model import load_model
 
@@ -214,8 +215,8 @@ class FastChain:
     def diagnose(self, simulation: SimulationRecord, residuals_: np.ndarray) -> DiagnosisRecord:
         """``closed_loop.diagnose`` of a record and its residuals."""
         time_ns = closed_loop.Run(simulation, residuals_).time_ns
-        return supervise(self.supervisor, time_ns, residuals_, simulation.measurement,
-                         simulation.command)
+        return supervise_fast(self.supervisor, time_ns, residuals_, simulation.measurement,
+                              simulation.command)
 
     def run(self, scenario: Scenario) -> ChainRun:
         simulation = self.simulate(scenario)

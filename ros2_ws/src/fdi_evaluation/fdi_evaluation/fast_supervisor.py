@@ -1,0 +1,204 @@
+"""The supervisor over a whole record, deciding only where a decision can change.
+
+``fdi_supervisor.supervisor.supervise`` steps its decision logic (thresholds held during
+an episode, warm-up, isolation, messages) in Python at every sample; that is most of
+the cost of an offline run. Here J_i, e_y and e_u come from a compiled loop, the
+threshold Th_i(k) and the alarms J_i > Th_i from arrays, and the supervisor's own
+decision (``Supervisor._decide``: one code path with the node) runs only at the samples
+where its answer can differ from the sample before:
+
+* the first sample and the first warmed-up one;
+* every sample with an alarm while no fault is latched, and every sample of an open
+  episode (its threshold is held, its confirm and timeout clocks run);
+* every sample where "the building is shaking" (e_y(k-1) above its level) changes;
+* every sample while a fault is latched with a release time (it may be released).
+
+Elsewhere the decision is the previous one and Th_i is the unheld threshold. This is
+exact for a record of accepted samples only (finite, in order, no gap: what a simulated
+run is); any other record goes through ``supervise`` unchanged.
+
+Written against the current ``Supervisor`` (its ``_decide`` and intake count); this is
+the one module of fdi_evaluation that depends on them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from fdi_evaluation import fast_kernels
+from fdi_supervisor.evaluation import threshold as evaluation_threshold
+from fdi_supervisor.supervisor import DiagnosisRecord, Supervisor, SupervisorConfig, supervise
+
+
+def evaluation_arrays(config: SupervisorConfig, residuals: np.ndarray,
+                      measurement: np.ndarray, command: np.ndarray):
+    """J (N, n_obs), e_y (N,) m/s, e_u (N,) N from a reset: ``evaluate_segment`` to
+    rounding, by the step-wise evaluator's recursion."""
+    c = config.evaluation
+    n_obs, p = c.n_observers, residuals.shape[2]
+    rank = np.array([w.shape[0] if c.usable[i] else 0 for i, w in enumerate(c.whitening)],
+                    dtype=np.int64)
+    whitening = np.zeros((n_obs, max(int(rank.max(initial=0)), 1), p))
+    for i, w in enumerate(c.whitening):
+        whitening[i, :rank[i]] = w[:rank[i]]
+    n = residuals.shape[0]
+    evaluation = np.empty((n, n_obs))
+    output_excitation = np.empty(n)
+    input_excitation = np.empty(n)
+    fast_kernels.evaluation(whitening, rank, c.window_samples, c.excitation_pole,
+                            np.ascontiguousarray(residuals, dtype=float),
+                            np.ascontiguousarray(measurement, dtype=float),
+                            np.ascontiguousarray(command, dtype=float),
+                            evaluation, output_excitation, input_excitation)
+    return evaluation, output_excitation, input_excitation
+
+
+def _all_accepted(config: SupervisorConfig, times: np.ndarray, residuals, measurement,
+                  command) -> bool:
+    """Every sample passes the supervisor's data checks (no reset after the first)."""
+    n_obs = config.evaluation.n_observers
+    p = config.evaluation.whitening[0].shape[1] if n_obs else 0
+    return (times.size > 0 and residuals.ndim == 3 and residuals.shape[1:] == (n_obs, p)
+            and measurement.shape == (times.size, p) and command.ndim == 2
+            and command.shape[0] == times.size
+            and bool(np.all(np.diff(times) > 0))
+            and bool(np.all(np.diff(times) <= (config.max_gap_samples + 1)
+                            * config.sample_time_ns))
+            and bool(np.isfinite(residuals).all() and np.isfinite(measurement).all()
+                     and np.isfinite(command).all()))
+
+
+class _Episode:
+    """An open episode from sample ``start``: the held threshold (the excitation may
+    fall, not rise: running minimum of e(k-1) from the opening sample) and its alarms
+    as bit masks, computed for a growing stretch of samples."""
+
+    def __init__(self, config, start, evaluation, previous_y, previous_u):
+        self.config, self.start = config, start
+        self._evaluation, self._previous = evaluation, (previous_y, previous_u)
+        self.end = start
+        self._extend(start + 4 * max(config.episode_timeout_ns // config.sample_time_ns, 256))
+
+    def _extend(self, end):
+        c = self.config.evaluation
+        s, end = self.start, min(end, self._evaluation.shape[0])
+        self.held_y = np.minimum.accumulate(self._previous[0][s:end])
+        self.held_u = np.minimum.accumulate(self._previous[1][s:end])
+        self.threshold = evaluation_threshold(c, self.held_y, self.held_u)
+        self.mask = _alarm_masks(c, self._evaluation[s:end], self.threshold)
+        changed = s + 1 + np.flatnonzero(self.mask[1:] != self.mask[:-1])
+        # the first sample of a new alarm pattern and the last of the one before (its
+        # last alarm starts the episode timeout)
+        self.changes = np.union1d(changed - 1, changed)
+        self.end = end
+
+    def cover(self, index):
+        """Make the arrays reach sample ``index`` (doubling the stretch)."""
+        while index >= self.end and self.end < self._evaluation.shape[0]:
+            self._extend(self.start + 2 * (self.end - self.start))
+
+
+def _alarm_masks(constants, evaluation, threshold) -> np.ndarray:
+    """Alarms J_i > Th_i of usable observers, one bit per observer, per sample."""
+    bits = np.left_shift(1, np.arange(constants.n_observers, dtype=np.int64))
+    return ((constants.usable & (evaluation > threshold)) * bits).sum(axis=1)
+
+
+def _next(indices: np.ndarray, after: int, none: int) -> int:
+    """The first of the sorted ``indices`` above ``after`` (``none`` if there is none)."""
+    at = np.searchsorted(indices, after, side='right')
+    return int(indices[at]) if at < indices.size else none
+
+
+def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: np.ndarray,
+                   measurement: np.ndarray, command: np.ndarray) -> DiagnosisRecord:
+    """``supervise`` (same arguments, same record), computed event by event."""
+    times = np.asarray(time_ns, dtype=np.int64)
+    residuals = np.asarray(residuals, dtype=float)
+    measurement = np.asarray(measurement, dtype=float)
+    command = np.asarray(command, dtype=float)
+    if not _all_accepted(config, times, residuals, measurement, command):
+        return supervise(config, time_ns, residuals, measurement, command)
+    c = config.evaluation
+    n = times.size
+    evaluation, e_y, e_u = evaluation_arrays(config, residuals, measurement, command)
+    # what the supervisor sees at k: the excitation up to k-1 (0 before the first sample)
+    previous_y = np.concatenate([[0.0], e_y[:-1]])
+    previous_u = np.concatenate([[0.0], e_u[:-1]])
+    threshold = evaluation_threshold(c, previous_y, previous_u)   # unheld, (N, n_obs)
+    shaking = previous_y > config.ground_motion_level_m_s
+    warm = min(config.warmup_samples, n - 1)    # first warmed-up sample
+    # samples where the decision may change whatever the supervisor's state: the first,
+    # the first warmed-up one, a change of shaking after the warm-up (STALE before it)
+    candidates = np.union1d([0, warm], warm + 1 + np.flatnonzero(
+        shaking[warm + 1:] != shaking[warm:-1]))
+    unheld_alarms = np.flatnonzero(_alarm_masks(c, evaluation, threshold))
+    unheld_alarms = unheld_alarms[unheld_alarms >= warm]
+
+    supervisor = Supervisor(config)
+    isolator = supervisor.isolator
+    changes = []
+
+    def decide(k: int, held=None) -> None:
+        """The supervisor's own decision at sample k, its state set as after k-1."""
+        supervisor._previous_excitation = (float(previous_y[k]), float(previous_u[k]))
+        if held is not None:
+            supervisor._held = held
+        supervisor.intake.accepted = k + 1
+        statuses, threshold[k] = supervisor._decide(int(times[k]), evaluation[k],
+                                                    float(e_y[k]), float(e_u[k]))
+        if not changes or statuses != changes[-1][1]:
+            changes.append((k, statuses))
+
+    k = -1                      # last sample decided
+    episode = None
+    while k + 1 < n:
+        if isolator.latched_fault is not None and config.release_time_ns > 0:
+            k += 1              # a latch that may be released: every sample
+            decide(k)
+            continue
+        if episode is None:
+            # no episode: a change of shaking, or an alarm while nothing is latched
+            k = min(_next(candidates, k, n),
+                    n if isolator.latched_fault is not None else _next(unheld_alarms, k, n))
+            if k >= n:
+                break
+            decide(k)
+            if isolator.episode_open:
+                episode = _Episode(config, k, evaluation, previous_y, previous_u)
+                pattern = since = last_alarm = None
+        else:
+            # open episode: its threshold is held; between the samples below its alarm
+            # pattern, its clocks and the shaking flag stay as they are
+            episode.cover(k + 1)
+            mask = int(episode.mask[k - episode.start])
+            if mask:
+                last_alarm = k
+                if pattern is None or mask | pattern != pattern:
+                    pattern, since = (pattern or 0) | mask, k
+            following = [_next(episode.changes, k, n), _next(candidates, k, n),
+                         int(np.searchsorted(times, times[since] + config.confirm_time_ns)),
+                         int(np.searchsorted(times, times[last_alarm]
+                                             + config.episode_timeout_ns))]
+            if episode.end < n:
+                following.append(episode.end - 1)
+            after = min([value for value in following if value > k] + [n])
+            stop = min(after, n)
+            threshold[k + 1:stop] = episode.threshold[k + 1 - episode.start:
+                                                      stop - episode.start]
+            if after >= n:
+                break
+            k = after
+            held = k - 1 - episode.start
+            decide(k, held=(float(episode.held_y[held]), float(episode.held_u[held])))
+        if episode is not None and not isolator.episode_open:
+            episode = None
+    names = config.status_names
+    levels = np.zeros((n, len(names)), dtype=np.int8)
+    bounds = [index for index, _ in changes] + [n]
+    for (start, statuses), end in zip(changes, bounds[1:], strict=True):
+        levels[start:end] = [s.level for s in statuses]
+    alarms = c.usable & (evaluation > threshold)
+    return DiagnosisRecord(times, names, levels, evaluation, threshold, alarms, changes)
