@@ -137,8 +137,10 @@ def residuals(stacked: StackedBank, measurement: np.ndarray, command: np.ndarray
     measurement = np.ascontiguousarray(measurement, dtype=float)
     command = np.ascontiguousarray(command, dtype=float)
     out = np.empty((measurement.shape[0], stacked.n_observers, stacked.n_outputs))
-    fast_kernels.residual_bank(stacked.offsets, stacked.A, stacked.B, stacked.C, stacked.D,
-                               measurement, command, out)
+    d_columns = tuple(int(j) for j in np.flatnonzero(np.any(stacked.D != 0, axis=0)))
+    kernel = fast_kernels.bank_kernel(tuple(int(o) for o in stacked.offsets),
+                                      stacked.n_outputs, command.shape[1], d_columns or (0,))
+    kernel(stacked.A, stacked.B, stacked.C, stacked.D, measurement, command, out)
     return out
 
 
@@ -190,7 +192,8 @@ class FastChain:
         applied = np.empty((count, m))
         state = np.empty((count, 2 * n))
         p, c = plant.plant, self.controller
-        diverged = fast_kernels.closed_loop(
+        kernel = fast_kernels.closed_loop_kernel(2 * n, n, m)
+        diverged = kernel(
             *_contiguous(p.A, p.B, p.B_d[:, 0], p.C), *self._controller_matrices,
             float(c.force_limit_N), *_contiguous(plant.noise, plant.ground_acceleration),
             sensors.kind, sensors.index, sensors.active, sensors.value,

@@ -24,6 +24,7 @@ the one module of fdi_evaluation that depends on them.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -32,27 +33,41 @@ from fdi_supervisor.evaluation import threshold as evaluation_threshold
 from fdi_supervisor.supervisor import DiagnosisRecord, Supervisor, SupervisorConfig, supervise
 
 
-def evaluation_arrays(config: SupervisorConfig, residuals: np.ndarray,
-                      measurement: np.ndarray, command: np.ndarray):
-    """J (N, n_obs), e_y (N,) m/s, e_u (N,) N from a reset: ``evaluate_segment`` to
-    rounding, by the step-wise evaluator's recursion."""
+@dataclass(frozen=True)
+class UnheldEvaluation:
+    """J_i, e_y, e_u over a record from a reset, the threshold Th_i(k) on the excitation
+    up to k-1 as it is outside an episode, and its alarms (bit i: observer i + 1)."""
+
+    evaluation: np.ndarray          # (N, n_obs)
+    output_excitation: np.ndarray   # (N,) m/s
+    input_excitation: np.ndarray    # (N,) N
+    threshold: np.ndarray           # (N, n_obs)
+    alarm_mask: np.ndarray          # (N,) int64
+
+
+def evaluate(config: SupervisorConfig, residuals: np.ndarray, measurement: np.ndarray,
+             command: np.ndarray) -> UnheldEvaluation:
+    """The compiled evaluation: ``evaluate_segment`` and ``threshold`` to rounding."""
     c = config.evaluation
     n_obs, p = c.n_observers, residuals.shape[2]
+    if n_obs > 63:
+        raise ValueError(f'{n_obs} observers: alarm masks hold at most 63')
     rank = np.array([w.shape[0] if c.usable[i] else 0 for i, w in enumerate(c.whitening)],
                     dtype=np.int64)
     whitening = np.zeros((n_obs, max(int(rank.max(initial=0)), 1), p))
     for i, w in enumerate(c.whitening):
         whitening[i, :rank[i]] = w[:rank[i]]
     n = residuals.shape[0]
-    evaluation = np.empty((n, n_obs))
-    output_excitation = np.empty(n)
-    input_excitation = np.empty(n)
-    fast_kernels.evaluation(whitening, rank, c.window_samples, c.excitation_pole,
-                            np.ascontiguousarray(residuals, dtype=float),
-                            np.ascontiguousarray(measurement, dtype=float),
-                            np.ascontiguousarray(command, dtype=float),
-                            evaluation, output_excitation, input_excitation)
-    return evaluation, output_excitation, input_excitation
+    out = UnheldEvaluation(np.empty((n, n_obs)), np.empty(n), np.empty(n),
+                           np.empty((n, n_obs)), np.empty(n, dtype=np.int64))
+    kernel = fast_kernels.evaluation_kernel(tuple(int(r) for r in rank), p, c.window_samples)
+    kernel(whitening, np.asarray(c.usable, dtype=np.bool_), c.excitation_pole,
+           *(np.ascontiguousarray(a, dtype=float) for a in (
+               c.noise_threshold, c.output_gain, c.input_gain, residuals, measurement,
+               command)),
+           out.evaluation, out.output_excitation, out.input_excitation, out.threshold,
+           out.alarm_mask)
+    return out
 
 
 def _all_accepted(config: SupervisorConfig, times: np.ndarray, residuals, measurement,
@@ -123,18 +138,19 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
         return supervise(config, time_ns, residuals, measurement, command)
     c = config.evaluation
     n = times.size
-    evaluation, e_y, e_u = evaluation_arrays(config, residuals, measurement, command)
+    unheld = evaluate(config, residuals, measurement, command)
+    evaluation, e_y, e_u = unheld.evaluation, unheld.output_excitation, unheld.input_excitation
+    threshold = unheld.threshold              # overwritten where an episode holds it
     # what the supervisor sees at k: the excitation up to k-1 (0 before the first sample)
     previous_y = np.concatenate([[0.0], e_y[:-1]])
     previous_u = np.concatenate([[0.0], e_u[:-1]])
-    threshold = evaluation_threshold(c, previous_y, previous_u)   # unheld, (N, n_obs)
     shaking = previous_y > config.ground_motion_level_m_s
     warm = min(config.warmup_samples, n - 1)    # first warmed-up sample
     # samples where the decision may change whatever the supervisor's state: the first,
     # the first warmed-up one, a change of shaking after the warm-up (STALE before it)
     candidates = np.union1d([0, warm], warm + 1 + np.flatnonzero(
         shaking[warm + 1:] != shaking[warm:-1]))
-    unheld_alarms = np.flatnonzero(_alarm_masks(c, evaluation, threshold))
+    unheld_alarms = np.flatnonzero(unheld.alarm_mask)
     unheld_alarms = unheld_alarms[unheld_alarms >= warm]
 
     supervisor = Supervisor(config)
