@@ -162,54 +162,63 @@ class ChainRun(NamedTuple):
         return closed_loop.Run(self.simulation, self.residuals)
 
 
+def simulate(params: Mapping[str, Any], scenario: Scenario,
+             controller: LqrController | None = None) -> SimulationRecord:
+    """``closed_loop.simulate(params, scenario)``: plant, faults and the Kalman + LQR
+    controller of the parameters (``controller``: that LqrController, made once)."""
+    if controller is None:
+        _, model = load_model(params)
+        controller = LqrController.from_parameters(params, model)
+    plant = BuildingSimulator(params, scenario)   # ground motion, noise, the checks
+    count = plant.n_samples
+    time_s = np.arange(count) * plant.sample_time_s
+    sensors = fault_table(scenario.faults, 'sensor', time_s)
+    actuators = fault_table(scenario.faults, 'actuator', time_s)
+    n, m = plant.model.n_stories, plant.model.n_dampers
+    measurement = np.empty((count, n))
+    command = np.empty((count, m))
+    applied = np.empty((count, m))
+    state = np.empty((count, 2 * n))
+    p, model, design = plant.plant, controller.model, controller.design
+    kernel = fast_kernels.closed_loop_kernel(2 * n, n, m)
+    diverged = kernel(
+        *_contiguous(p.A, p.B, p.B_d[:, 0], p.C, model.A, model.B, model.C, design.L,
+                     design.K),
+        float(design.force_limit_N), *_contiguous(plant.noise, plant.ground_acceleration),
+        sensors.kind, sensors.index, sensors.active, sensors.value,
+        actuators.kind, actuators.index, actuators.active, actuators.value,
+        measurement, state, command, applied)
+    if diverged >= 0:
+        # the Python path raises the plant's own PlantDivergedError
+        return closed_loop.simulate(params, scenario)
+    truth = {name: np.zeros(count, bool) for name in plant.components}
+    for fault in scenario.faults:
+        truth[fault.component] |= fault_present(fault, time_s)
+    truth['ground_motion'] = np.asarray(plant.ground_motion_active, dtype=bool)
+    return SimulationRecord(time_s=time_s, measurement=measurement, command=command,
+                            applied_force=applied, state=state,
+                            ground_acceleration=plant.ground_acceleration,
+                            fault_active=truth)
+
+
 class FastChain:
     """The compiled chain of one parameter set and bank; :meth:`run` per scenario.
 
-    Holds what every run of a campaign shares: the nominal model, the controller
-    design, the stacked bank and the supervisor configuration.
+    Holds what every run of a campaign shares: the controller (nominal model and its
+    design), the stacked bank and the supervisor configuration (a few ms per run).
     """
 
     def __init__(self, params: Mapping[str, Any], bank=None):
         self.params = params
         self.bank = closed_loop.design(params) if bank is None else bank
-        _, self.model = load_model(params)
-        self.controller = LqrController.from_parameters(params, self.model).design
-        self._controller_matrices = _contiguous(self.model.A, self.model.B, self.model.C,
-                                                self.controller.L, self.controller.K)
+        _, model = load_model(params)
+        self.controller = LqrController.from_parameters(params, model)
         self.stacked = StackedBank.from_bank(self.bank)
         self.supervisor = closed_loop.supervisor_config(params, self.bank)
 
     def simulate(self, scenario: Scenario) -> SimulationRecord:
         """``closed_loop.simulate(params, scenario)`` (plant, faults, Kalman + LQR)."""
-        plant = BuildingSimulator(self.params, scenario)   # ground motion, noise, checks
-        count = plant.n_samples
-        time_s = np.arange(count) * plant.sample_time_s
-        sensors = fault_table(scenario.faults, 'sensor', time_s)
-        actuators = fault_table(scenario.faults, 'actuator', time_s)
-        n, m = plant.model.n_stories, plant.model.n_dampers
-        measurement = np.empty((count, n))
-        command = np.empty((count, m))
-        applied = np.empty((count, m))
-        state = np.empty((count, 2 * n))
-        p, c = plant.plant, self.controller
-        kernel = fast_kernels.closed_loop_kernel(2 * n, n, m)
-        diverged = kernel(
-            *_contiguous(p.A, p.B, p.B_d[:, 0], p.C), *self._controller_matrices,
-            float(c.force_limit_N), *_contiguous(plant.noise, plant.ground_acceleration),
-            sensors.kind, sensors.index, sensors.active, sensors.value,
-            actuators.kind, actuators.index, actuators.active, actuators.value,
-            measurement, state, command, applied)
-        if diverged >= 0:
-            # the Python path raises the plant's own PlantDivergedError
-            return closed_loop.simulate(self.params, scenario)
-        truth = {name: np.zeros(count, bool) for name in plant.components}
-        for fault in scenario.faults:
-            truth[fault.component] |= fault_present(fault, time_s)
-        truth['ground_motion'] = np.asarray(plant.ground_motion_active, dtype=bool)
-        return SimulationRecord(time_s=time_s, measurement=measurement, command=command,
-                                applied_force=applied, state=state,
-                                ground_acceleration=plant.ground_acceleration,
-                                fault_active=truth)
+        return simulate(self.params, scenario, self.controller)
 
     def residuals(self, measurement: np.ndarray, command: np.ndarray) -> np.ndarray:
         """(N, n_obs, p) residuals of the bank (``closed_loop.residual_array``)."""

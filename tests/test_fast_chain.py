@@ -1,0 +1,268 @@
+"""The compiled offline chain (fdi_evaluation.fast_chain) against the Python chain
+(closed_loop.run + closed_loop.diagnose, the cores the nodes call), sample by sample.
+
+Numba compiles once per test process (module-scoped chain; the kernels are cached on
+disk, so later runs only load them).
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from building_sim.faults import Fault
+from building_sim.scenario import load_scenario, parse_scenario, shipped_scenarios
+from building_sim.simulation import PlantDivergedError
+from fdi_evaluation import closed_loop, fast_chain
+from fdi_evaluation.fast_supervisor import evaluate, supervise_fast
+from fdi_supervisor.evaluation import threshold
+from fdi_supervisor.supervisor import supervise
+from sil_common.parameters import load_parameters
+
+RTOL = 1e-9     # of each stream's largest absolute value over the record
+
+
+@pytest.fixture(scope='module')
+def params():
+    return load_parameters()
+
+
+@pytest.fixture(scope='module')
+def robust(params):
+    bank = closed_loop.design(params)
+    return fast_chain.FastChain(params, bank)
+
+
+@pytest.fixture(scope='module')
+def paper(params):
+    paper_params = dict(params, **{'uio.bank': 'paper'})
+    return fast_chain.FastChain(paper_params, closed_loop.design(paper_params))
+
+
+def assert_close(fast, reference, what):
+    fast, reference = np.asarray(fast), np.asarray(reference)
+    assert fast.shape == reference.shape, what
+    scale = np.abs(reference).max(initial=0.0)
+    error = np.abs(fast - reference).max(initial=0.0)
+    assert error <= RTOL * scale, f'{what}: error {error:.3g} against scale {scale:.3g}'
+
+
+def assert_same_diagnosis(fast, reference):
+    """Every change of decision at the same sample, with the same statuses (levels,
+    messages, isolated component, onset), and the same alarms."""
+    assert [k for k, _ in fast.changes] == [k for k, _ in reference.changes]
+    for (k, statuses), (_, expected) in zip(fast.changes, reference.changes, strict=True):
+        assert statuses == expected, f'decision at sample {k}'
+    assert fast.status_names == reference.status_names
+    assert np.array_equal(fast.levels, reference.levels)
+    assert np.array_equal(fast.alarms, reference.alarms)
+    assert np.array_equal(fast.time_ns, reference.time_ns)
+
+
+def compare_runs(chain, scenario):
+    reference = closed_loop.run(chain.params, chain.bank, scenario)
+    diagnosis = closed_loop.diagnose(chain.params, chain.bank, reference)
+    simulation, residuals, fast_diagnosis = chain.run(scenario)
+    expected = reference.simulation
+    assert np.array_equal(simulation.time_s, expected.time_s)
+    assert np.array_equal(simulation.ground_acceleration, expected.ground_acceleration)
+    assert sorted(simulation.fault_active) == sorted(expected.fault_active)
+    for name, active in expected.fault_active.items():
+        assert np.array_equal(simulation.fault_active[name], active), name
+    for name in ('measurement', 'command', 'applied_force', 'state'):
+        assert_close(getattr(simulation, name), getattr(expected, name), name)
+    assert residuals.shape == reference.residuals.shape
+    for i in range(residuals.shape[1]):      # each observer on its own scale
+        assert_close(residuals[:, i], reference.residuals[:, i], f'residual {i + 1}')
+    assert_close(fast_diagnosis.evaluation, diagnosis.evaluation, 'J')
+    assert_close(fast_diagnosis.threshold, diagnosis.threshold, 'Th')
+    assert_same_diagnosis(fast_diagnosis, diagnosis)
+    return diagnosis
+
+
+@pytest.mark.parametrize('name', shipped_scenarios())
+def test_every_shipped_scenario_matches_the_python_chain(robust, name):
+    diagnosis = compare_runs(robust, load_scenario(name))
+    assert len(diagnosis.changes) >= 2       # warm-up, then decisions: something compared
+
+
+@pytest.mark.parametrize('name', ['elcentro_sensor_fault', 'paper_sensor_fault'])
+def test_paper_bank_matches_the_python_chain(paper, name):
+    # the paper bank is not decoupled from the ground motion: on El Centro it stays in
+    # one long 'detected, not isolated' episode (15 000 samples), which the fast
+    # supervisor decides only at a few of them
+    diagnosis = compare_runs(paper, load_scenario(name))
+    assert any(s.level == 1 for _, statuses in diagnosis.changes for s in statuses)
+
+
+def random_scenario(rng, duration_s=1.5):
+    """A short scenario with a random fault list: every kind, ends, several faults on
+    one component, model mismatch, ground motion."""
+    kinds = {'sensor': ['bias', 'drift', 'gain', 'stuck', 'intermittent'],
+             'actuator': ['additive', 'loss_of_effectiveness', 'stuck']}
+    magnitude = {'bias': 0.01, 'drift': 0.02, 'gain': 0.5, 'intermittent': 0.01,
+                 'additive': 2e4, 'loss_of_effectiveness': 0.7, 'stuck': 0.0}
+    faults = []
+    for _ in range(rng.integers(1, 5)):
+        target = rng.choice(['sensor', 'actuator'])
+        kind = str(rng.choice(kinds[target]))
+        start = float(rng.choice([0.0, 0.25, rng.uniform(0, duration_s)]))
+        end = float(start + rng.uniform(0.05, 1.0)) if rng.random() < 0.5 else None
+        faults.append(Fault(f'{target}_{rng.integers(1, 4)}', kind, start,
+                            magnitude[kind] * rng.uniform(0.5, 2.0), end,
+                            period_s=float(rng.uniform(0.01, 0.3)),
+                            duty=float(rng.uniform(0.1, 1.0))))
+    ground = rng.choice(['{kind: none}', '{kind: elcentro, peak_m_s2: 1.0}',
+                         '{kind: sinusoid, amplitude: 0.5, amplitude_of: acceleration, '
+                         'frequency_hz: 2.0}'])
+    scenario = parse_scenario(
+        f'duration_s: {duration_s}\nground_motion: {ground}\n'
+        f'sensor_noise: {{std_m_s: 1.0e-4, seed: {rng.integers(0, 1000)}}}\n'
+        f'model_mismatch: {{stiffness_scale: {rng.uniform(0.9, 1.1)}, '
+        f'damping_scale: {rng.uniform(0.8, 1.2)}}}\n')
+    return scenario.replace(faults=tuple(faults))
+
+
+@pytest.mark.parametrize('force_limit_N', [0.0, 5.0])
+def test_random_fault_lists_simulate_as_the_injector_does(params, force_limit_N):
+    limited = dict(params, **{'controller.force_limit_N': force_limit_N})
+    rng = np.random.default_rng(int(force_limit_N) + 7)
+    clipped = 0
+    for _ in range(8):
+        scenario = random_scenario(rng)
+        expected = closed_loop.simulate(limited, scenario)
+        simulation = fast_chain.simulate(limited, scenario)
+        for name, active in expected.fault_active.items():
+            assert np.array_equal(simulation.fault_active[name], active), (name, scenario)
+        for name in ('measurement', 'command', 'applied_force', 'state'):
+            assert_close(getattr(simulation, name), getattr(expected, name),
+                         f'{name} of {scenario.faults}')
+        if force_limit_N:
+            assert np.abs(simulation.command).max() <= force_limit_N
+            clipped += np.abs(simulation.command).max() == force_limit_N
+    assert clipped or not force_limit_N          # the limit acted in some run
+
+
+def test_fault_masks_are_the_faults_own_answers():
+    time_s = np.arange(3000) * 1e-3
+    faults = [Fault('sensor_1', 'intermittent', 0.1, 1.0, 2.5, period_s=0.07, duty=0.3),
+              Fault('sensor_2', 'bias', 0.5, 1.0),          # starts exactly on a sample
+              Fault('actuator_1', 'stuck', 0.0105, end_s=0.7)]
+    for fault in faults:
+        assert np.array_equal(fast_chain.fault_active(fault, time_s),
+                              [fault.active(t) for t in time_s])
+        assert np.array_equal(fast_chain.fault_present(fault, time_s),
+                              [fault.present(t) for t in time_s])
+
+
+def test_another_building_size(params):
+    """Stories and dampers follow the parameter file: a 2-story building, 1 damper."""
+    two_story = dict(params, **{'building.story_mass_kg': [1e3, 1e3],
+                                'building.stiffness_N_per_m': [2e6, -1e6, -1e6, 1e6],
+                                'building.damping_N_s_per_m': [2e3, -1e3, -1e3, 1e3],
+                                'building.damper_location': [-1.0, 0.0]})
+    scenario = parse_scenario(
+        'duration_s: 2.0\nground_motion: {kind: elcentro, peak_m_s2: 1.0}\n'
+        'sensor_noise: {std_m_s: 1.0e-4, seed: 3}\nfaults:\n'
+        '  - {component: sensor_2, kind: drift, start_s: 0.5, magnitude: 0.01}\n'
+        '  - {component: actuator_1, kind: stuck, start_s: 1.0}\n', n_stories=2, n_dampers=1)
+    expected = closed_loop.simulate(two_story, scenario)
+    simulation = fast_chain.simulate(two_story, scenario)
+    assert simulation.measurement.shape == (2000, 2) and simulation.command.shape == (2000, 1)
+    for name in ('measurement', 'command', 'applied_force', 'state'):
+        assert_close(getattr(simulation, name), getattr(expected, name), name)
+
+
+def test_bank_of_any_orders_matches_run_bank(paper, robust):
+    """Observer orders 0..6 (the paper bank has an order-0 observer)."""
+    rng = np.random.default_rng(2)
+    y, u = 1e-3 * rng.standard_normal((3000, 3)), 1e3 * rng.standard_normal((3000, 3))
+    for chain in (paper, robust):
+        expected = closed_loop.residual_array(chain.bank, y, u)
+        residuals = chain.residuals(y, u)
+        for i in range(expected.shape[1]):
+            assert_close(residuals[:, i], expected[:, i], f'{chain.bank.kind} residual {i + 1}')
+
+
+def test_unheld_threshold_is_the_supervisors_formula_bit_for_bit(robust):
+    run = robust.run(load_scenario('elcentro_actuator_fault'))
+    unheld = evaluate(robust.supervisor, run.residuals, run.simulation.measurement,
+                      run.simulation.command)
+    previous_y = np.concatenate([[0.0], unheld.output_excitation[:-1]])
+    previous_u = np.concatenate([[0.0], unheld.input_excitation[:-1]])
+    expected = threshold(robust.supervisor.evaluation, previous_y, previous_u)
+    assert np.array_equal(unheld.threshold, expected)
+    bits = (robust.supervisor.evaluation.usable & (unheld.evaluation > expected)) @ (
+        1 << np.arange(expected.shape[1]))
+    assert np.array_equal(unheld.alarm_mask, bits) and bits.any()
+
+
+def synthetic_record(rng, params, n=5000):
+    """Calibrated residual noise with bursts on random observer subsets (episodes,
+    isolations, timeouts) and stretches of large response (shaking on and off)."""
+    cov = np.array(params['supervisor.calibration.robust.residual_covariance_m2_s2'])
+    cov = cov.reshape(8, 3, 3)
+    residuals = np.empty((n, 8, 3))
+    for i in range(8):
+        values, vectors = np.linalg.eigh(cov[i])
+        residuals[:, i] = (rng.standard_normal((n, 3)) * np.sqrt(values.clip(0))) @ vectors.T
+    for _ in range(rng.integers(0, 25)):
+        start = rng.integers(0, n - 10)
+        residuals[start:start + rng.integers(1, 400), rng.random(8) < 0.4] *= rng.uniform(1, 4)
+    measurement = 1e-4 * rng.standard_normal((n, 3))
+    for _ in range(rng.integers(0, 4)):
+        start = rng.integers(0, n - 10)
+        measurement[start:start + rng.integers(1, 2000)] *= rng.uniform(1, 300)
+    command = rng.standard_normal((n, 3)) * rng.choice([1e-3, 1e-2, 0.05])
+    return np.arange(n, dtype=np.int64) * 1_000_000, residuals, measurement, command
+
+
+def test_supervisor_decisions_on_synthetic_records(robust, params):
+    rng = np.random.default_rng(11)
+    seen = set()
+    for trial in range(18):
+        config = robust.supervisor
+        if trial % 3 == 1:     # a latched fault is released after a quiet stretch
+            config = dataclasses.replace(config, release_time_ns=int(
+                rng.integers(1, 500)) * 1_000_000)
+        elif trial % 3 == 2:   # short episodes, nested signatures confirmed
+            config = dataclasses.replace(
+                config, episode_timeout_ns=int(rng.integers(5, 300)) * 1_000_000,
+                confirm_time_ns=int(rng.integers(0, 100)) * 1_000_000)
+        record = synthetic_record(rng, params)
+        expected = supervise(config, *record)
+        assert_same_diagnosis(supervise_fast(config, *record), expected)
+        seen |= {s.message.split(' (')[0].split(':')[0]
+                 for _, statuses in expected.changes for s in statuses if s.name == 'fdi'}
+    assert {'fault isolated', 'fault detected, not isolated', 'no fault'} <= seen
+
+
+def test_records_with_bad_samples_go_through_supervise(robust, params):
+    time_ns, residuals, measurement, command = synthetic_record(np.random.default_rng(5),
+                                                                params, 2000)
+    residuals[700, 2, 1] = np.nan
+    gap = np.concatenate([time_ns[:1200], time_ns[1200:] + 50_000_000])   # 50 missing
+    for record in ((time_ns, residuals, measurement, command),
+                   (gap, np.nan_to_num(residuals), measurement, command)):
+        expected = supervise(robust.supervisor, *record)
+        fast = supervise_fast(robust.supervisor, *record)
+        assert_same_diagnosis(fast, expected)
+        assert np.array_equal(fast.evaluation, expected.evaluation, equal_nan=True)
+
+
+def test_a_diverging_plant_raises_the_plant_error(params):
+    scenario = parse_scenario(
+        'duration_s: 0.5\nsensor_noise: {std_m_s: 1.0e-4, seed: 1}\nfaults:\n'
+        '  - {component: sensor_1, kind: gain, start_s: 0.0, magnitude: 1.0e+300}\n')
+    with np.errstate(all='ignore'), pytest.raises(PlantDivergedError, match='not finite'):
+        fast_chain.simulate(params, scenario)
+
+
+def test_run_closed_loop_gives_the_chain_types(params, robust):
+    scenario = load_scenario('paper_actuator_fault').replace(duration_s=1.0)
+    simulation, residuals, diagnosis = fast_chain.run_closed_loop(params, scenario,
+                                                                  robust.bank)
+    reference = closed_loop.run(params, robust.bank, scenario)
+    assert type(simulation) is type(reference.simulation)
+    assert type(diagnosis) is type(closed_loop.diagnose(params, robust.bank, reference))
+    assert residuals.shape == reference.residuals.shape == (1000, 8, 3)
