@@ -232,6 +232,11 @@ def test_supervisor_decisions_on_synthetic_records(robust, params):
         record = synthetic_record(rng, params)
         expected = supervise(config, *record)
         assert_same_diagnosis(supervise_fast(config, *record), expected)
+        if trial == 0:         # residuals as run_bank gives them: one (N, p) per observer
+            time_ns, residuals, measurement, command = record
+            as_list = list(residuals.transpose(1, 0, 2))
+            assert_same_diagnosis(supervise_fast(config, time_ns, as_list, measurement,
+                                                 command), expected)
         seen |= {s.message.split(' (')[0].split(':')[0]
                  for _, statuses in expected.changes for s in statuses if s.name == 'fdi'}
     assert {'fault isolated', 'fault detected, not isolated', 'no fault'} <= seen

@@ -1,24 +1,31 @@
 """The supervisor over a whole record, deciding only where a decision can change.
 
-``fdi_supervisor.supervisor.supervise`` steps its decision logic (thresholds held during
-an episode, warm-up, isolation, messages) in Python at every sample; that is most of
-the cost of an offline run. Here J_i, e_y and e_u come from a compiled loop, the
-threshold Th_i(k) and the alarms J_i > Th_i from arrays, and the supervisor's own
-decision (``Supervisor._decide``: one code path with the node) runs only at the samples
-where its answer can differ from the sample before:
+``fdi_supervisor.supervisor.supervise`` runs the supervisor's decision (thresholds held
+during an episode, warm-up, isolation, messages) in Python at every sample: most of the
+cost of an offline run. Here J_i, e_y, e_u, the threshold Th_i(k) outside episodes and
+its alarms come from one compiled loop (:func:`evaluate`), and the supervisor's own
+decision (``Supervisor._decide``, the node's code path) runs only at the samples where
+its answer, or a state it carries forward, can change:
 
 * the first sample and the first warmed-up one;
-* every sample with an alarm while no fault is latched, and every sample of an open
-  episode (its threshold is held, its confirm and timeout clocks run);
-* every sample where "the building is shaking" (e_y(k-1) above its level) changes;
-* every sample while a fault is latched with a release time (it may be released).
+* every change of "the building is shaking" (e_y(k-1) above its level);
+* with no episode open: every alarm while no fault is latched (a latched fault stays,
+  release time 0), or every sample while a latch may be released (release time > 0);
+* in an open episode, whose threshold is held (a running minimum of the excitation
+  from its first alarm, computed as an array): the first sample of each new alarm
+  pattern and the last of the one before (the isolator's pattern and last alarm), and
+  the instants its confirm time and its timeout expire.
 
-Elsewhere the decision is the previous one and Th_i is the unheld threshold. This is
-exact for a record of accepted samples only (finite, in order, no gap: what a simulated
-run is); any other record goes through ``supervise`` unchanged.
+Between those samples the decision is the previous one. Deciding a sample more than
+needed never changes a result (the supervisor's state is set as after the sample
+before), so the rule errs on that side. Exact for records of accepted samples only
+(finite, in order, no gap: what a simulated run is) of at most 63 observers; any other
+record goes through ``supervise``.
 
-Written against the current ``Supervisor`` (its ``_decide`` and intake count); this is
-the one module of fdi_evaluation that depends on them.
+Written against the current ``Supervisor`` (``_decide``, ``_previous_excitation``,
+``_held``, ``intake.accepted``; ``isolator.episode_open``, ``latched_fault``): the one
+module of fdi_evaluation that depends on them, checked against ``supervise`` by
+tests/test_fast_chain.py.
 """
 
 from __future__ import annotations
@@ -31,6 +38,8 @@ import numpy as np
 from fdi_evaluation import fast_kernels
 from fdi_supervisor.evaluation import threshold as evaluation_threshold
 from fdi_supervisor.supervisor import DiagnosisRecord, Supervisor, SupervisorConfig, supervise
+
+MAX_OBSERVERS = 63      # one bit of an int64 alarm mask each
 
 
 @dataclass(frozen=True)
@@ -50,8 +59,8 @@ def evaluate(config: SupervisorConfig, residuals: np.ndarray, measurement: np.nd
     """The compiled evaluation: ``evaluate_segment`` and ``threshold`` to rounding."""
     c = config.evaluation
     n_obs, p = c.n_observers, residuals.shape[2]
-    if n_obs > 63:
-        raise ValueError(f'{n_obs} observers: alarm masks hold at most 63')
+    if n_obs > MAX_OBSERVERS:
+        raise ValueError(f'{n_obs} observers: the alarm masks hold {MAX_OBSERVERS}')
     rank = np.array([w.shape[0] if c.usable[i] else 0 for i, w in enumerate(c.whitening)],
                     dtype=np.int64)
     whitening = np.zeros((n_obs, max(int(rank.max(initial=0)), 1), p))
@@ -131,10 +140,13 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
                    measurement: np.ndarray, command: np.ndarray) -> DiagnosisRecord:
     """``supervise`` (same arguments, same record), computed event by event."""
     times = np.asarray(time_ns, dtype=np.int64)
+    if isinstance(residuals, (list, tuple)):        # n_obs (N, p) arrays, as run_bank gives
+        residuals = np.stack([np.asarray(r, dtype=float) for r in residuals], axis=1)
     residuals = np.asarray(residuals, dtype=float)
     measurement = np.asarray(measurement, dtype=float)
     command = np.asarray(command, dtype=float)
-    if not _all_accepted(config, times, residuals, measurement, command):
+    if config.evaluation.n_observers > MAX_OBSERVERS or not _all_accepted(
+            config, times, residuals, measurement, command):
         return supervise(config, time_ns, residuals, measurement, command)
     c = config.evaluation
     n = times.size
