@@ -197,18 +197,18 @@ def test_unheld_threshold_is_the_supervisors_formula_bit_for_bit(robust):
     assert np.array_equal(unheld.alarm_mask, bits) and bits.any()
 
 
-def synthetic_record(rng, params, n=5000):
-    """Calibrated residual noise with bursts on random observer subsets (episodes,
-    isolations, timeouts) and stretches of large response (shaking on and off)."""
-    cov = np.array(params['supervisor.calibration.robust.residual_covariance_m2_s2'])
-    cov = cov.reshape(8, 3, 3)
-    residuals = np.empty((n, 8, 3))
-    for i in range(8):
-        values, vectors = np.linalg.eigh(cov[i])
-        residuals[:, i] = (rng.standard_normal((n, 3)) * np.sqrt(values.clip(0))) @ vectors.T
+def synthetic_record(rng, config, n=5000):
+    """Residual noise of the calibrated covariance (from the whitening: r = W_i^+ z) with
+    bursts on random observer subsets (episodes, isolations, timeouts) and stretches of
+    large response (shaking on and off)."""
+    residuals = np.zeros((n, config.evaluation.n_observers, 3))
+    for i, whitening in enumerate(config.evaluation.whitening):
+        residuals[:, i] = rng.standard_normal((n, whitening.shape[0])) @ np.linalg.pinv(
+            whitening).T
     for _ in range(rng.integers(0, 25)):
         start = rng.integers(0, n - 10)
-        residuals[start:start + rng.integers(1, 400), rng.random(8) < 0.4] *= rng.uniform(1, 4)
+        observers = rng.random(residuals.shape[1]) < 0.4
+        residuals[start:start + rng.integers(1, 400), observers] *= rng.uniform(1, 4)
     measurement = 1e-4 * rng.standard_normal((n, 3))
     for _ in range(rng.integers(0, 4)):
         start = rng.integers(0, n - 10)
@@ -217,7 +217,7 @@ def synthetic_record(rng, params, n=5000):
     return np.arange(n, dtype=np.int64) * 1_000_000, residuals, measurement, command
 
 
-def test_supervisor_decisions_on_synthetic_records(robust, params):
+def test_supervisor_decisions_on_synthetic_records(robust):
     rng = np.random.default_rng(11)
     seen = set()
     for trial in range(18):
@@ -229,7 +229,7 @@ def test_supervisor_decisions_on_synthetic_records(robust, params):
             config = dataclasses.replace(
                 config, episode_timeout_ns=int(rng.integers(5, 300)) * 1_000_000,
                 confirm_time_ns=int(rng.integers(0, 100)) * 1_000_000)
-        record = synthetic_record(rng, params)
+        record = synthetic_record(rng, robust.supervisor)
         expected = supervise(config, *record)
         assert_same_diagnosis(supervise_fast(config, *record), expected)
         if trial == 0:         # residuals as run_bank gives them: one (N, p) per observer
@@ -242,9 +242,9 @@ def test_supervisor_decisions_on_synthetic_records(robust, params):
     assert {'fault isolated', 'fault detected, not isolated', 'no fault'} <= seen
 
 
-def test_records_with_bad_samples_go_through_supervise(robust, params):
+def test_records_with_bad_samples_go_through_supervise(robust):
     time_ns, residuals, measurement, command = synthetic_record(np.random.default_rng(5),
-                                                                params, 2000)
+                                                                robust.supervisor, 2000)
     residuals[700, 2, 1] = np.nan
     gap = np.concatenate([time_ns[:1200], time_ns[1200:] + 50_000_000])   # 50 missing
     for record in ((time_ns, residuals, measurement, command),
