@@ -271,3 +271,8 @@ def test_run_closed_loop_gives_the_chain_types(params, robust):
     assert type(simulation) is type(reference.simulation)
     assert type(diagnosis) is type(closed_loop.diagnose(params, robust.bank, reference))
     assert residuals.shape == reference.residuals.shape == (1000, 8, 3)
+    assert diagnosis.changes[1][0] == robust.supervisor.warmup_samples == 500
+    # a supervisor configuration of the caller's (e.g. another calibration) is the one used
+    short_warmup = dataclasses.replace(robust.supervisor, warmup_samples=100)
+    _, _, diagnosis = fast_chain.run_closed_loop(params, scenario, robust.bank, short_warmup)
+    assert diagnosis.changes[1][0] == 100

@@ -10,11 +10,12 @@ change (:mod:`fdi_evaluation.fast_supervisor`).
 
 Equivalence with ``closed_loop`` (tests/test_fast_chain.py, every shipped scenario):
 the set-up (ground motion, noise, model mismatch, controller and bank designs, fault
-truth) is the cores' own and identical; the per-sample streams agree to rounding
-(sums taken in another order: ~1e-15 relative, test bound 1e-9 of each stream's
-largest value); the diagnosis - every sample where a level changes, the levels and the
-messages - is identical. A J_i within rounding of its Th_i could in principle alarm on
-one path and not the other; that has not happened on any scenario tested.
+truth) is the cores' own and identical; the per-sample streams agree to rounding (sums
+taken in another order: plant streams ~1e-14, residuals ~1e-11, J ~1e-12 of their
+largest value; test bound 1e-9); the diagnosis - every sample where a decision
+changes, its levels, messages, isolated component and onset - is identical. A J_i
+within rounding of its Th_i could in principle alarm on one path and not the other;
+that has not happened on any record tested.
 
 Set-up: the first call in a fresh environment compiles the kernels (seconds; cached on
 disk, ``cache=True``); a plant that diverges falls back to the Python path, which raises
@@ -34,7 +35,7 @@ from building_sim.scenario import Scenario
 from building_sim.simulation import BuildingSimulator, SimulationRecord
 from fdi_evaluation import closed_loop, fast_kernels
 from fdi_evaluation.fast_supervisor import supervise_fast
-from fdi_supervisor.supervisor import DiagnosisRecord
+from fdi_supervisor.supervisor import DiagnosisRecord, SupervisorConfig
 from lqr_controller.lqr import LqrController
 from sil_common.model import load_model
 
@@ -208,13 +209,18 @@ class FastChain:
     design), the stacked bank and the supervisor configuration (a few ms per run).
     """
 
-    def __init__(self, params: Mapping[str, Any], bank=None):
+    def __init__(self, params: Mapping[str, Any], bank=None,
+                 supervisor: SupervisorConfig | None = None):
+        """``bank``: the BankDesign (designed from ``params`` if None); ``supervisor``:
+        its SupervisorConfig (``closed_loop.supervisor_config(params, bank)`` if None;
+        pass one made otherwise, e.g. with the calibration of another directory)."""
         self.params = params
         self.bank = closed_loop.design(params) if bank is None else bank
         _, model = load_model(params)
         self.controller = LqrController.from_parameters(params, model)
         self.stacked = StackedBank.from_bank(self.bank)
-        self.supervisor = closed_loop.supervisor_config(params, self.bank)
+        self.supervisor = (closed_loop.supervisor_config(params, self.bank)
+                           if supervisor is None else supervisor)
 
     def simulate(self, scenario: Scenario) -> SimulationRecord:
         """``closed_loop.simulate(params, scenario)`` (plant, faults, Kalman + LQR)."""
@@ -236,11 +242,13 @@ class FastChain:
         return ChainRun(simulation, residuals_, self.diagnose(simulation, residuals_))
 
 
-def run_closed_loop(params: Mapping[str, Any], scenario: Scenario, bank=None) -> ChainRun:
+def run_closed_loop(params: Mapping[str, Any], scenario: Scenario, bank=None,
+                    supervisor: SupervisorConfig | None = None) -> ChainRun:
     """One scenario through plant, controller, bank and supervisor: (simulation,
     residuals, diagnosis) as ``closed_loop.run`` + ``closed_loop.diagnose`` give them.
 
     ``bank``: the BankDesign (``closed_loop.design(params)`` when None, which costs a
-    design per call: pass it, or use :class:`FastChain`, for many runs).
+    design per call: pass it, or use :class:`FastChain`, for many runs); ``supervisor``:
+    as for :class:`FastChain`.
     """
-    return FastChain(params, bank).run(scenario)
+    return FastChain(params, bank, supervisor).run(scenario)
