@@ -1,5 +1,5 @@
-"""Runtime: the per-sample bank and the batch agree sample by sample; bad input is refused;
-stamp pairing never mixes k and k-1 and counts what it drops."""
+"""Runtime: the per-sample bank and the batch agree sample by sample; bad input is refused
+(stamp pairing: tests/test_pairing.py)."""
 
 import numpy as np
 import pytest
@@ -8,7 +8,6 @@ from building_sim.faults import Fault
 from building_sim.scenario import load_scenario
 from fdi_evaluation.closed_loop import simulate
 from sil_common.model import load_model
-from sil_common.pairing import StampPairer
 from sil_common.parameters import load_parameters
 from uio_bank.bank import design_bank
 from uio_bank.runtime import ResidualBank, run_bank
@@ -97,27 +96,3 @@ def test_long_run_stays_bounded(bank):
     for r in residual:
         first, last = np.abs(r[: n // 10]).max(), np.abs(r[-n // 10:]).max()
         assert last <= 2 * first + 1e-300
-
-
-def test_pairing_never_mixes_samples():
-    pairer = StampPairer(3, 3)
-    y = {k: np.full(3, float(k)) for k in range(5)}
-    u = {k: np.full(3, 10.0 * k) for k in range(5)}
-    released = []
-    # realtime order: y_{k+1} may come before u_k
-    released += pairer.add_measurement(0, y[0])
-    released += pairer.add_measurement(1, y[1])
-    released += pairer.add_command(0, u[0])
-    released += pairer.add_command(1, u[1])
-    released += pairer.add_command(2, u[2])      # y_2 lost
-    released += pairer.add_measurement(3, y[3])
-    released += pairer.add_command(3, u[3])      # completes 3: u_2 can never pair
-    assert [s for s, _, _ in released] == [0, 1, 3]
-    for stamp, yk, uk in released:
-        assert np.array_equal(yk, y[stamp]) and np.array_equal(uk, u[stamp])
-    assert pairer.counters.unpaired == 1 and pairer.counters.released == 3
-    assert pairer.add_measurement(2, y[2]) == []            # late: out of order
-    assert pairer.add_command(4, [np.nan, 0, 0]) == []      # NaN
-    assert pairer.add_command(4, [0.0, 0.0]) == []          # wrong length
-    assert pairer.counters.out_of_order == 1 and pairer.counters.invalid == 2
-    assert 'NaN' not in pairer.last_problem and 'values' in pairer.last_problem

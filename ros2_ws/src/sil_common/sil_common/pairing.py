@@ -1,79 +1,116 @@
-"""Pairing y_k and u_k by stamp before a UIO update (no rclpy).
+"""Pairing of per-sample streams by exact stamp (no rclpy).
 
-The residual at k needs y_k and the commanded u_k of the same stamp: samples k and k-1
-are never mixed. A stamp completed by both halves is released at once; every pending
-half-sample older than it can no longer be paired and is dropped and counted. Stamps at
-or before the last released one (duplicates, out of order) and non-finite or wrongly
-sized vectors are rejected and counted.
+A sample k is complete when every named stream has delivered its message stamped t_k;
+it is released at once, as ``(t_k, {stream: values})``, and samples k and k-1 are never
+mixed. Every pending message older than a released stamp can no longer complete (reliable
+QoS delivers in order per topic): it is dropped and counted as unpaired. Stamps at or
+before the last released one and a second message of a stream for a pending stamp are
+rejected and counted as out of order. A stream declared with a size has its values
+checked (that many finite floats) and bad ones rejected as invalid; a stream without one
+passes its values on as they are, for the consumer to judge (the supervisor turns them
+into a STALE diagnosis of that sample).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+
+# Incomplete samples kept at most (1 s at 1 kHz): beyond that the oldest is dropped.
+MAX_PENDING = 1000
 
 
 @dataclass
 class PairingCounters:
-    unpaired: int = 0        # half-samples dropped because their partner never came
-    out_of_order: int = 0    # stamp at or before the last released stamp
-    invalid: int = 0         # wrong length or NaN/inf
-    released: int = 0        # complete pairs handed to the bank
+    unpaired: int = 0        # messages dropped because a partner of their stamp never came
+    out_of_order: int = 0    # stamp at or before the last released one, or received twice
+    invalid: int = 0         # wrong length or NaN/inf (streams with a size), or no stamp
+    released: int = 0        # complete samples handed on
+
+    @property
+    def skipped(self) -> int:
+        """Messages that were not handed on (unpaired, out of order or invalid)."""
+        return self.unpaired + self.out_of_order + self.invalid
 
 
 class StampPairer:
-    """Buffers measurements and commands by stamp (int ns) and releases complete pairs."""
+    """Buffers the messages of named streams by stamp (int ns), releases complete samples.
 
-    def __init__(self, n_outputs: int, n_inputs: int, max_pending: int = 1000):
-        self.sizes = {'measurement': n_outputs, 'command': n_inputs}
+    ``streams``: names, or a mapping name -> number of values (checked) or None.
+    """
+
+    def __init__(self, streams: Sequence[str] | Mapping[str, int | None],
+                 max_pending: int = MAX_PENDING):
+        sizes = streams if isinstance(streams, Mapping) else dict.fromkeys(streams)
+        self.sizes: dict[str, int | None] = dict(sizes)
+        self.streams = tuple(self.sizes)
         self.max_pending = max_pending
-        self.pending: dict[str, dict[int, np.ndarray]] = {'measurement': {}, 'command': {}}
+        self.pending: dict[int, dict[str, Any]] = {}     # stamp -> {stream: values}
         self.last_released_ns: int | None = None
         self.counters = PairingCounters()
         self.last_problem = ''
 
-    def add_measurement(self, stamp_ns: int, y) -> list[tuple[int, np.ndarray, np.ndarray]]:
-        return self._add('measurement', stamp_ns, y)
-
-    def add_command(self, stamp_ns: int, u) -> list[tuple[int, np.ndarray, np.ndarray]]:
-        return self._add('command', stamp_ns, u)
-
-    def _add(self, kind: str, stamp_ns: int, values) -> list[tuple[int, np.ndarray, np.ndarray]]:
-        vector = np.asarray(values, dtype=float)
-        if vector.shape != (self.sizes[kind],) or not np.all(np.isfinite(vector)):
-            self.counters.invalid += 1
-            self.last_problem = (f'{kind} stamped {stamp_ns} ns has {vector.size} values '
-                                 f'(need {self.sizes[kind]} finite)')
+    def add(self, stream: str, stamp_ns: int, values) -> list[tuple[int, dict[str, Any]]]:
+        """Store one message; the samples it completes (at most one), oldest first."""
+        values, problem = self._accept(stream, stamp_ns, values)
+        if problem is not None:
             return []
-        if self.last_released_ns is not None and stamp_ns <= self.last_released_ns:
-            self.counters.out_of_order += 1
-            self.last_problem = (f'{kind} stamped {stamp_ns} ns is at or before the last '
-                                 f'paired sample {self.last_released_ns} ns')
+        parts = self.pending.setdefault(stamp_ns, {})
+        parts[stream] = values
+        if len(parts) < len(self.streams):
+            if len(self.pending) > self.max_pending:
+                lost = self._drop([min(self.pending)])
+                self.last_problem = (f'more than {self.max_pending} incomplete samples: '
+                                     f'{lost} message(s) of the oldest dropped')
             return []
-        own = self.pending[kind]
-        other = self.pending['command' if kind == 'measurement' else 'measurement']
-        if stamp_ns in own:  # a second message with the same stamp: keep the first
-            self.counters.out_of_order += 1
-            self.last_problem = f'{kind} stamped {stamp_ns} ns received twice'
-            return []
-        if stamp_ns not in other:
-            own[stamp_ns] = vector
-            if len(own) > self.max_pending:
-                del own[min(own)]
-                self.counters.unpaired += 1
-                self.last_problem = f'more than {self.max_pending} unpaired {kind} samples'
-            return []
-        partner = other.pop(stamp_ns)
-        for queue in self.pending.values():  # older halves can never be paired now
-            stale = [s for s in queue if s < stamp_ns]
-            for s in stale:
-                del queue[s]
-            if stale:
-                self.counters.unpaired += len(stale)
-                self.last_problem = (f'{len(stale)} sample(s) before {stamp_ns} ns lost '
-                                     f'their partner')
+        del self.pending[stamp_ns]
+        lost = self._drop([s for s in self.pending if s < stamp_ns])
+        if lost:
+            self.last_problem = f'{lost} message(s) before {stamp_ns} ns lost their partner'
         self.last_released_ns = stamp_ns
         self.counters.released += 1
-        y, u = (vector, partner) if kind == 'measurement' else (partner, vector)
-        return [(stamp_ns, y, u)]
+        return [(stamp_ns, parts)]
+
+    def _accept(self, stream: str, stamp_ns: int, values) -> tuple[Any, str | None]:
+        """(values to store, None), or (None, problem) for a message to reject, counted.
+
+        The one place that decides whether a message may join the pending samples.
+        """
+        size = self.sizes[stream]
+        if size is not None:
+            vector = np.asarray(values, dtype=float)
+            if vector.shape != (size,) or not np.all(np.isfinite(vector)):
+                return None, self.reject('invalid', f'{stream} stamped {stamp_ns} ns has '
+                                         f'{vector.size} values (need {size} finite)')
+            values = vector
+        if self.last_released_ns is not None and stamp_ns <= self.last_released_ns:
+            return None, self.reject('out_of_order', f'{stream} stamped {stamp_ns} ns is at '
+                                     f'or before the last paired sample '
+                                     f'{self.last_released_ns} ns')
+        if stream in self.pending.get(stamp_ns, ()):   # a second message: keep the first
+            return None, self.reject('out_of_order', f'{stream} stamped {stamp_ns} ns '
+                                     f'received twice')
+        return values, None
+
+    def reject(self, counter: str, problem: str) -> str:
+        """Count a rejected message (``counter``: 'invalid' or 'out_of_order'); the node
+        calls it too for a message without a readable stamp. Returns ``problem``."""
+        setattr(self.counters, counter, getattr(self.counters, counter) + 1)
+        self.last_problem = problem
+        return problem
+
+    def _drop(self, stamps: list[int]) -> int:
+        """Drop the pending samples ``stamps``; the number of messages lost (unpaired)."""
+        lost = sum(len(self.pending.pop(s)) for s in stamps)
+        self.counters.unpaired += lost
+        return lost
+
+    def pending_streams(self) -> list[str]:
+        """Streams missing from the oldest pending sample (for a STALE message)."""
+        if not self.pending:
+            return []
+        parts = self.pending[min(self.pending)]
+        return [s for s in self.streams if s not in parts]

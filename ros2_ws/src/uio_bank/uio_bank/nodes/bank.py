@@ -30,7 +30,8 @@ class UioBankNode(Node):
                                  else self.selected_observers(params))
         self.residual_bytes = cdr.JointStateEncoder(contract.story_names(model.n_outputs),
                                                     n_velocity=model.n_outputs)
-        self.pairer = StampPairer(model.n_outputs, model.n_inputs)
+        self.pairer = StampPairer({contract.MEASUREMENT: model.n_outputs,
+                                   contract.COMMAND: model.n_inputs})
         self.rejected = 0
         self.publishers_ = [self.create_publisher(JointState, contract.residual_topic(i),
                                                   SAMPLE_QOS) for i in self.bank.observers]
@@ -50,8 +51,7 @@ class UioBankNode(Node):
     def on_bytes(self, data: bytes, field: str, is_measurement: bool) -> None:
         stamp, values, problem = cdr.joint_state_values(data, field)
         if stamp is None:      # not even a stamp to pair by: counted as invalid
-            self.pairer.counters.invalid += 1
-            self.pairer.last_problem = problem
+            self.pairer.reject('invalid', problem)
             self.warn_skipped()
             return
         # undecodable values arrive empty: the pairer counts them invalid like NaN
@@ -62,13 +62,13 @@ class UioBankNode(Node):
         self.on_values(contract.stamp_to_ns(msg.header.stamp), values, is_measurement)
 
     def on_values(self, stamp: int, values, is_measurement: bool) -> None:
-        counters = self.pairer.counters
-        before = counters.unpaired + counters.out_of_order + counters.invalid
-        add = self.pairer.add_measurement if is_measurement else self.pairer.add_command
-        for time_ns, y, u in add(stamp, values):
-            for publisher, residual in zip(self.publishers_, self.bank.step(y, u), strict=True):
+        before = self.pairer.counters.skipped
+        stream = contract.MEASUREMENT if is_measurement else contract.COMMAND
+        for time_ns, parts in self.pairer.add(stream, stamp, values):
+            residuals = self.bank.step(parts[contract.MEASUREMENT], parts[contract.COMMAND])
+            for publisher, residual in zip(self.publishers_, residuals, strict=True):
                 publisher.publish(self.residual_bytes.encode(time_ns, velocity=residual.tolist()))
-        if counters.unpaired + counters.out_of_order + counters.invalid > before:
+        if self.pairer.counters.skipped > before:
             self.warn_skipped()
 
     def warn_skipped(self) -> None:
