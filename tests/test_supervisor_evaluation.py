@@ -10,6 +10,7 @@ from fdi_supervisor.evaluation import (
     ResidualEvaluator,
     chi2_noise_threshold,
     evaluate_segment,
+    whitened_energy,
     whitening_matrix,
 )
 
@@ -44,20 +45,54 @@ def test_whitening_makes_identity_covariance_and_drops_null_directions():
         whitening_matrix(np.array([[1.0, 2.0], [0.0, 1.0]]))
 
 
-def test_step_and_batch_agree_sample_by_sample():
+def mixed_rank_constants(rng, window=10):
+    """Observers whose W_i has 3, 2, 1 and 0 rows, and one that may not alarm."""
+    def of_rank(rank):
+        v = rng.normal(size=(P, rank))
+        return 1e-8 * (v @ v.T)
+    covariances = [random_covariance(rng), of_rank(2), of_rank(1), np.zeros((P, P)),
+                   random_covariance(rng)]
+    return EvaluationConstants(
+        whitening=tuple(whitening_matrix(c) for c in covariances),
+        noise_threshold=np.full(5, 1.5), output_gain=rng.uniform(0, 10, 5),
+        input_gain=rng.uniform(0, 1e-3, 5), usable=np.array([1, 1, 1, 1, 0], bool),
+        window_samples=window, excitation_time_constant_s=0.05, sample_time_s=1e-3)
+
+
+@pytest.mark.parametrize('window', [1, 2, 10])
+def test_step_equals_batch_bit_for_bit(window):
+    """The supervisor's evaluation (one sample at a time) and the calibration's record
+    filters give the same bits, for W_i of every rank and any window."""
     rng = np.random.default_rng(2)
-    c = constants(rng)
+    c = mixed_rank_constants(rng, window)
+    assert [w.shape[0] for w in c.whitening] == [3, 2, 1, 0, 3]
     n = 500
-    r = rng.normal(scale=1e-4, size=(n, N_OBS, P))
+    r = rng.normal(scale=1e-4, size=(n, 5, P))
     y = rng.normal(scale=1e-2, size=(n, P))
     u = rng.normal(scale=1e3, size=(n, M))
     evaluator = ResidualEvaluator(c)
-    stepped = [evaluator.step(r[k], y[k], u[k]) for k in range(n)]
-    j, th, ey, eu = evaluate_segment(c, r, y, u)
-    np.testing.assert_allclose(np.array([s[0] for s in stepped]), j, rtol=1e-12)
-    np.testing.assert_allclose(np.array([s[1] for s in stepped]), th, rtol=1e-12)
-    np.testing.assert_allclose([s[2] for s in stepped], ey, rtol=1e-12)
-    np.testing.assert_allclose([s[3] for s in stepped], eu, rtol=1e-12)
+    stepped = [evaluator.step(r[k], y[k].tolist(), u[k].tolist()) for k in range(n)]
+    j, _, ey, eu = evaluate_segment(c, r, y, u)
+    assert np.array_equal(np.array([s[0] for s in stepped]), j)
+    assert np.array_equal([s[1] for s in stepped], ey)
+    assert np.array_equal([s[2] for s in stepped], eu)
+    assert np.all(j[:, 3:] == 0) and np.all(j[:, :3] > 0)     # blind and unusable: 0
+
+
+def test_whitened_energy_is_the_squared_whitened_norm_for_any_shape():
+    rng = np.random.default_rng(7)
+    c = mixed_rank_constants(rng)
+    r = rng.normal(scale=1e-4, size=(40, 5, P))
+    energy = whitened_energy(c, r)
+    # independent: |W_i r_i|^2 / rho_i by matmul, 0 for rank 0 and the unusable observer
+    for i, w in enumerate(c.whitening):
+        expected = (np.sum((r[:, i] @ w.T) ** 2, axis=1) / max(w.shape[0], 1)
+                    if c.usable[i] else np.zeros(40))
+        np.testing.assert_allclose(energy[:, i], expected, rtol=1e-13, atol=0)
+    # the same bits for one sample, a record, and a record of records
+    evaluator = ResidualEvaluator(c)
+    assert np.array_equal(np.array([evaluator.energy(r[k]) for k in range(40)]), energy)
+    assert np.array_equal(whitened_energy(c, r.reshape(4, 10, 5, P)).reshape(40, 5), energy)
 
 
 def test_evaluation_equals_direct_formula():

@@ -182,7 +182,8 @@ def test_step_equals_batch_with_bad_samples_and_reports_the_fault():
         d = supervisor.step(t[k], r[k], y[k], u[k])
         assert [s.level for s in d.statuses] == list(record.levels[k]), k
         assert d.statuses == record.statuses_at(k), k
-        np.testing.assert_allclose(d.evaluation, record.evaluation[k], rtol=1e-12)
+        assert np.array_equal(d.evaluation, record.evaluation[k], equal_nan=True), k
+        assert np.array_equal(d.threshold, record.threshold[k], equal_nan=True), k
     names = record.status_names
     fdi = record.levels[:, names.index('fdi')]
     assert np.all(fdi[:20] == STALE)              # warm-up

@@ -17,7 +17,7 @@ from building_sim.faults import Fault  # noqa: E402
 from building_sim.scenario import load_scenario  # noqa: E402
 from fdi_evaluation import closed_loop as offline  # noqa: E402
 from fdi_supervisor.nodes.supervisor import SupervisorNode  # noqa: E402
-from fdi_supervisor.supervisor import STALE, supervise  # noqa: E402
+from fdi_supervisor.supervisor import ERROR, OK, STALE, supervise  # noqa: E402
 from sil_common.contract import (  # noqa: E402
     COMMAND,
     DIAGNOSIS,
@@ -32,6 +32,7 @@ from sil_common.parameters import load_parameters  # noqa: E402
 from sil_common.ros import SAMPLE_QOS, make_executor  # noqa: E402
 
 WALL_DEADLINE_S = 120.0
+NAN_SAMPLE, FAULT_START_S = 700, 1.0
 
 
 @pytest.fixture(scope='module')
@@ -39,10 +40,10 @@ def record():
     params = load_parameters()
     bank = offline.design(params)
     scenario = load_scenario('fault_free').replace(
-        duration_s=1.6, faults=(Fault('actuator_2', 'additive', 1.0, 5.0e5),))
+        duration_s=1.6, faults=(Fault('actuator_2', 'additive', FAULT_START_S, 5.0e5),))
     run = offline.run(params, bank, scenario)
     residuals = run.residuals.copy()
-    residuals[700, 2, 0] = np.nan          # one bad sample: STALE, then warm-up again
+    residuals[NAN_SAMPLE, 2, 0] = np.nan   # one bad sample: STALE, then warm-up again
     config = offline.supervisor_config(params, bank)
     sim = run.simulation
     batch = supervise(config, run.time_ns, residuals, sim.measurement, sim.command)
@@ -97,14 +98,26 @@ def test_node_publishes_the_batch_decisions(record, ros):
         expected = batch.statuses_at(k)
         got = [(s.name, s.level[0], s.message) for s in message.status]
         assert got == [(s.name, s.level, s.message) for s in expected], k
+        # J_i, Th_i as the batch formats them: the same numbers ('nan' where not evaluated)
         values = {kv.key: kv.value for kv in message.status[-1].values}
-        assert float(values['J_1']) == pytest.approx(batch.evaluation[k, 0], rel=1e-5) \
-            or np.isnan(batch.evaluation[k, 0])
+        for i in range(n_obs):
+            assert values[f'J_{i + 1}'] == f'{batch.evaluation[k, i]:.6g}', (k, i)
+            assert values[f'Th_{i + 1}'] == f'{batch.threshold[k, i]:.6g}', (k, i)
     # published at once on every change of decision, and at least every 100 samples
     assert {k for k, _ in batch.changes} <= set(stamps)
     assert max(np.diff(stamps)) <= 100
+    # the damper fault (onset 1.0 s, inside the warm-up that the NaN at 0.7 s restarted) is
+    # isolated at the first warmed-up sample, 0.5 s after the NaN, and nothing else is
     final = {s.name: s for s in received[-1].status}
-    assert final['actuator_2'].level[0] == 2 or final['fdi'].level[0] == 1
+    params = load_parameters()
+    onset_s = times[NAN_SAMPLE + 1] / 1e9 + params['supervisor.warmup_s']
+    assert FAULT_START_S < onset_s
+    assert final['fdi'].message == f'fault isolated: actuator_2 (onset {onset_s:.3f} s)'
+    assert final['actuator_2'].level[0] == ERROR
+    assert dict((kv.key, kv.value) for kv in final['actuator_2'].values) == {
+        'onset_time': f'{onset_s:.3f}'}
+    assert all(s.level[0] == OK for name, s in final.items()
+               if name.startswith(('actuator', 'sensor')) and name != 'actuator_2')
     # data stops: the wall-clock watchdog publishes STALE
     count = len(received)
     while len(received) == count or received[-1].status[-1].level[0] != STALE:

@@ -1,12 +1,13 @@
 """``calibrate``: compute the supervisor's constants from fault-free runs, write them.
 
-    calibrate [--params-file FILE] [--output FILE] [--bank paper robust] [--runs 3]
+    calibrate [--params-file FILE] [--output-dir DIR] [--bank paper robust] [--runs 3]
 
 Runs, for each bank, ``--runs`` quiet fault-free records (scenario ``fault_free``) and
 ``--runs`` El Centro records at each stiffness scale of ``--stiffness`` (default 0.95,
-1.0, 1.05), with noise seeds from 1000 up (the benchmark uses others), and writes
-``supervisor.calibration.<bank>.*`` between the calibration markers of the output file
-(default: the parameter file itself).
+1.0, 1.05), with noise seeds from 1000 up (the benchmark uses others), and writes each
+bank's calibration file: the one ``supervisor.calibration_files.<bank>`` names, relative
+names beside the parameter file (or in ``--output-dir``). The parameter file itself is
+not touched.
 """
 
 from __future__ import annotations
@@ -15,13 +16,19 @@ import argparse
 import dataclasses
 import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 
 from building_sim.scenario import ScenarioError, load_scenario
 from fdi_evaluation import closed_loop as offline
-from fdi_supervisor.calibration import write_calibration
-from sil_common.parameters import ParameterError, default_parameter_file, load_parameters
+from fdi_supervisor.calibration import write_calibration_file
+from sil_common.parameters import (
+    ParameterError,
+    default_parameter_file,
+    get_str,
+    load_parameters,
+)
 
 CALIBRATION_SEED = 1000
 
@@ -46,10 +53,20 @@ def quiet_and_excited(params, bank, runs: int, stiffness: list[float], duration_
     return quiet, excited
 
 
+def output_path(params, kind: str, params_file: Path, output_dir: str | None) -> Path:
+    """Where the calibration of bank ``kind`` goes: the file the parameters name, relative
+    names in ``output_dir`` or beside the parameter file."""
+    name = Path(get_str(params, f'supervisor.calibration_files.{kind}')).expanduser()
+    if name.is_absolute():
+        return name
+    return Path(output_dir) / name if output_dir else params_file.parent / name
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog='calibrate', description=__doc__.split('\n')[0])
     parser.add_argument('--params-file', default=str(default_parameter_file()))
-    parser.add_argument('--output', help='parameter file to write (default: --params-file)')
+    parser.add_argument('--output-dir', help='directory of relative calibration file names '
+                        '(default: the parameter file\'s)')
     parser.add_argument('--bank', nargs='+', default=['paper', 'robust'])
     parser.add_argument('--runs', type=int, default=3)
     parser.add_argument('--stiffness', type=float, nargs='+', default=[0.95, 1.0, 1.05])
@@ -58,29 +75,25 @@ def main(argv=None) -> int:
     warnings.filterwarnings('ignore', module='scipy')
     try:
         base = load_parameters(args.params_file)
-        calibrations, keep = {}, {}
-        for kind in ('paper', 'robust'):
-            prefix = f'supervisor.calibration.{kind}.'
-            values = {k[len(prefix):]: v for k, v in base.items() if k.startswith(prefix)}
-            if values:
-                keep[kind] = values
         for kind in args.bank:
             params = dict(base, **{'uio.bank': kind})
+            target = output_path(params, kind, Path(args.params_file), args.output_dir)
+            if not target.parent.is_dir():
+                raise ParameterError(f'{target.parent}: no such directory for the {kind} '
+                                     f'calibration file')
             bank = offline.design(params)
             quiet, excited = quiet_and_excited(params, bank, args.runs, args.stiffness,
                                                args.duration_s)
             cal = offline.calibrate_bank(params, bank, quiet, excited)
-            calibrations[kind] = cal
+            written = write_calibration_file(target, cal)
             np.set_printoptions(precision=4, linewidth=120)
             print(f'{kind}: theta {cal.noise_threshold}  nu {cal.degrees_of_freedom}\n'
                   f'  a (s/m) {cal.output_gain}\n  b (1/N) {cal.input_gain}\n'
-                  f'  from {cal.quiet_samples} quiet and {cal.excited_samples} excited samples')
-        write_calibration(args.output or args.params_file, calibrations, keep)
+                  f'  from {cal.quiet_samples} quiet and {cal.excited_samples} excited samples'
+                  f'\n  wrote {written}')
     except (ParameterError, ScenarioError, ValueError, OSError) as error:
         print(f'calibrate: error: {error}', file=sys.stderr)
         return 2
-    print(f'wrote supervisor.calibration.{{{",".join(args.bank)}}} to '
-          f'{args.output or args.params_file}')
     return 0
 
 

@@ -8,8 +8,9 @@ and an offline run compute the same numbers.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,8 +18,13 @@ import numpy as np
 from building_sim.scenario import Scenario
 from building_sim.simulation import SimulationRecord
 from building_sim.simulation import simulate as simulate_plant
-from fdi_supervisor.calibration import Calibration, Record, calibrate
-from fdi_supervisor.evaluation import CALIBRATION_SETTINGS
+from fdi_supervisor.calibration import (
+    CALIBRATION_SETTINGS,
+    Calibration,
+    DesignFingerprint,
+    Record,
+    calibrate,
+)
 from fdi_supervisor.supervisor import DiagnosisRecord, SupervisorConfig, supervise
 from lqr_controller.lqr import LqrController
 from sil_common.model import load_model
@@ -74,40 +80,29 @@ def run(params: Mapping[str, Any], bank, scenario) -> Run:
 
 def calibrate_bank(params: Mapping[str, Any], bank, quiet: list[Run],
                    excited: list[Run]) -> Calibration:
-    """The calibration of ``bank`` with the ``supervisor.*`` settings of ``params``."""
+    """The calibration of ``bank`` with the ``supervisor.*`` settings of ``params``, with
+    the fingerprint of ``bank`` and those settings attached (what a calibration file holds)."""
     ts = get_float(params, 'sample_time_s')
+    settings = {key: get_float(params, 'supervisor.' + key) for key in CALIBRATION_SETTINGS}
     calibration = calibrate([r.record() for r in quiet], [r.record() for r in excited],
-                     usable=bank.usable, sample_time_s=ts,
-                     window_samples=max(1, round(get_float(params, 'supervisor.window_s') / ts)),
-                     excitation_time_constant_s=get_float(
-                         params, 'supervisor.excitation_time_constant_s'),
-                     false_alarm_probability=get_float(
-                         params, 'supervisor.false_alarm_probability'),
-                     safety_factor=get_float(params, 'supervisor.excitation_safety_factor'),
-                     warmup_samples=round(get_float(params, 'supervisor.warmup_s') / ts),
-                     bank_noise_gain=bank.noise_gain)
-    return dataclasses.replace(calibration, settings=np.array(
-        [get_float(params, 'supervisor.' + key) for key in CALIBRATION_SETTINGS]))
+                            usable=bank.usable, sample_time_s=ts,
+                            window_samples=max(1, round(settings['window_s'] / ts)),
+                            excitation_time_constant_s=settings['excitation_time_constant_s'],
+                            false_alarm_probability=settings['false_alarm_probability'],
+                            safety_factor=settings['excitation_safety_factor'],
+                            warmup_samples=round(get_float(params, 'supervisor.warmup_s') / ts))
+    return dataclasses.replace(calibration, design=DesignFingerprint.of(bank), settings=settings)
 
 
-def calibration_parameters(calibration: Calibration, kind: str) -> dict[str, list[float]]:
-    """Flat parameter overrides ``supervisor.calibration.<kind>.*`` of a calibration."""
-    prefix = f'supervisor.calibration.{kind}.'
-    extra = {} if calibration.bank_noise_gain is None else {
-        prefix + 'bank_noise_gain': calibration.bank_noise_gain.tolist()}
-    if calibration.settings is not None:
-        extra[prefix + 'settings'] = calibration.settings.tolist()
-    return extra | {prefix + 'residual_covariance_m2_s2': calibration.covariance.ravel().tolist(),
-            prefix + 'noise_threshold': calibration.noise_threshold.tolist(),
-            prefix + 'output_gain_s_per_m': calibration.output_gain.tolist(),
-            prefix + 'input_gain_per_N': calibration.input_gain.tolist()}
+def supervisor_config(params: Mapping[str, Any], bank,
+                      parameter_dirs: Sequence[str | Path] = ()) -> SupervisorConfig:
+    """The supervisor of ``params`` for ``bank``; ``parameter_dirs``: where the parameter
+    files came from (relative calibration file names are looked up there first)."""
+    return SupervisorConfig.from_parameters(params, bank, parameter_dirs)
 
 
-def supervisor_config(params: Mapping[str, Any], bank) -> SupervisorConfig:
-    return SupervisorConfig.from_parameters(params, bank, bank.kind, bank.n_outputs)
-
-
-def diagnose(params: Mapping[str, Any], bank, run_: Run) -> DiagnosisRecord:
+def diagnose(params: Mapping[str, Any], bank, run_: Run,
+             parameter_dirs: Sequence[str | Path] = ()) -> DiagnosisRecord:
     sim = run_.simulation
-    return supervise(supervisor_config(params, bank), run_.time_ns, run_.residuals,
-                     sim.measurement, sim.command)
+    return supervise(supervisor_config(params, bank, parameter_dirs), run_.time_ns,
+                     run_.residuals, sim.measurement, sim.command)

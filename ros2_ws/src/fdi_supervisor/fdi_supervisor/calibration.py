@@ -10,18 +10,24 @@
   mean threshold a mean(e_y) + b mean(e_u); then multiplied by a safety factor for the
   records the calibration has not seen.
 
-:func:`write_calibration` puts the result into a parameter file between the markers of
-the ``supervisor:`` section, leaving the rest of the file (and its comments) untouched.
+The result goes into a calibration file of its own (:func:`write_calibration_file`,
+YAML written by ``yaml.safe_dump``), with the supervisor settings it was made with and
+the fingerprint of the bank design it was made for; the parameter file names that file
+(``supervisor.calibration_files.<bank>``). :func:`check_calibration` refuses a
+calibration that belongs to another design or to other settings.
 """
 
 from __future__ import annotations
 
-import re
-from collections.abc import Sequence
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import yaml
 from scipy.optimize import linprog
 
 from fdi_supervisor.evaluation import (
@@ -31,9 +37,16 @@ from fdi_supervisor.evaluation import (
     moment_matched_chi2,
     whitening_matrix,
 )
+from sil_common.parameters import ParameterError, default_parameter_file
 
-BEGIN_MARK = '# >>> calibration'
-END_MARK = '# <<< calibration'
+# supervisor.* parameters the calibrated constants depend on: changing one of them makes the
+# constants stale, so they are recorded with the calibration and checked by the supervisor
+CALIBRATION_SETTINGS = ('window_s', 'excitation_time_constant_s', 'false_alarm_probability',
+                        'excitation_safety_factor')
+FILE_FORMAT = 1
+# H2 noise gains of a recomputed design differ in the last bits only (BLAS, platform)
+NOISE_GAIN_RTOL = 1e-6
+RUN_CALIBRATE = 'run `calibrate` again'
 
 
 @dataclass(frozen=True)
@@ -46,21 +59,65 @@ class Record:
 
 
 @dataclass(frozen=True)
+class DesignFingerprint:
+    """What identifies the bank design a calibration was made for.
+
+    ``noise_gain``: H2 gain from unit sensor noise to each residual (uio_bank
+    ``BankDesign.noise_gain``): it changes with the model, the sample time and every
+    observer gain. Only usable observers are compared (a blind one's gain is rounding
+    noise, and it never alarms).
+    """
+
+    bank: str
+    n_observers: int
+    n_outputs: int
+    usable: tuple[bool, ...]
+    noise_gain: tuple[float, ...]
+
+    @classmethod
+    def of(cls, bank) -> DesignFingerprint:
+        """The fingerprint of a uio_bank ``BankDesign``."""
+        return cls(bank=bank.kind, n_observers=len(bank.usable), n_outputs=bank.n_outputs,
+                   usable=tuple(bool(u) for u in bank.usable),
+                   noise_gain=tuple(float(g) for g in bank.noise_gain))
+
+    def difference(self, current: DesignFingerprint) -> str | None:
+        """How ``current`` differs from this fingerprint (None: the same design)."""
+        if self.bank != current.bank:
+            return f'made for the {self.bank} bank, not the {current.bank} bank'
+        if (self.n_observers, self.n_outputs) != (current.n_observers, current.n_outputs):
+            return (f'made for {self.n_observers} observers of {self.n_outputs} outputs, '
+                    f'the bank has {current.n_observers} of {current.n_outputs}')
+        if self.usable != current.usable:
+            return 'made for a bank with other usable observers'
+        usable = np.array(self.usable)
+        then, now = np.array(self.noise_gain), np.array(current.noise_gain)
+        differ = usable & ~np.isclose(now, then, rtol=NOISE_GAIN_RTOL, atol=0.0)
+        if differ.any():
+            observers = ', '.join(str(i + 1) for i in np.flatnonzero(differ))
+            return (f'made for another {self.bank} bank design (noise gain of observer '
+                    f'{observers} differs)')
+        return None
+
+
+@dataclass(frozen=True)
 class Calibration:
-    """The calibrated constants and what they came from (for the report)."""
+    """The calibrated constants, what they belong to, and what they came from.
+
+    ``design`` and ``settings`` (the ``CALIBRATION_SETTINGS`` values) say what the
+    constants are valid for; the report fields are None when not recorded.
+    """
 
     covariance: np.ndarray       # (n_obs, p, p) m^2/s^2
     noise_threshold: np.ndarray  # theta_i
     output_gain: np.ndarray      # a_i, s/m
     input_gain: np.ndarray       # b_i, 1/N
-    degrees_of_freedom: np.ndarray   # nu_i of the moment-matched chi-square
-    scale: np.ndarray                # g_i: J_i^2 ~ g_i chi2_nu_i + h_i under noise
-    quiet_samples: int
-    excited_samples: int
-    # H2 noise gains of the bank's observers: identifies the design the constants belong to
-    bank_noise_gain: np.ndarray | None = None
-    # the supervisor.* values the constants were computed with (CALIBRATION_SETTINGS order)
-    settings: np.ndarray | None = None
+    degrees_of_freedom: np.ndarray | None = None   # nu_i of the moment-matched chi-square
+    scale: np.ndarray | None = None                # g_i: J_i^2 ~ g_i chi2_nu_i + h_i
+    quiet_samples: int | None = None
+    excited_samples: int | None = None
+    design: DesignFingerprint | None = None
+    settings: Mapping[str, float] | None = None
 
     def constants(self, usable, window_samples: int, excitation_time_constant_s: float,
                   sample_time_s: float) -> EvaluationConstants:
@@ -112,7 +169,7 @@ def excitation_gains(evaluation: np.ndarray, noise_threshold: float, output_exci
 def calibrate(quiet: Sequence[Record], excited: Sequence[Record], *, usable,
               sample_time_s: float, window_samples: int, excitation_time_constant_s: float,
               false_alarm_probability: float, safety_factor: float,
-              warmup_samples: int, bank_noise_gain=None) -> Calibration:
+              warmup_samples: int) -> Calibration:
     """Constants of J_i and Th_i from fault-free quiet and excited records."""
     if not quiet:
         raise ValueError('calibration needs at least one quiet fault-free record')
@@ -120,7 +177,7 @@ def calibrate(quiet: Sequence[Record], excited: Sequence[Record], *, usable,
     n_obs = usable.size
     covariance = residual_covariance(quiet, warmup_samples)
     zeros = np.zeros(n_obs)
-    base = Calibration(covariance, np.ones(n_obs), zeros, zeros, zeros, zeros, 0, 0)
+    base = Calibration(covariance, np.ones(n_obs), zeros, zeros)
     constants = base.constants(usable, window_samples, excitation_time_constant_s,
                                sample_time_s)
     squared = np.concatenate([
@@ -146,57 +203,157 @@ def calibrate(quiet: Sequence[Record], excited: Sequence[Record], *, usable,
                 a, b = excitation_gains(evaluation[:, i], theta[i], e_y, e_u)
                 output_gain[i], input_gain[i] = safety_factor * a, safety_factor * b
     return Calibration(covariance, theta, output_gain, input_gain, dof, scale,
-                       squared.shape[0], excited_samples,
-                       None if bank_noise_gain is None else np.asarray(bank_noise_gain, float))
+                       squared.shape[0], excited_samples)
 
 
-def _flow_list(values) -> str:
-    return '[' + ', '.join(f'{float(v):.9e}' for v in np.ravel(values)) + ']'
+# ---- the calibration file ----------------------------------------------------------
 
+def write_calibration_file(path: str | Path, calibration: Calibration) -> Path:
+    """Write ``calibration`` (with its design and settings) to ``path``, atomically.
 
-def calibration_yaml(calibrations: dict[str, Calibration], indent: str) -> str:
-    """The block between the markers: ``calibration: {<bank>: {...}}`` at ``indent``."""
-    lines = [f'{indent}calibration:']
-    for bank, cal in sorted(calibrations.items()):
-        lines += [f'{indent}  {bank}:',
-                  f'{indent}    residual_covariance_m2_s2: {_flow_list(cal.covariance)}',
-                  f'{indent}    noise_threshold: {_flow_list(cal.noise_threshold)}',
-                  f'{indent}    output_gain_s_per_m: {_flow_list(cal.output_gain)}',
-                  f'{indent}    input_gain_per_N: {_flow_list(cal.input_gain)}']
-        if cal.bank_noise_gain is not None:
-            lines.append(f'{indent}    bank_noise_gain: {_flow_list(cal.bank_noise_gain)}')
-        if cal.settings is not None:
-            # the supervisor.* values of CALIBRATION_SETTINGS, in that order
-            lines.append(f'{indent}    settings: {_flow_list(cal.settings)}')
-    return '\n'.join(lines) + '\n'
-
-
-def write_calibration(path: str | Path, calibrations: dict[str, Calibration],
-                      keep: dict[str, dict[str, list[float]]] | None = None) -> None:
-    """Replace the marked calibration block of the parameter file ``path``.
-
-    ``calibrations``: bank name -> Calibration; banks of the file not recalibrated are
-    kept as they are (``keep``: their current flat values, from the file).
+    The file is written beside its target and renamed over it, so a reader never sees
+    half a file; a symbolic link (a ``--symlink-install`` build) is followed, so the
+    source file is the one replaced. Returns the path written.
     """
+    if calibration.design is None or calibration.settings is None:
+        raise ValueError('a calibration file needs the design and settings it was made for')
+    design = calibration.design
+    document: dict[str, Any] = {
+        'format': FILE_FORMAT,
+        'design_fingerprint': {'bank': design.bank, 'n_observers': design.n_observers,
+                               'n_outputs': int(design.n_outputs),
+                               'usable': [bool(u) for u in design.usable],
+                               'noise_gain': [float(g) for g in design.noise_gain]},
+        'settings': {key: float(calibration.settings[key]) for key in CALIBRATION_SETTINGS},
+        'residual_covariance_m2_s2': np.asarray(calibration.covariance, float).tolist(),
+        'noise_threshold': np.asarray(calibration.noise_threshold, float).tolist(),
+        'output_gain_s_per_m': np.asarray(calibration.output_gain, float).tolist(),
+        'input_gain_per_N': np.asarray(calibration.input_gain, float).tolist(),
+    }
+    report = {'degrees_of_freedom': calibration.degrees_of_freedom,
+              'scale': calibration.scale, 'quiet_samples': calibration.quiet_samples,
+              'excited_samples': calibration.excited_samples}
+    report = {key: np.asarray(value).tolist() for key, value in report.items()
+              if value is not None}
+    if report:
+        document['report'] = report
+    header = (f'# Supervisor calibration of the {design.bank} UIO bank, written by `calibrate`'
+              f' (do not edit by hand).\n# The supervisor refuses it for another bank design '
+              f'or other supervisor settings.\n')
+    target = Path(path).resolve()
+    # a temporary file is private (0600): give the result the mode of the file it replaces
+    mode = target.stat().st_mode & 0o777 if target.exists() else 0o644
+    handle = tempfile.NamedTemporaryFile('w', dir=target.parent, prefix=f'.{target.name}.',
+                                         suffix='.tmp', delete=False)
+    try:
+        os.chmod(handle.name, mode)
+        with handle:
+            handle.write(header + yaml.safe_dump(document, sort_keys=False,
+                                                 default_flow_style=None, width=100))
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(handle.name, target)
+    except BaseException:
+        Path(handle.name).unlink(missing_ok=True)
+        raise
+    return target
+
+
+def read_calibration_file(path: str | Path) -> Calibration:
+    """The calibration in ``path``; a :class:`ParameterError` naming the file if unusable."""
     path = Path(path)
-    text = path.read_text()
-    pattern = re.compile(rf'^([ \t]*){re.escape(BEGIN_MARK)}[^\n]*\n(.*?)^[ \t]*'
-                         rf'{re.escape(END_MARK)}[^\n]*\n?', re.S | re.M)
-    match = pattern.search(text)
-    if match is None:
-        raise ValueError(f'{path}: no "{BEGIN_MARK}" ... "{END_MARK}" block in the '
-                         f'supervisor section')
-    indent = match.group(1)
-    body = calibration_yaml(calibrations, indent)
-    if keep:
-        extra = []
-        for bank, values in sorted(keep.items()):
-            if bank in calibrations:
-                continue
-            extra.append(f'{indent}  {bank}:')
-            extra += [f'{indent}    {key}: {_flow_list(v)}' for key, v in values.items()]
-        if extra:
-            body += '\n'.join(extra) + '\n'
-    begin_line = text[match.start():text.index('\n', match.start()) + 1]
-    end_line = f'{indent}{END_MARK}\n'
-    path.write_text(text[:match.start()] + begin_line + body + end_line + text[match.end():])
+    try:
+        document = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise ParameterError(f'{path}: cannot read calibration file ({error.strerror}): '
+                             f'run `calibrate`') from None
+    except yaml.YAMLError as error:
+        raise ParameterError(f'{path}: not valid YAML ({str(error).splitlines()[0]}): '
+                             f'{RUN_CALIBRATE}') from None
+    if not isinstance(document, Mapping) or document.get('format') != FILE_FORMAT:
+        raise ParameterError(f'{path}: not a calibration file of format {FILE_FORMAT}: '
+                             f'{RUN_CALIBRATE}')
+    try:
+        design = document['design_fingerprint']
+        fingerprint = DesignFingerprint(
+            bank=str(design['bank']), n_observers=int(design['n_observers']),
+            n_outputs=int(design['n_outputs']),
+            usable=tuple(bool(u) for u in design['usable']),
+            noise_gain=tuple(float(g) for g in design['noise_gain']))
+        settings = {key: float(document['settings'][key]) for key in CALIBRATION_SETTINGS}
+        n, p = fingerprint.n_observers, fingerprint.n_outputs
+        arrays = {key: np.array(document[key], dtype=float) for key in (
+            'residual_covariance_m2_s2', 'noise_threshold', 'output_gain_s_per_m',
+            'input_gain_per_N')}
+    except (KeyError, TypeError, ValueError) as error:
+        raise ParameterError(f'{path}: malformed calibration file ({type(error).__name__}: '
+                             f'{error}): {RUN_CALIBRATE}') from None
+    shapes = {'residual_covariance_m2_s2': (n, p, p), 'noise_threshold': (n,),
+              'output_gain_s_per_m': (n,), 'input_gain_per_N': (n,)}
+    for key, shape in shapes.items():
+        if arrays[key].shape != shape or not np.all(np.isfinite(arrays[key])):
+            raise ParameterError(f'{path}: {key} must be {" x ".join(map(str, shape))} finite '
+                                 f'values, got shape {arrays[key].shape}: {RUN_CALIBRATE}')
+    if len(fingerprint.usable) != n or len(fingerprint.noise_gain) != n:
+        raise ParameterError(f'{path}: design_fingerprint must list {n} observers: '
+                             f'{RUN_CALIBRATE}')
+    report = document.get('report') or {}
+    try:
+        figures = {key: np.array(report[key], dtype=float) if key in report else None
+                   for key in ('degrees_of_freedom', 'scale')}
+        counts = {key: int(report[key]) if key in report else None
+                  for key in ('quiet_samples', 'excited_samples')}
+    except (TypeError, ValueError) as error:
+        raise ParameterError(f'{path}: malformed report ({error}): {RUN_CALIBRATE}') from None
+    return Calibration(covariance=arrays['residual_covariance_m2_s2'],
+                       noise_threshold=arrays['noise_threshold'],
+                       output_gain=arrays['output_gain_s_per_m'],
+                       input_gain=arrays['input_gain_per_N'], **figures, **counts,
+                       design=fingerprint, settings=settings)
+
+
+def check_calibration(calibration: Calibration, bank, settings: Mapping[str, float],
+                      source: str = 'calibration') -> None:
+    """Refuse constants made for another bank design or with other settings.
+
+    ``bank``: the uio_bank ``BankDesign`` in use; ``settings``: the current values of
+    ``CALIBRATION_SETTINGS``; ``source`` names the calibration in the message. Raises a
+    one-line :class:`ParameterError` ending in "run `calibrate` again".
+    """
+    if calibration.design is None or calibration.settings is None:
+        raise ParameterError(f'{source}: does not say which design and settings it was made '
+                             f'for: {RUN_CALIBRATE}')
+    difference = calibration.design.difference(DesignFingerprint.of(bank))
+    if difference:
+        raise ParameterError(f'{source}: {difference}: {RUN_CALIBRATE}')
+    changed = [f'supervisor.{key} = {settings[key]:g} (calibrated with '
+               f'{calibration.settings[key]:g})' for key in CALIBRATION_SETTINGS
+               if not np.isclose(settings[key], calibration.settings[key], rtol=1e-9, atol=0.0)]
+    if changed:
+        raise ParameterError(f'{source}: {", ".join(changed)}: {RUN_CALIBRATE}')
+
+
+def shipped_config_dir() -> Path:
+    """Directory of the shipped parameter file and calibration files."""
+    return default_parameter_file().parent
+
+
+def find_calibration_file(name: str, parameter_dirs: Sequence[str | Path] = ()) -> Path:
+    """The calibration file a parameter file names: an absolute path as it is; a relative
+    one in the first of ``parameter_dirs`` (directories of the parameter files read)
+    that has it, else in the shipped config directory."""
+    path = Path(name).expanduser()
+    if path.is_absolute():
+        return path
+    for directory in [*map(Path, parameter_dirs), shipped_config_dir()]:
+        if (directory / path).is_file():
+            return directory / path
+    return shipped_config_dir() / path
+
+
+def params_file_dirs(arguments: Sequence[str]) -> list[Path]:
+    """Directories of the ``--params-file`` files of a ROS command line, last one first
+    (rcl reads the files; rclpy does not say which)."""
+    pairs = zip(arguments[:-1], arguments[1:], strict=True)
+    return [Path(value).expanduser().resolve().parent
+            for flag, value in reversed(list(pairs)) if flag == '--params-file']

@@ -19,13 +19,18 @@ For observer i with residual r_i(k) in R^p (m/s):
   measured response and commanded force;
 * alarm ``J_i(k) > Th_i(k)`` on usable observers only.
 
-Both a step-wise evaluator (ring buffer, one sample per call) and a batch function over
-a whole record (FIR/IIR filters of scipy) are given; they agree sample by sample.
+The supervisor evaluates one sample at a time (:class:`ResidualEvaluator`, used by the
+node and by ``supervise`` alike). :func:`evaluate_segment` is the calibration's fast path
+over a whole record (FIR/IIR filters of scipy): the step evaluator repeats the filters'
+arithmetic operation by operation, so both give the same bits sample by sample (test).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property, reduce
+from operator import add, mul
 
 import numpy as np
 from scipy import signal, stats
@@ -53,12 +58,6 @@ def whitening_matrix(covariance: np.ndarray) -> np.ndarray:
     keep = eigenvalues > RANK_TOLERANCE * largest if largest > 0 else np.zeros_like(
         eigenvalues, dtype=bool)
     return (vectors[:, keep] / np.sqrt(eigenvalues[keep])).T
-
-
-# supervisor.* parameters the calibrated constants depend on: changing one of them makes the
-# constants stale, so they are recorded with the calibration and checked by the supervisor
-CALIBRATION_SETTINGS = ('window_s', 'excitation_time_constant_s', 'false_alarm_probability',
-                        'excitation_safety_factor')
 
 
 @dataclass(frozen=True)
@@ -106,57 +105,124 @@ class EvaluationConstants:
         """lambda_e = exp(-Ts / tau_e) of the excitation EWMA."""
         return float(np.exp(-self.sample_time_s / self.excitation_time_constant_s))
 
+    @cached_property
+    def whitening_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """W_i of the observers that may alarm, zero-padded to rows (rho_max, n_obs, p),
+        and rho_i of those observers (0 for the others)."""
+        n = self.n_observers
+        p = self.whitening[0].shape[1] if n else 0
+        ranks = np.array([w.shape[0] if self.usable[i] else 0
+                          for i, w in enumerate(self.whitening)], dtype=int)
+        rows = np.zeros((max(int(ranks.max(initial=0)), 1), n, p))
+        for i, w in enumerate(self.whitening):
+            rows[:ranks[i], i] = w[:ranks[i]]
+        return rows, ranks
+
+
+# How the products W_i r_i are rounded (both energy functions below): as ``np.matmul`` of
+# a whole record rounded them when the shipped streams were pinned
+# (tests/test_golden_streams.py) - elementwise multiply and add, first to last, for a
+# single-row W_i (matmul took BLAS gemv), one BLAS ddot per row (``np.vecdot``: fused
+# multiply-adds) for a W_i of several rows (matmul took gemm). Each form gives the same
+# bits for one sample and for a record.
 
 def whitened_energy(constants: EvaluationConstants, residuals: np.ndarray) -> np.ndarray:
-    """|W_i r_i|^2 / rho_i of (..., n_obs, p) residuals -> (..., n_obs).
+    """|W_i r_i|^2 / rho_i of (..., n_obs, p) residuals -> (..., n_obs), vectorised.
 
     0 where rho_i = 0 or the observer is not usable: a blind observer's residual is
-    numerical noise, and whitening it would only amplify that noise.
+    numerical noise, and whitening it would only amplify that noise. Equals
+    :meth:`ResidualEvaluator.step`'s energies bit for bit (see the rounding note above).
     """
-    out = np.zeros(residuals.shape[:-1])
-    for i, w in enumerate(constants.whitening):
-        if w.shape[0] and constants.usable[i]:
-            out[..., i] = np.sum((residuals[..., i, :] @ w.T) ** 2, axis=-1) / w.shape[0]
-    return out
+    rows, ranks = constants.whitening_rows
+    residuals = np.asarray(residuals, dtype=float)
+    fused = np.vecdot(rows, residuals[..., None, :, :])           # (..., rho_max, n_obs)
+    plain = _sequential_sum(rows[0] * residuals)                    # (..., n_obs)
+    product = np.where(ranks == 1, plain, fused[..., 0, :])
+    energy = product * product
+    for j in range(1, rows.shape[0]):
+        energy = energy + fused[..., j, :] * fused[..., j, :]
+    return energy / np.maximum(ranks, 1)
+
+
+def _sequential_sum(values: np.ndarray) -> np.ndarray:
+    """Sum over the last axis, first to last: a fixed order, the same bits for any shape."""
+    total = values[..., 0]
+    for j in range(1, values.shape[-1]):
+        total = total + values[..., j]
+    return total
+
+
+def squared_norm(vector) -> float:
+    """|v|^2 summed first to last, as ``np.sum(v ** 2, axis=-1)`` of a record sums it
+    (``functools.reduce``: ``sum()`` of floats is compensated from Python 3.12 on)."""
+    return reduce(add, [v * v for v in vector], 0.0)
 
 
 def threshold(constants: EvaluationConstants, output_excitation: np.ndarray,
               input_excitation: np.ndarray) -> np.ndarray:
     """Th_i = theta_i + a_i e_y + b_i e_u; (...,) excitations -> (..., n_obs)."""
-    e_y = np.asarray(output_excitation)[..., None]
-    e_u = np.asarray(input_excitation)[..., None]
+    e_y, e_u = output_excitation, input_excitation
+    if np.ndim(e_y) or np.ndim(e_u):        # arrays of samples: one threshold row each
+        e_y, e_u = np.asarray(e_y)[..., None], np.asarray(e_u)[..., None]
     return constants.noise_threshold + constants.output_gain * e_y + constants.input_gain * e_u
 
 
 class ResidualEvaluator:
-    """Step-wise J_i(k), Th_i(k): call :meth:`step` once per accepted sample."""
+    """Step-wise J_i(k), e_y(k), e_u(k): call :meth:`step` once per accepted sample.
+
+    The supervisor's evaluation, one sample at a time, in Python floats where numpy's
+    per-call cost would dominate (n_obs x p values). It repeats the arithmetic of the
+    record filters of :func:`evaluate_segment` operation by operation, so both give the
+    same bits: the window sum is lfilter's FIR in its own transposed direct form (oldest
+    sample added first) and the EWMAs are its recursion ``lambda e + (1 - lambda) x``.
+    """
 
     def __init__(self, constants: EvaluationConstants):
-        self.constants = constants
+        self.constants = c = constants
+        rows, ranks = c.whitening_rows
+        self._plain = [(int(i), rows[0, i].tolist()) for i in np.flatnonzero(ranks == 1)]
+        self._fused = [(int(i), int(ranks[i])) for i in np.flatnonzero(ranks > 1)]
+        # rows of the several-row W_i only: one vecdot per sample gives all their products
+        self._fused_rows = np.where((ranks > 1)[:, None], rows, 0.0)
+        self._pole = c.excitation_pole
+        self._gain = 1 - self._pole
         self.reset()
 
     def reset(self) -> None:
         """Forget the past (after invalid data or a gap): window and EWMAs restart at 0."""
         c = self.constants
-        self._window = np.zeros((c.window_samples, c.n_observers))
-        self._next = 0
+        # delay line of the window FIR, one row longer than lfilter's and that row zero:
+        # after a step, row j holds the sum of the last N_w - j energies (row 0: J's sum)
+        self._delay = np.zeros((c.window_samples + 1, c.n_observers))
         self._output_energy = 0.0
         self._input_energy = 0.0
 
-    def step(self, residuals: np.ndarray, measurement: np.ndarray, command: np.ndarray):
-        """(n_obs, p) residuals, y (p,), u (m,) -> (J (n_obs,), Th (n_obs,), e_y, e_u)."""
-        c = self.constants
-        self._window[self._next] = whitened_energy(c, residuals)
-        self._next = (self._next + 1) % c.window_samples
-        # Re-summing the short window each step avoids the drift of a running sum, so the
-        # step path equals the batch FIR sample by sample.
-        evaluation = np.sqrt(self._window.sum(axis=0) / c.window_samples)
-        lam = c.excitation_pole
-        y_energy, u_energy = float(measurement @ measurement), float(command @ command)
-        self._output_energy = lam * self._output_energy + (1 - lam) * y_energy
-        self._input_energy = lam * self._input_energy + (1 - lam) * u_energy
-        e_y, e_u = np.sqrt(self._output_energy), np.sqrt(self._input_energy)
-        return evaluation, threshold(c, e_y, e_u), e_y, e_u
+    def energy(self, residuals: np.ndarray) -> list[float]:
+        """|W_i r_i|^2 / rho_i of one sample's (n_obs, p) residuals (as whitened_energy)."""
+        rows = residuals.tolist()
+        energy = [0.0] * self.constants.n_observers
+        for i, w in self._plain:
+            product = reduce(add, map(mul, rows[i], w))     # first to last, as numpy
+            energy[i] = product * product
+        if self._fused:
+            fused = np.vecdot(self._fused_rows, residuals).T.tolist()    # (n_obs, rho_max)
+            for i, rank in self._fused:
+                energy[i] = reduce(add, [v * v for v in fused[i][:rank]]) / rank
+        return energy
+
+    def step(self, residuals: np.ndarray, measurement, command):
+        """(n_obs, p) residuals m/s, y (p,) m/s, u (m,) N -> (J (n_obs,), e_y m/s, e_u N).
+
+        ``measurement`` and ``command``: any sequences of floats (lists are fastest).
+        """
+        energy = np.array(self.energy(residuals))
+        delay = self._delay
+        np.add(delay[1:], energy, out=delay[:-1])     # numpy buffers the overlap
+        evaluation = np.sqrt(delay[0] / self.constants.window_samples)
+        pole, gain = self._pole, self._gain
+        self._output_energy = pole * self._output_energy + gain * squared_norm(measurement)
+        self._input_energy = pole * self._input_energy + gain * squared_norm(command)
+        return evaluation, math.sqrt(self._output_energy), math.sqrt(self._input_energy)
 
 
 def evaluate_segment(constants: EvaluationConstants, residuals: np.ndarray,

@@ -43,7 +43,8 @@ QUIET, EXCITATION, DETECTED, ISOLATED = 'quiet', 'excitation', 'detected', 'isol
 
 
 def _mask(bits) -> int:
-    return sum(1 << i for i, bit in enumerate(bits) if bit)
+    """The set bits of a bool sequence as an int (bit i = element i)."""
+    return sum(1 << int(i) for i in np.flatnonzero(bits))
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,10 @@ class IsolationState:
     candidates: tuple[str, ...] = ()
     onset_ns: int | None = None
     pattern: tuple[int, ...] = ()   # observers (numbered from 1) in the episode pattern
+
+
+# the states without an episode (one object each: the supervisor looks decisions up by state)
+_NO_EPISODE = {False: IsolationState(QUIET), True: IsolationState(EXCITATION)}
 
 
 class Isolator:
@@ -135,7 +140,7 @@ class Isolator:
     def _decide(self, time_ns: int, ground_motion_present: bool) -> IsolationState:
         pattern = self._pattern
         if not pattern:
-            return IsolationState(EXCITATION if ground_motion_present else QUIET)
+            return _NO_EPISODE[bool(ground_motion_present)]
         observers = tuple(i + 1 for i in range(self.n_observers) if pattern >> i & 1)
         if ground_motion_present and pattern & ~self.ground_signature == 0:
             return IsolationState(EXCITATION, pattern=observers)

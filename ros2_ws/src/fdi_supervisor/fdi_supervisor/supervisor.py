@@ -1,9 +1,10 @@
 """The supervisor: evaluation + thresholds + isolation -> a Diagnosis per sample (no rclpy).
 
-:class:`Supervisor` is stepped once per sample (the node does that); :func:`supervise`
-runs a whole record with the vectorised evaluation and gives the same decisions sample
-by sample. The decision logic (validity, warm-up, isolation, messages) is one code path
-shared by both; only J_i and Th_i have two implementations (ring buffer / scipy filters).
+:meth:`Supervisor.step` is the supervisor's one per-sample decision. The node calls it for
+every sample it pairs, and :func:`supervise` calls it in a plain loop over a record, so
+the batch path gives the node's decisions by construction. It drives three small public
+parts: :class:`SampleIntake` (the data rules below), ``ResidualEvaluator`` (J_i, e_y, e_u)
+and ``Isolator`` (alarm pattern -> fault).
 
 Data rules (a sample k is the residuals of all observers, y_k and u_k stamped t_k):
 
@@ -13,23 +14,29 @@ Data rules (a sample k is the residuals of all observers, y_k and u_k stamped t_
 * warm-up: the first ``warmup_s`` of accepted samples after a reset are STALE (window
   and excitation filters still filling, observers converging). A latched fault is kept
   across resets; new isolations are made only on warmed-up samples.
+
+Configuration: :func:`make_supervisor_config` takes arrays and scalars (no parameter
+keys); :meth:`SupervisorConfig.from_parameters` is the one adapter from the flat parameter
+mapping and the calibration file it names.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from fdi_supervisor.evaluation import (
+from fdi_supervisor.calibration import (
     CALIBRATION_SETTINGS,
-    EvaluationConstants,
-    ResidualEvaluator,
-    evaluate_segment,
-    whitening_matrix,
+    check_calibration,
+    find_calibration_file,
+    read_calibration_file,
 )
+from fdi_supervisor.evaluation import EvaluationConstants, ResidualEvaluator, whitening_matrix
 from fdi_supervisor.evaluation import threshold as evaluation_threshold
 from fdi_supervisor.isolation import (
     DETECTED,
@@ -39,7 +46,7 @@ from fdi_supervisor.isolation import (
     IsolationState,
     Isolator,
 )
-from sil_common.parameters import ParameterError, get_float, get_float_list
+from sil_common.parameters import ParameterError, get_float, get_str
 
 # diagnostic_msgs/DiagnosticStatus levels (bytes in the message), without importing ROS.
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -86,9 +93,12 @@ class Diagnosis:
         return values
 
 
+# ---- configuration ----------------------------------------------------------------------
+
 @dataclass(frozen=True)
 class SupervisorConfig:
-    """Everything the supervisor needs; see docs/supervisor.md for each constant."""
+    """Everything the supervisor needs, in samples and nanoseconds; build it with
+    :func:`make_supervisor_config` (see docs/supervisor.md for each constant)."""
 
     evaluation: EvaluationConstants
     structure: np.ndarray           # n_obs x n_faults, True = sensitive
@@ -111,85 +121,138 @@ class SupervisorConfig:
         return self.components + [GROUND_MOTION, SUMMARY]
 
     @classmethod
-    def from_parameters(cls, params: Mapping[str, Any], bank, bank_name: str,
-                        n_outputs: int) -> SupervisorConfig:
-        """From the flat parameters and a uio_bank BankDesign (structure, usable).
+    def from_parameters(cls, params: Mapping[str, Any], bank,
+                        parameter_dirs: Sequence[str | Path] = ()) -> SupervisorConfig:
+        """The supervisor of a flat parameter mapping and a uio_bank ``BankDesign``.
 
-        ``bank_name`` selects ``supervisor.calibration.<bank_name>.*``.
+        Reads the ``supervisor.*`` settings and the calibration file that
+        ``supervisor.calibration_files.<bank>`` names (relative names: in the first of
+        ``parameter_dirs``, the directories of the parameter files read, that has it,
+        else in the shipped config directory), refuses it if made for another design
+        or other settings, and builds the config with :func:`make_supervisor_config`.
         """
-        n_obs = len(bank.usable)
-        prefix = f'supervisor.calibration.{bank_name}.'
-        if prefix + 'noise_threshold' not in params:
-            raise ParameterError(f'parameter {prefix}noise_threshold is missing: run '
-                                 f'`calibrate` for the {bank_name} bank')
-        if prefix + 'bank_noise_gain' in params:
-            recorded = np.array(get_float_list(params, prefix + 'bank_noise_gain'))
-            current = np.asarray(bank.noise_gain, dtype=float)
-            if recorded.shape != current.shape or not np.allclose(recorded, current,
-                                                                  rtol=1e-6, atol=0.0):
-                raise ParameterError(f'parameter {prefix}bank_noise_gain: the calibration was '
-                                     f'made for another {bank_name} bank design: run '
-                                     f'`calibrate` again')
-        if prefix + 'settings' in params:
-            recorded = np.array(get_float_list(params, prefix + 'settings'))
-            current = [get_float(params, 'supervisor.' + key) for key in CALIBRATION_SETTINGS]
-            changed = [f'supervisor.{key} = {now:g} (calibrated with {then:g})'
-                       for key, now, then in zip(CALIBRATION_SETTINGS, current, recorded,
-                                                 strict=False)
-                       if not np.isclose(now, then, rtol=1e-9, atol=0.0)]
-            if changed or recorded.size != len(CALIBRATION_SETTINGS):
-                raise ParameterError(f'{", ".join(changed) or prefix + "settings: wrong size"}: '
-                                     f'the {bank_name} calibration is stale: run `calibrate` '
-                                     'again')
-        sample_time_s = get_float(params, 'sample_time_s')
-        covariance = np.array(get_float_list(params, prefix + 'residual_covariance_m2_s2'))
-        if covariance.size != n_obs * n_outputs ** 2:
-            raise ParameterError(f'parameter {prefix}residual_covariance_m2_s2: expected '
-                                 f'{n_obs} x {n_outputs} x {n_outputs} values, got '
-                                 f'{covariance.size}')
-        covariance = covariance.reshape(n_obs, n_outputs, n_outputs)
-
-        def per_observer(key: str) -> np.ndarray:
-            values = np.array(get_float_list(params, prefix + key))
-            if values.size != n_obs:
-                raise ParameterError(f'parameter {prefix}{key}: expected {n_obs} values, '
-                                     f'got {values.size}')
-            return values
-
-        def samples(key: str) -> int:
-            value = get_float(params, 'supervisor.' + key)
-            if value < 0:
-                raise ParameterError(f'parameter supervisor.{key} must be >= 0')
-            return round(value / sample_time_s)
-
-        if samples('window_s') < 1:
-            raise ParameterError(f'parameter supervisor.window_s must be at least one sample '
-                                 f'({sample_time_s:g} s)')
+        inline = sorted(key for key in params if key.startswith('supervisor.calibration.'))
+        if inline:
+            raise ParameterError(f'parameter {inline[0]}: calibration constants are no longer '
+                                 f'parameters; they live in the file that supervisor.'
+                                 f'calibration_files.{bank.kind} names: run `calibrate`')
+        name = get_str(params, f'supervisor.calibration_files.{bank.kind}')
+        path = find_calibration_file(name, parameter_dirs)
+        calibration = read_calibration_file(path)
+        settings = {key: get_float(params, 'supervisor.' + key)
+                    for key in dict.fromkeys(CALIBRATION_SETTINGS + SETTINGS)}
+        check_calibration(calibration, bank, settings, source=str(path))
         try:
-            whitening = tuple(whitening_matrix(c) for c in covariance)
-        except ValueError as error:
-            raise ParameterError(f'parameter {prefix}residual_covariance_m2_s2: {error}') from None
-        evaluation = EvaluationConstants(
-            whitening=whitening,
-            noise_threshold=per_observer('noise_threshold'),
-            output_gain=per_observer('output_gain_s_per_m'),
-            input_gain=per_observer('input_gain_per_N'),
-            usable=np.asarray(bank.usable, dtype=bool),
-            window_samples=samples('window_s'),
-            excitation_time_constant_s=get_float(params, 'supervisor.excitation_time_constant_s'),
-            sample_time_s=sample_time_s)
-        ts_ns = round(sample_time_s * NS)
-        structure = np.asarray(bank.structure, dtype=bool)
-        ratio = get_float(params, 'supervisor.required_gain_ratio')
-        return cls(evaluation=evaluation, structure=structure,
-                   required=required_observers(structure, bank.peak_gain, ratio),
-                   fault_names=tuple(bank.fault_names), sample_time_ns=ts_ns,
-                   warmup_samples=samples('warmup_s'),
-                   max_gap_samples=int(get_float(params, 'supervisor.max_gap_samples')),
-                   confirm_time_ns=samples('confirm_time_s') * ts_ns,
-                   episode_timeout_ns=samples('episode_timeout_s') * ts_ns,
-                   release_time_ns=samples('release_time_s') * ts_ns,
-                   ground_motion_level_m_s=get_float(params, 'supervisor.ground_motion_level_m_s'))
+            return make_supervisor_config(
+                residual_covariance_m2_s2=calibration.covariance,
+                noise_threshold=calibration.noise_threshold,
+                output_gain_s_per_m=calibration.output_gain,
+                input_gain_per_N=calibration.input_gain,
+                structure=bank.structure, fault_names=bank.fault_names, usable=bank.usable,
+                peak_gain=bank.peak_gain, sample_time_s=get_float(params, 'sample_time_s'),
+                **{key: settings[key] for key in SETTINGS})
+        except SupervisorConfigError as error:
+            where = (f'{path}: {error.argument}' if error.argument in CALIBRATED
+                     else f'parameter supervisor.{error.argument}')
+            raise ParameterError(f'{where}: {error.problem}') from None
+
+
+# supervisor.* settings that make_supervisor_config takes (the adapter reads each once)
+SETTINGS = ('window_s', 'excitation_time_constant_s', 'warmup_s', 'max_gap_samples',
+            'confirm_time_s', 'episode_timeout_s', 'release_time_s', 'required_gain_ratio',
+            'ground_motion_level_m_s')
+# arguments of make_supervisor_config that come from the calibration file
+CALIBRATED = ('residual_covariance_m2_s2', 'noise_threshold', 'output_gain_s_per_m',
+              'input_gain_per_N')
+
+
+class SupervisorConfigError(ValueError):
+    """A bad argument of :func:`make_supervisor_config`; ``argument`` names it."""
+
+    def __init__(self, argument: str, problem: str):
+        super().__init__(f'{argument}: {problem}')
+        self.argument, self.problem = argument, problem
+
+
+def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output_gain_s_per_m,
+                           input_gain_per_N, structure, fault_names: Sequence[str],
+                           sample_time_s: float, window_s: float,
+                           excitation_time_constant_s: float, warmup_s: float,
+                           max_gap_samples: int, confirm_time_s: float,
+                           episode_timeout_s: float, release_time_s: float,
+                           ground_motion_level_m_s: float, usable=None, peak_gain=None,
+                           required_gain_ratio: float = 0.0) -> SupervisorConfig:
+    """A supervisor configuration from arrays and scalars (no parameter keys).
+
+    Calibrated constants per observer i (n_obs of them, p outputs):
+    ``residual_covariance_m2_s2`` Sigma_i (n_obs, p, p), ``noise_threshold`` theta_i,
+    ``output_gain_s_per_m`` a_i, ``input_gain_per_N`` b_i. Bank: ``structure``
+    (n_obs, n_faults) bool with columns ``fault_names`` (``ground_motion`` among them),
+    ``usable`` observers (default: those sensitive to something), ``peak_gain`` (n_obs,
+    n_faults) for ``required_gain_ratio`` (R_f: observers with gain >= ratio x the best;
+    0: every sensitive one). Times in seconds, rounded to samples of ``sample_time_s``.
+    Raises :class:`SupervisorConfigError` (a ValueError) naming the argument.
+    """
+    structure = np.asarray(structure, dtype=bool)
+    names = tuple(fault_names)
+    if structure.ndim != 2 or structure.shape[1] != len(names):
+        raise SupervisorConfigError('structure', f'expected n_observers x {len(names)} '
+                                    f'(fault_names), got shape {structure.shape}')
+    n_obs = structure.shape[0]
+    usable = structure.any(axis=1) if usable is None else np.asarray(usable, dtype=bool)
+    covariance = np.asarray(residual_covariance_m2_s2, dtype=float)
+    if covariance.ndim != 3 or covariance.shape[0] != n_obs or \
+            covariance.shape[1] != covariance.shape[2]:
+        raise SupervisorConfigError('residual_covariance_m2_s2', f'expected {n_obs} x p x p '
+                                    f'values, got shape {covariance.shape}')
+    per_observer = {}
+    for name, values in (('noise_threshold', noise_threshold),
+                         ('output_gain_s_per_m', output_gain_s_per_m),
+                         ('input_gain_per_N', input_gain_per_N), ('usable', usable)):
+        if np.shape(values) != (n_obs,):
+            raise SupervisorConfigError(name, f'expected {n_obs} values (one per observer), '
+                                        f'got shape {np.shape(values)}')
+        per_observer[name] = np.asarray(values, dtype=bool if name == 'usable' else float)
+    if not sample_time_s > 0:
+        raise SupervisorConfigError('sample_time_s', f'must be > 0, got {sample_time_s}')
+
+    def samples(name: str, value: float) -> int:
+        if not value >= 0:
+            raise SupervisorConfigError(name, f'must be >= 0, got {value}')
+        return round(value / sample_time_s)
+
+    window = samples('window_s', window_s)
+    if window < 1:
+        raise SupervisorConfigError('window_s', f'must be at least one sample '
+                                    f'({sample_time_s:g} s)')
+    if not excitation_time_constant_s > 0:
+        raise SupervisorConfigError('excitation_time_constant_s', 'must be > 0')
+    if not (max_gap_samples >= 0 and float(max_gap_samples).is_integer()):
+        raise SupervisorConfigError('max_gap_samples', f'must be a whole number >= 0, got '
+                                    f'{max_gap_samples}')
+    try:
+        whitening = tuple(whitening_matrix(c) for c in covariance)
+    except ValueError as error:
+        raise SupervisorConfigError('residual_covariance_m2_s2', str(error)) from None
+    if required_gain_ratio and peak_gain is None:
+        raise SupervisorConfigError('peak_gain', 'needed for a required_gain_ratio > 0')
+    required = (structure if peak_gain is None
+                else required_observers(structure, peak_gain, required_gain_ratio))
+    evaluation = EvaluationConstants(
+        whitening=whitening, noise_threshold=per_observer['noise_threshold'],
+        output_gain=per_observer['output_gain_s_per_m'],
+        input_gain=per_observer['input_gain_per_N'], usable=per_observer['usable'],
+        window_samples=window, excitation_time_constant_s=float(excitation_time_constant_s),
+        sample_time_s=float(sample_time_s))
+    ts_ns = round(sample_time_s * NS)
+    return SupervisorConfig(
+        evaluation=evaluation, structure=structure, required=required, fault_names=names,
+        sample_time_ns=ts_ns, warmup_samples=samples('warmup_s', warmup_s),
+        max_gap_samples=int(max_gap_samples),
+        confirm_time_ns=samples('confirm_time_s', confirm_time_s) * ts_ns,
+        episode_timeout_ns=samples('episode_timeout_s', episode_timeout_s) * ts_ns,
+        release_time_ns=samples('release_time_s', release_time_s) * ts_ns,
+        ground_motion_level_m_s=float(ground_motion_level_m_s))
 
 
 def required_observers(structure: np.ndarray, peak_gain: np.ndarray, ratio: float) -> np.ndarray:
@@ -204,27 +267,84 @@ def required_observers(structure: np.ndarray, peak_gain: np.ndarray, ratio: floa
     return structure & (gain >= ratio * np.where(top > 0, top, np.inf))
 
 
+# ---- the per-sample decision --------------------------------------------------------------
+
 # Kinds of sample after the data checks.
-_ACCEPT, _RESTART, _INVALID, _OUT_OF_ORDER = 'accept', 'restart', 'invalid', 'out_of_order'
+ACCEPT, RESTART, INVALID, OUT_OF_ORDER = 'accept', 'restart', 'invalid', 'out_of_order'
 
 
 @dataclass
-class _Intake:
-    """State of the data checks (shared by step and batch)."""
+class SampleIntake:
+    """The data rules of the module docstring, one sample at a time.
 
+    :meth:`check` classifies a sample as ``ACCEPT``, ``RESTART`` (accepted, but the
+    evaluation starts afresh: first sample or after a gap or invalid data), ``INVALID`` or
+    ``OUT_OF_ORDER``; ``accepted`` counts the accepted samples since the last restart.
+    """
+
+    n_observers: int
+    n_outputs: int
+    sample_time_ns: int
+    max_gap_samples: int
     last_time_ns: int | None = None
-    accepted: int = 0               # accepted samples since the last reset
-    problem: str = 'no data yet'
+    accepted: int = 0
+    problem: str = 'no data yet'     # why the supervisor is (or was last) not evaluating
     counts: dict[str, int] = field(default_factory=lambda: {
-        _INVALID: 0, _OUT_OF_ORDER: 0, 'gaps': 0})
+        INVALID: 0, OUT_OF_ORDER: 0, 'gaps': 0})
+
+    def check(self, time_ns: int, residuals, measurement, command):
+        """(kind, reason, (r (n_obs, p) array, y list, u list) or None) of one sample."""
+        if self.last_time_ns is not None and time_ns <= self.last_time_ns:
+            self.counts[OUT_OF_ORDER] += 1
+            return OUT_OF_ORDER, f'out-of-order sample at {time_ns / NS:.3f} s ignored', None
+        gap = (self.last_time_ns is not None and time_ns - self.last_time_ns
+               > (self.max_gap_samples + 1) * self.sample_time_ns)
+        self.last_time_ns = time_ns
+        problem, sample = self._validate(residuals, measurement, command)
+        if problem is not None:
+            self.counts[INVALID] += 1
+            self.accepted = 0
+            self.problem = f'{problem} at {time_ns / NS:.3f} s'
+            return INVALID, self.problem, None
+        kind = ACCEPT
+        if gap or self.accepted == 0:
+            if gap:
+                self.counts['gaps'] += 1
+                self.problem = f'data gap before {time_ns / NS:.3f} s'
+            kind = RESTART
+            self.accepted = 0
+        self.accepted += 1
+        return kind, None, sample
+
+    def _validate(self, residuals, measurement, command):
+        """(problem or None, (r, y, u) or None) of one sample's data."""
+        try:
+            r = np.asarray(residuals, dtype=float)
+            y = np.asarray(measurement, dtype=float)
+            u = np.asarray(command, dtype=float)
+        except (TypeError, ValueError):
+            return 'malformed sample', None
+        if r.shape != (self.n_observers, self.n_outputs) or y.shape != (self.n_outputs,) \
+                or u.ndim != 1:
+            return (f'wrong sizes (residuals {r.shape}, measurement {y.shape}, '
+                    f'command {u.shape})'), None
+        # a finite sum is the quick proof that every residual is finite
+        if not math.isfinite(r.sum()) and not np.isfinite(r).all():
+            bad = sorted({i + 1 for i in np.nonzero(~np.isfinite(r))[0]})
+            return f'non-finite residual of observer {", ".join(map(str, bad))}', None
+        y, u = y.tolist(), u.tolist()     # float lists: the evaluator's sums are faster so
+        if not all(map(math.isfinite, y)):
+            return 'non-finite measurement', None
+        if not all(map(math.isfinite, u)):
+            return 'non-finite command', None
+        return None, (r, y, u)
 
 
 class Supervisor:
     """Per-sample supervisor: :meth:`step` -> :class:`Diagnosis`."""
 
     def __init__(self, config: SupervisorConfig):
-        self.config = config
-        c = config
+        self.config = c = config
         self.evaluator = ResidualEvaluator(c.evaluation)
         self.isolator = Isolator(c.structure, c.fault_names, c.evaluation.usable,
                                  sample_time_ns=c.sample_time_ns,
@@ -232,76 +352,44 @@ class Supervisor:
                                  episode_timeout_ns=c.episode_timeout_ns,
                                  release_time_ns=c.release_time_ns,
                                  required=c.required)
+        n_outputs = c.evaluation.whitening[0].shape[1] if c.evaluation.whitening else 0
+        self.intake = SampleIntake(c.evaluation.n_observers, n_outputs, c.sample_time_ns,
+                                   c.max_gap_samples)
         self._previous_excitation = (0.0, 0.0)
         self._held = (0.0, 0.0)
-        self.intake = _Intake()
-        self._n_outputs = c.evaluation.whitening[0].shape[1] if c.evaluation.whitening else 0
         self._previous: tuple[ComponentStatus, ...] | None = None
+        self._not_evaluated = np.full(c.evaluation.n_observers, np.nan)
+        self._not_evaluated.flags.writeable = False
         self._cache: dict[Any, tuple[ComponentStatus, ...]] = {}
 
-    # ---- data checks -------------------------------------------------------------------
-    def _validate(self, residuals, measurement, command):
-        """(problem or None, (r, y, u) as float arrays or None) of one sample's data."""
-        try:
-            r = np.asarray(residuals, dtype=float)
-            y = np.asarray(measurement, dtype=float)
-            u = np.asarray(command, dtype=float)
-        except (TypeError, ValueError):
-            return 'malformed sample', None
-        n_obs = self.config.evaluation.n_observers
-        if r.shape != (n_obs, self._n_outputs) or y.shape != (self._n_outputs,) or u.ndim != 1:
-            return (f'wrong sizes (residuals {r.shape}, measurement {y.shape}, '
-                    f'command {u.shape})'), None
-        if not np.all(np.isfinite(r)):
-            bad = sorted({i + 1 for i in np.nonzero(~np.isfinite(r))[0]})
-            return f'non-finite residual of observer {", ".join(map(str, bad))}', None
-        if not np.all(np.isfinite(y)):
-            return 'non-finite measurement', None
-        if not np.all(np.isfinite(u)):
-            return 'non-finite command', None
-        return None, (r, y, u)
+    def step(self, time_ns: int, residuals, measurement, command) -> Diagnosis:
+        """One sample: residuals (n_obs, p) m/s, measurement y (p,) m/s, command u (m,) N.
 
-    def _check(self, time_ns: int, residuals, measurement, command):
-        """Classify one sample: (kind, reason, arrays or None); updates the intake."""
-        if self.intake.last_time_ns is not None and time_ns <= self.intake.last_time_ns:
-            kind, reason = self._classify(time_ns, None)
-            return kind, reason, None
-        problem, arrays = self._validate(residuals, measurement, command)
-        kind, reason = self._classify(time_ns, problem)
-        return kind, reason, arrays
+        The supervisor's whole per-sample decision: data rules, J_i and excitation,
+        threshold, isolation, statuses. Any input gives a Diagnosis (STALE with the reason
+        for bad data), never an exception.
+        """
+        time_ns = int(time_ns)
+        kind, reason, sample = self.intake.check(time_ns, residuals, measurement, command)
+        if sample is None:
+            if kind == INVALID:
+                self.evaluator.reset()
+            return self._emit(time_ns, self._stale(reason), self._not_evaluated,
+                              self._not_evaluated)
+        if kind == RESTART:
+            self.evaluator.reset()
+        evaluation, e_y, e_u = self.evaluator.step(*sample)
+        statuses, threshold = self._decide(time_ns, evaluation, e_y, e_u)
+        return self._emit(time_ns, statuses, evaluation, threshold)
 
-    def _classify(self, time_ns: int, problem: str | None):
-        """The intake's state machine given a sample's validity (shared by step and batch)."""
-        intake = self.intake
-        if intake.last_time_ns is not None and time_ns <= intake.last_time_ns:
-            intake.counts[_OUT_OF_ORDER] += 1
-            return _OUT_OF_ORDER, f'out-of-order sample at {time_ns / NS:.3f} s ignored'
-        gap = (intake.last_time_ns is not None and time_ns - intake.last_time_ns
-               > (self.config.max_gap_samples + 1) * self.config.sample_time_ns)
-        intake.last_time_ns = time_ns
-        if problem is not None:
-            intake.counts[_INVALID] += 1
-            intake.accepted = 0
-            intake.problem = f'{problem} at {time_ns / NS:.3f} s'
-            return _INVALID, intake.problem
-        kind = _ACCEPT
-        if gap or intake.accepted == 0:
-            if gap:
-                intake.counts['gaps'] += 1
-                intake.problem = f'data gap before {time_ns / NS:.3f} s'
-            kind = _RESTART
-            intake.accepted = 0
-        intake.accepted += 1
-        return kind, None
+    def stale(self, time_ns: int, reason: str) -> Diagnosis:
+        """A STALE diagnosis for the node's wall-clock watchdog (data stopped)."""
+        return self._emit(time_ns, self._stale(reason), self._not_evaluated,
+                          self._not_evaluated)
 
-    # ---- decisions ---------------------------------------------------------------------
-    def _stale(self, reason: str) -> tuple[ComponentStatus, ...]:
-        latched = self.isolator.latched_fault
-        note = f' (latched fault: {latched})' if latched else ''
-        names = self.config.status_names
-        return tuple(ComponentStatus(name, STALE, reason + note) for name in names)
-
-    def _decide(self, time_ns: int, evaluation, output_excitation, input_excitation):
+    # ---- decisions -----------------------------------------------------------------------
+    def _decide(self, time_ns: int, evaluation, output_excitation: float,
+                input_excitation: float):
         """(statuses, Th used) of an accepted sample.
 
         The threshold uses the excitation up to the previous sample: the controller
@@ -322,19 +410,31 @@ class Supervisor:
             detail = self.intake.problem
             return self._stale(f'warming up ({detail})' if detail else 'warming up'), threshold
         self.intake.problem = ''
-        alarms = c.evaluation.usable & (evaluation > threshold)
         # Shaking is judged on e_y up to the previous sample as well: a sensor fault that
         # jumps y must not make its own first alarm look like ground motion.
-        shaking = bool(previous_y > c.ground_motion_level_m_s)
-        state = self.isolator.step(time_ns, alarms, shaking)
-        key = (state, shaking)
+        shaking = previous_y > c.ground_motion_level_m_s
+        # alarms J_i > Th_i (the isolator ignores observers that are not usable)
+        state = self.isolator.step(time_ns, evaluation > threshold, shaking)
+        return self._cached((state, shaking), self._statuses, state, shaking), threshold
+
+    def _cached(self, key, make, *args) -> tuple[ComponentStatus, ...]:
+        # decisions repeat sample after sample: build each once (bounded, keys may not)
         statuses = self._cache.get(key)
         if statuses is None:
-            statuses = self._statuses(state, shaking)
-            if len(self._cache) > 256:   # bounded: keys repeat, but never grow without end
+            if len(self._cache) > 256:
                 self._cache.clear()
-            self._cache[key] = statuses
-        return statuses, threshold
+            statuses = self._cache[key] = make(*args)
+        return statuses
+
+    def _stale(self, reason: str) -> tuple[ComponentStatus, ...]:
+        return self._cached((reason, self.isolator.latched_fault), self._stale_statuses,
+                            reason)
+
+    def _stale_statuses(self, reason: str) -> tuple[ComponentStatus, ...]:
+        latched = self.isolator.latched_fault
+        note = f' (latched fault: {latched})' if latched else ''
+        return tuple(ComponentStatus(name, STALE, reason + note)
+                     for name in self.config.status_names)
 
     def _statuses(self, state: IsolationState, shaking: bool) -> tuple[ComponentStatus, ...]:
         c = self.config
@@ -381,27 +481,8 @@ class Supervisor:
         self._previous = statuses
         return Diagnosis(time_ns, statuses, evaluation, threshold, changed)
 
-    # ---- public --------------------------------------------------------------------
-    def step(self, time_ns: int, residuals, measurement, command) -> Diagnosis:
-        """One sample: residuals (n_obs, p) m/s, measurement y (p,) m/s, command u (m,) N."""
-        n_obs = self.config.evaluation.n_observers
-        kind, reason, arrays = self._check(int(time_ns), residuals, measurement, command)
-        if arrays is None:
-            if kind == _INVALID:
-                self.evaluator.reset()
-            nan = np.full(n_obs, np.nan)
-            return self._emit(time_ns, self._stale(reason), nan, nan)
-        if kind == _RESTART:
-            self.evaluator.reset()
-        evaluation, _, e_y, e_u = self.evaluator.step(*arrays)
-        statuses, threshold = self._decide(int(time_ns), evaluation, e_y, e_u)
-        return self._emit(time_ns, statuses, evaluation, threshold)
 
-    def stale(self, time_ns: int, reason: str) -> Diagnosis:
-        """A STALE diagnosis for the node's wall-clock watchdog (data stopped)."""
-        nan = np.full(self.config.evaluation.n_observers, np.nan)
-        return self._emit(time_ns, self._stale(reason), nan, nan)
-
+# ---- a whole record -------------------------------------------------------------------------
 
 @dataclass
 class DiagnosisRecord:
@@ -435,8 +516,11 @@ class DiagnosisRecord:
 
 def supervise(config: SupervisorConfig, time_ns: Sequence[int], residuals: np.ndarray,
               measurement: np.ndarray, command: np.ndarray) -> DiagnosisRecord:
-    """Batch over a record: residuals (N, n_obs, p) (or a list of n_obs (N, p) arrays as
-    run_bank returns), measurement (N, p), command (N, m); a fresh supervisor."""
+    """:meth:`Supervisor.step` over a record, on a fresh supervisor.
+
+    residuals (N, n_obs, p) (or a list of n_obs (N, p) arrays as run_bank returns),
+    measurement (N, p), command (N, m); ``alarms`` = usable & (J > Th) per sample.
+    """
     supervisor = Supervisor(config)
     times = [int(t) for t in time_ns]
     if isinstance(residuals, (list, tuple)):
@@ -444,49 +528,20 @@ def supervise(config: SupervisorConfig, time_ns: Sequence[int], residuals: np.nd
     residuals = np.asarray(residuals, dtype=float)
     measurement = np.asarray(measurement, dtype=float)
     command = np.asarray(command, dtype=float)
-    n, n_obs = len(times), config.evaluation.n_observers
-    # Pass 1: the same data checks as step(): validity vectorised (rows with a non-finite
-    # value get the message step() would give), then the shared state machine.
-    finite = (np.isfinite(residuals).all(axis=(1, 2)) & np.isfinite(measurement).all(axis=1)
-              & np.isfinite(command).all(axis=1))
-    shape_problem, _ = supervisor._validate(residuals[0], measurement[0], command[0]) \
-        if n else (None, None)
-    if shape_problem is not None and shape_problem.startswith('wrong sizes'):
-        problems = [shape_problem] * n
-    else:
-        problems = [None if finite[k] else
-                    supervisor._validate(residuals[k], measurement[k], command[k])[0]
-                    for k in range(n)]
-    kinds = [supervisor._classify(t, problems[k])[0] for k, t in enumerate(times)]
-    supervisor.intake = _Intake()   # pass 3 replays the intake from the start
-    # Pass 2: vectorised evaluation on each run of accepted samples between resets.
-    evaluation = np.full((n, n_obs), np.nan)
-    threshold = np.full((n, n_obs), np.nan)
-    e_y = np.full(n, np.nan)
-    e_u = np.full(n, np.nan)
-    accepted = [k for k, kind in enumerate(kinds) if kind in (_ACCEPT, _RESTART)]
-    starts = [i for i, k in enumerate(accepted) if kinds[k] == _RESTART] + [len(accepted)]
-    for a, b in zip(starts[:-1], starts[1:], strict=True):
-        idx = np.array(accepted[a:b])
-        j, _, ey, eu = evaluate_segment(config.evaluation, residuals[idx], measurement[idx],
-                                        command[idx])
-        evaluation[idx], e_y[idx], e_u[idx] = j, ey, eu
-    # Pass 3: the shared decision logic.
-    names = config.status_names
-    levels = np.zeros((n, len(names)), dtype=np.int8)
-    changes = []
-    previous = None
+    n_obs, names = config.evaluation.n_observers, config.status_names
+    levels, evaluation, threshold, changes = [], [], [], []
+    row = None
     for k, t in enumerate(times):
-        kind, reason = supervisor._classify(t, problems[k])
-        if kind in (_INVALID, _OUT_OF_ORDER):
-            statuses = supervisor._stale(reason)
-        else:
-            statuses, threshold[k] = supervisor._decide(t, evaluation[k], e_y[k], e_u[k])
-        if statuses != previous:
-            changes.append((k, statuses))
-            levels_now = np.array([s.level for s in statuses], dtype=np.int8)
-            previous = statuses
-        levels[k] = levels_now
+        diagnosis = supervisor.step(t, residuals[k], measurement[k], command[k])
+        evaluation.append(diagnosis.evaluation)
+        threshold.append(diagnosis.threshold)
+        if diagnosis.changed:
+            changes.append((k, diagnosis.statuses))
+            row = [status.level for status in diagnosis.statuses]
+        levels.append(row)
+    evaluation = np.array(evaluation, dtype=float).reshape(-1, n_obs)
+    threshold = np.array(threshold, dtype=float).reshape(-1, n_obs)
     alarms = config.evaluation.usable & (np.nan_to_num(evaluation, nan=-np.inf) > threshold)
-    return DiagnosisRecord(np.asarray(times, dtype=np.int64), names, levels, evaluation,
-                           threshold, alarms, changes)
+    return DiagnosisRecord(np.asarray(times, dtype=np.int64), names,
+                           np.array(levels, dtype=np.int8).reshape(-1, len(names)),
+                           evaluation, threshold, alarms, changes)

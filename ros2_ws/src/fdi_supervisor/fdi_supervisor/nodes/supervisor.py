@@ -3,12 +3,14 @@
 
 Publishes at once on every change of decision, every 100 samples otherwise (10 Hz of
 sim time at 1 kHz), and, from a wall-clock watchdog, STALE when data stops. The ten
-per-sample streams are subscribed raw and decoded by ``sil_common.cdr`` (no rclpy message
-conversion); the low-rate /fdi/diagnosis stays a typed DiagnosticArray.
+per-sample streams are subscribed raw, decoded by ``sil_common.cdr`` (no rclpy message
+conversion) and paired by stamp (``sil_common.pairing``); the low-rate /fdi/diagnosis
+stays a typed DiagnosticArray.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 
 import numpy as np
@@ -17,8 +19,8 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from fdi_supervisor.calibration import params_file_dirs
 from fdi_supervisor.supervisor import Diagnosis, Supervisor, SupervisorConfig
-from fdi_supervisor.synchroniser import Synchroniser
 from sil_common import cdr
 from sil_common.contract import (
     COMMAND,
@@ -29,6 +31,7 @@ from sil_common.contract import (
     ns_to_stamp,
     residual_topic,
 )
+from sil_common.pairing import StampPairer
 from sil_common.parameters import get_float
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 from uio_bank.bank import bank_from_parameters
@@ -54,12 +57,14 @@ class SupervisorNode(Node):
                          **kwargs)
         params = node_parameters(self)
         bank = bank_from_parameters(params)
+        # relative calibration file names: beside the --params-file first
         self.supervisor = Supervisor(SupervisorConfig.from_parameters(
-            params, bank, bank.kind, bank.n_outputs))
+            params, bank, params_file_dirs(sys.argv)))
         self.stale_timeout_s = get_float(params, 'supervisor.stale_timeout_s')
         n = len(bank.usable)
         self.topics = [residual_topic(i) for i in range(1, n + 1)] + [MEASUREMENT, COMMAND]
-        self.sync = Synchroniser(self.topics)
+        # values unchecked: the supervisor answers a bad one with a STALE diagnosis
+        self.pairer = StampPairer(self.topics)
         self.publisher = self.create_publisher(DiagnosticArray, DIAGNOSIS, SAMPLE_QOS)
         for topic in self.topics:
             field = 'effort' if topic == COMMAND else 'velocity'
@@ -83,7 +88,8 @@ class SupervisorNode(Node):
                                       f'messages)', throttle_duration_sec=1.0)
             if stamp is None:
                 return
-        for time_ns, parts in self.sync.add(topic, stamp, values):
+        skipped = self.pairer.counters.skipped
+        for time_ns, parts in self.pairer.add(topic, stamp, values):
             residuals = [parts[t] for t in self.topics[:-2]]
             if len({r.shape for r in residuals}) != 1:
                 residuals = np.full((len(residuals), 0), np.nan)   # sizes differ: STALE
@@ -94,6 +100,11 @@ class SupervisorNode(Node):
             self.last_time_ns = max(self.last_time_ns, time_ns)
             if diagnosis.changed or self.samples % PERIODIC_SAMPLES == 0:
                 self.publisher.publish(to_message(diagnosis))
+        if self.pairer.counters.skipped > skipped:     # throttled, with the totals
+            counters = self.pairer.counters
+            self.get_logger().warning(
+                f'{self.pairer.last_problem}; skipped so far: {counters.unpaired} unpaired, '
+                f'{counters.out_of_order} out of order', throttle_duration_sec=1.0)
 
     def watchdog(self) -> None:
         now = time.monotonic()
@@ -103,7 +114,7 @@ class SupervisorNode(Node):
             reason = f'{NO_COMPLETE_SAMPLE} for {now - self.last_sample_wall:.1f} s'
         else:
             return
-        missing = self.sync.pending_streams()
+        missing = self.pairer.pending_streams()
         if missing:
             reason += f' (missing: {", ".join(missing)})'
         self.publisher.publish(to_message(self.supervisor.stale(self.last_time_ns, reason)))
