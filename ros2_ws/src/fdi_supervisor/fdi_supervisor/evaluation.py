@@ -162,7 +162,7 @@ def threshold(constants: EvaluationConstants, output_excitation: np.ndarray,
               input_excitation: np.ndarray) -> np.ndarray:
     """Th_i = theta_i + a_i e_y + b_i e_u; (...,) excitations -> (..., n_obs)."""
     e_y, e_u = output_excitation, input_excitation
-    if np.ndim(e_y) or np.ndim(e_u):        # arrays of samples: one threshold row each
+    if not (isinstance(e_y, float) and isinstance(e_u, float)):   # arrays: a row per sample
         e_y, e_u = np.asarray(e_y)[..., None], np.asarray(e_u)[..., None]
     return constants.noise_threshold + constants.output_gain * e_y + constants.input_gain * e_u
 
@@ -192,8 +192,10 @@ class ResidualEvaluator:
         """Forget the past (after invalid data or a gap): window and EWMAs restart at 0."""
         c = self.constants
         # delay line of the window FIR, one row longer than lfilter's and that row zero:
-        # after a step, row j holds the sum of the last N_w - j energies (row 0: J's sum)
+        # after a step, row j holds the sum of the last N_w - j energies (row 0: J's sum).
+        # Two buffers used in turn: the update reads one and writes the other.
         self._delay = np.zeros((c.window_samples + 1, c.n_observers))
+        self._spare = np.zeros_like(self._delay)
         self._output_energy = 0.0
         self._input_energy = 0.0
 
@@ -215,9 +217,9 @@ class ResidualEvaluator:
 
         ``measurement`` and ``command``: any sequences of floats (lists are fastest).
         """
-        energy = np.array(self.energy(residuals))
-        delay = self._delay
-        np.add(delay[1:], energy, out=delay[:-1])     # numpy buffers the overlap
+        delay, self._spare = self._spare, self._delay
+        np.add(self._spare[1:], self.energy(residuals), out=delay[:-1])
+        self._delay = delay
         evaluation = np.sqrt(delay[0] / self.constants.window_samples)
         pole, gain = self._pole, self._gain
         self._output_energy = pole * self._output_energy + gain * squared_norm(measurement)

@@ -112,7 +112,9 @@ class Isolator:
         return self._isolated
 
     def step(self, time_ns: int, alarms, ground_motion_present: bool) -> IsolationState:
-        alarm = _mask(alarms) & self.usable_mask
+        """The decision after this sample's ``alarms`` (bool per observer)."""
+        alarms = np.asarray(alarms, dtype=bool)
+        alarm = _mask(alarms) & self.usable_mask if alarms.any() else 0
         if alarm:
             if self._onset_ns is None:
                 self._onset_ns = time_ns

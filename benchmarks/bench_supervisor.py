@@ -1,0 +1,142 @@
+#!/usr/bin/env python3
+"""Cost of the supervisor per sample: the node's Supervisor.step and the batch supervise().
+
+    python benchmarks/bench_supervisor.py [--seconds 20] [--repeats 5] [--before REV]
+
+On one El Centro record (shortened to --seconds, robust bank) it prints, side by side and
+in CPU time (the machine is shared): ``supervise`` (the offline chain's diagnosis: a
+plain loop over ``Supervisor.step``), the same steps called one by one as the node does,
+and the calibration's vectorised evaluation (``evaluate_segment``) for scale, with the
+simulation and the bank of the same record beside them; us/sample and multiples of real
+time (Ts = 1 ms). ``--before REV``: also the supervisor of git revision REV (its
+fdi_supervisor package and parameter file), in the same process, and the ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGE = 'ros2_ws/src/fdi_supervisor/fdi_supervisor'
+PARAMS = 'ros2_ws/src/sil_common/sil_common/config/sil_params.yaml'
+
+
+def cpu_seconds(function, repeats: int) -> float:
+    """The least CPU time of ``repeats`` calls (load on other cores inflates wall time)."""
+    best = np.inf
+    for _ in range(repeats):
+        start = time.process_time()
+        function()
+        best = min(best, time.process_time() - start)
+    return best
+
+
+def load_before(revision: str):
+    """(supervisor module, its config) of the fdi_supervisor package at ``revision``."""
+    directory = Path(tempfile.mkdtemp()) / 'fdi_supervisor'
+    directory.mkdir()
+    names = subprocess.run(['git', 'ls-tree', '--name-only', f'{revision}:{PACKAGE}'],
+                           cwd=ROOT, check=True, capture_output=True, text=True).stdout.split()
+    for name in names:
+        if name.endswith('.py'):
+            (directory / name).write_text(subprocess.run(
+                ['git', 'show', f'{revision}:{PACKAGE}/{name}'], cwd=ROOT, check=True,
+                capture_output=True, text=True).stdout)
+    params_file = directory.parent / 'sil_params.yaml'
+    params_file.write_text(subprocess.run(['git', 'show', f'{revision}:{PARAMS}'], cwd=ROOT,
+                                          check=True, capture_output=True, text=True).stdout)
+    current = {name: module for name, module in sys.modules.items()
+               if name.startswith('fdi_supervisor')}
+    for name in current:
+        del sys.modules[name]
+    sys.path.insert(0, str(directory.parent))
+    try:
+        module = importlib.import_module('fdi_supervisor.supervisor')
+    finally:
+        sys.path.pop(0)
+        for name in [n for n in sys.modules if n.startswith('fdi_supervisor')]:
+            del sys.modules[name]
+        sys.modules.update(current)
+    return module, params_file
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--seconds', type=float, default=20.0)
+    parser.add_argument('--repeats', type=int, default=5)
+    parser.add_argument('--before', metavar='REV', help='git revision to compare with')
+    args = parser.parse_args()
+
+    from building_sim.scenario import load_scenario
+    from fdi_evaluation import closed_loop as offline
+    from fdi_supervisor.evaluation import evaluate_segment
+    from fdi_supervisor.supervisor import Supervisor, supervise
+    from sil_common.parameters import load_parameters
+    from uio_bank.runtime import run_bank
+
+    params = load_parameters()
+    bank = offline.design(params)
+    scenario = load_scenario('elcentro').replace(duration_s=args.seconds)
+    simulate_s = cpu_seconds(lambda: offline.simulate(params, scenario), 1)
+    run = offline.run(params, bank, scenario)
+    sim = run.simulation
+    bank_s = cpu_seconds(lambda: run_bank(bank, sim.measurement, sim.command), 1)
+    times = [int(t) for t in run.time_ns]
+    residuals, y, u = run.residuals, sim.measurement, sim.command
+    n = len(times)
+    config = offline.supervisor_config(params, bank)
+
+    def node_steps(module, cfg):
+        supervisor = module.Supervisor(cfg)
+        for k in range(n):
+            supervisor.step(times[k], residuals[k], y[k], u[k])
+
+    batch = supervise(config, times, residuals, y, u)
+    stepper = Supervisor(config)
+    stepped = [stepper.step(times[k], residuals[k], y[k], u[k]) for k in range(n)]
+    same = all(np.array_equal(d.evaluation, batch.evaluation[k], equal_nan=True)
+               and np.array_equal(d.threshold, batch.threshold[k], equal_nan=True)
+               and [s.level for s in d.statuses] == list(batch.levels[k])
+               for k, d in enumerate(stepped))
+    batch_s = cpu_seconds(lambda: supervise(config, times, residuals, y, u), args.repeats)
+    node_s = cpu_seconds(lambda: node_steps(sys.modules['fdi_supervisor.supervisor'], config),
+                         args.repeats)
+    rows = [('supervise (batch, offline diagnosis)', batch_s),
+            ('Supervisor.step one by one (node)', node_s),
+            ('evaluate_segment (vectorised J, e; calibration)',
+             cpu_seconds(lambda: evaluate_segment(config.evaluation, residuals, y, u),
+                         args.repeats)),
+            ('simulate (plant + LQR) of the record', simulate_s),
+            ('run_bank (8 UIOs) of the record', bank_s)]
+    if args.before:
+        module, old_params = load_before(args.before)
+        old_config = module.SupervisorConfig.from_parameters(load_parameters(old_params), bank,
+                                                             bank.kind, bank.n_outputs)
+        old_batch_s = cpu_seconds(lambda: module.supervise(old_config, times, residuals, y, u),
+                                  args.repeats)
+        old_node_s = cpu_seconds(lambda: node_steps(module, old_config), args.repeats)
+        rows[2:2] = [(f'supervise at {args.before}', old_batch_s),
+                     (f'Supervisor.step one by one at {args.before}', old_node_s)]
+    print(f'{args.seconds:g} s El Centro record, robust bank, {n} samples; CPU time, least '
+          f'of {args.repeats}')
+    print(f'{"":50s} {"s":>7} {"us/sample":>10} {"x real time":>12}')
+    for label, seconds in rows:
+        print(f'{label:50s} {seconds:7.3f} {seconds / n * 1e6:10.1f} '
+              f'{args.seconds / seconds:12.0f}')
+    if args.before:
+        print(f'ratio now / {args.before}: supervise {batch_s / old_batch_s:.2f}, '
+              f'node step {node_s / old_node_s:.2f}')
+    print(f'supervise equals the node steps sample by sample (J, Th, levels): {same}')
+    return 0 if same else 1
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
