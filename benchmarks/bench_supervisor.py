@@ -26,7 +26,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = 'ros2_ws/src/fdi_supervisor/fdi_supervisor'
-PARAMS = 'ros2_ws/src/sil_common/sil_common/config/sil_params.yaml'
+CONFIG = 'ros2_ws/src/sil_common/sil_common/config'
 
 
 def cpu_seconds(function, repeats: int) -> float:
@@ -39,20 +39,24 @@ def cpu_seconds(function, repeats: int) -> float:
     return best
 
 
-def load_before(revision: str):
-    """(supervisor module, its config) of the fdi_supervisor package at ``revision``."""
-    directory = Path(tempfile.mkdtemp()) / 'fdi_supervisor'
-    directory.mkdir()
-    names = subprocess.run(['git', 'ls-tree', '--name-only', f'{revision}:{PACKAGE}'],
+def git_files(revision: str, folder: str, target: Path, suffix: str) -> None:
+    """Copy the files ``*suffix`` of ``folder`` at git ``revision`` into ``target``."""
+    target.mkdir(exist_ok=True)
+    names = subprocess.run(['git', 'ls-tree', '--name-only', f'{revision}:{folder}'],
                            cwd=ROOT, check=True, capture_output=True, text=True).stdout.split()
     for name in names:
-        if name.endswith('.py'):
-            (directory / name).write_text(subprocess.run(
-                ['git', 'show', f'{revision}:{PACKAGE}/{name}'], cwd=ROOT, check=True,
+        if name.endswith(suffix):
+            (target / name).write_text(subprocess.run(
+                ['git', 'show', f'{revision}:{folder}/{name}'], cwd=ROOT, check=True,
                 capture_output=True, text=True).stdout)
-    params_file = directory.parent / 'sil_params.yaml'
-    params_file.write_text(subprocess.run(['git', 'show', f'{revision}:{PARAMS}'], cwd=ROOT,
-                                          check=True, capture_output=True, text=True).stdout)
+
+
+def load_before(revision: str, bank):
+    """(supervisor module, its config for ``bank``) of fdi_supervisor at ``revision``."""
+    from sil_common.parameters import load_parameters
+    directory = Path(tempfile.mkdtemp()) / 'fdi_supervisor'
+    git_files(revision, PACKAGE, directory, '.py')
+    git_files(revision, CONFIG, directory.parent, '.yaml')
     current = {name: module for name, module in sys.modules.items()
                if name.startswith('fdi_supervisor')}
     for name in current:
@@ -65,7 +69,13 @@ def load_before(revision: str):
         for name in [n for n in sys.modules if n.startswith('fdi_supervisor')]:
             del sys.modules[name]
         sys.modules.update(current)
-    return module, params_file
+    params = load_parameters(directory.parent / 'sil_params.yaml')
+    if hasattr(module, 'make_supervisor_config'):       # calibration files beside it
+        config = module.SupervisorConfig.from_parameters(params, bank, [directory.parent])
+    else:                                             # constants in the parameter file
+        config = module.SupervisorConfig.from_parameters(params, bank, bank.kind,
+                                                         bank.n_outputs)
+    return module, config
 
 
 def main() -> int:
@@ -117,9 +127,7 @@ def main() -> int:
             ('simulate (plant + LQR) of the record', simulate_s),
             ('run_bank (8 UIOs) of the record', bank_s)]
     if args.before:
-        module, old_params = load_before(args.before)
-        old_config = module.SupervisorConfig.from_parameters(load_parameters(old_params), bank,
-                                                             bank.kind, bank.n_outputs)
+        module, old_config = load_before(args.before, bank)
         old_batch_s = cpu_seconds(lambda: module.supervise(old_config, times, residuals, y, u),
                                   args.repeats)
         old_node_s = cpu_seconds(lambda: node_steps(module, old_config), args.repeats)

@@ -150,6 +150,10 @@ def test_relative_names_are_looked_up_beside_the_parameter_file_first(shipped, t
     assert np.array_equal(fallback.evaluation.noise_threshold,
                           read_calibration_file(shipped_config_dir() / 'calibration_robust.yaml')
                           .noise_threshold)
+    missing = {**params, 'supervisor.calibration_files.robust': 'mine.yaml'}
+    with pytest.raises(ParameterError, match=f'calibration file mine.yaml not found in '
+                                             f'{tmp_path}, .*: run `calibrate`'):
+        offline.supervisor_config(missing, bank, [tmp_path])
     assert cal_module.params_file_dirs(['x', '--ros-args', '--params-file', '/a/p.yaml',
                                         '--params-file', '/b/q.yaml']) == [Path('/b'),
                                                                             Path('/a')]

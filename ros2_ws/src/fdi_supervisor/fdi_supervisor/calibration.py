@@ -345,10 +345,12 @@ def find_calibration_file(name: str, parameter_dirs: Sequence[str | Path] = ()) 
     path = Path(name).expanduser()
     if path.is_absolute():
         return path
-    for directory in [*map(Path, parameter_dirs), shipped_config_dir()]:
+    directories = [*map(Path, parameter_dirs), shipped_config_dir()]
+    for directory in directories:
         if (directory / path).is_file():
             return directory / path
-    return shipped_config_dir() / path
+    raise ParameterError(f'calibration file {name} not found in '
+                         f'{", ".join(map(str, directories))}: run `calibrate`')
 
 
 def params_file_dirs(arguments: Sequence[str]) -> list[Path]:

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property, reduce
-from operator import add, mul
+from operator import add
 
 import numpy as np
 from scipy import signal, stats
@@ -180,7 +180,8 @@ class ResidualEvaluator:
     def __init__(self, constants: EvaluationConstants):
         self.constants = c = constants
         rows, ranks = c.whitening_rows
-        self._plain = [(int(i), rows[0, i].tolist()) for i in np.flatnonzero(ranks == 1)]
+        # single-row W_i transposed (p, n_obs), zero for the others: one product per sample
+        self._plain_rows = np.ascontiguousarray(np.where((ranks == 1)[:, None], rows[0], 0.0).T)
         self._fused = [(int(i), int(ranks[i])) for i in np.flatnonzero(ranks > 1)]
         # rows of the several-row W_i only: one vecdot per sample gives all their products
         self._fused_rows = np.where((ranks > 1)[:, None], rows, 0.0)
@@ -201,11 +202,11 @@ class ResidualEvaluator:
 
     def energy(self, residuals: np.ndarray) -> list[float]:
         """|W_i r_i|^2 / rho_i of one sample's (n_obs, p) residuals (as whitened_energy)."""
-        rows = residuals.tolist()
-        energy = [0.0] * self.constants.n_observers
-        for i, w in self._plain:
-            product = reduce(add, map(mul, rows[i], w))     # first to last, as numpy
-            energy[i] = product * product
+        products = self._plain_rows * residuals.T
+        plain = products[0]
+        for row in products[1:]:          # first to last, as whitened_energy
+            plain = plain + row
+        energy = (plain * plain).tolist()
         if self._fused:
             fused = np.vecdot(self._fused_rows, residuals).T.tolist()    # (n_obs, rho_max)
             for i, rank in self._fused:
