@@ -200,13 +200,13 @@ class ResidualEvaluator:
         self._output_energy = 0.0
         self._input_energy = 0.0
 
-    def energy(self, residuals: np.ndarray) -> list[float]:
+    def energy(self, residuals: np.ndarray) -> np.ndarray:
         """|W_i r_i|^2 / rho_i of one sample's (n_obs, p) residuals (as whitened_energy)."""
         products = self._plain_rows * residuals.T
         plain = products[0]
         for row in products[1:]:          # first to last, as whitened_energy
             plain = plain + row
-        energy = (plain * plain).tolist()
+        energy = plain * plain
         if self._fused:
             fused = np.vecdot(self._fused_rows, residuals).T.tolist()    # (n_obs, rho_max)
             for i, rank in self._fused:
