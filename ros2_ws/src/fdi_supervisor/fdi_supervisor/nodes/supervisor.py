@@ -7,11 +7,13 @@ message), and the measured outputs and commands its adaptive thresholds need. Wi
 instead. Publishes at once on every change of decision, every
 ``contract.DIAGNOSIS_PERIOD_SAMPLES`` samples otherwise (10 Hz of sim time at 1 kHz), and,
 from a wall-clock watchdog, STALE when data stops. Everything is CDR bytes made and read
-by ``sil_common.cdr`` with the content of ``sil_common.contract`` (no rclpy conversion).
+by ``sil_common.cdr`` with the content of ``sil_common.contract`` (no rclpy conversion),
+and the streams are paired by stamp (``sil_common.pairing``).
 """
 
 from __future__ import annotations
 
+import sys
 import time
 
 import numpy as np
@@ -20,8 +22,8 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from fdi_supervisor.calibration import params_file_dirs
 from fdi_supervisor.supervisor import Diagnosis, Supervisor, SupervisorConfig
-from fdi_supervisor.synchroniser import Synchroniser
 from sil_common import cdr, contract
 from sil_common.contract import (
     COMMAND,
@@ -30,6 +32,7 @@ from sil_common.contract import (
     NO_COMPLETE_SAMPLE,
     WAITING_FOR_DATA,
 )
+from sil_common.pairing import StampPairer
 from sil_common.parameters import get_float, get_str
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 from uio_bank.bank import bank_from_parameters
@@ -50,15 +53,17 @@ class SupervisorNode(Node):
                          **kwargs)
         params = node_parameters(self)
         bank = bank_from_parameters(params)
+        # relative calibration file names: beside the --params-file first
         self.supervisor = Supervisor(SupervisorConfig.from_parameters(
-            params, bank, bank.kind, bank.n_outputs))
+            params, bank, params_file_dirs(sys.argv)))
         self.stale_timeout_s = get_float(params, 'supervisor.stale_timeout_s')
         self.n_observers, self.n_outputs = len(bank.usable), bank.n_outputs
         self.merged = get_str(params, 'supervisor.residual_input', RESIDUAL_INPUTS) == 'merged'
         residual_topics = ([contract.RESIDUALS] if self.merged
                            else contract.residual_topics(self.n_observers))
         self.topics = residual_topics + [MEASUREMENT, COMMAND]
-        self.sync = Synchroniser(self.topics)
+        # values unchecked: the supervisor answers a bad one with a STALE diagnosis
+        self.pairer = StampPairer(self.topics)
         self.publisher = self.create_publisher(DiagnosticArray, DIAGNOSIS, SAMPLE_QOS)
         for topic in self.topics:
             field = 'effort' if topic == COMMAND else 'velocity'
@@ -82,7 +87,8 @@ class SupervisorNode(Node):
                                       f'messages)', throttle_duration_sec=1.0)
             if stamp is None:
                 return
-        for time_ns, parts in self.sync.add(topic, stamp, values):
+        skipped = self.pairer.counters.skipped
+        for time_ns, parts in self.pairer.add(topic, stamp, values):
             residuals = self.residual_array([parts[t] for t in self.topics[:-2]])
             diagnosis = self.supervisor.step(time_ns, residuals, parts[MEASUREMENT],
                                              parts[COMMAND])
@@ -91,6 +97,11 @@ class SupervisorNode(Node):
             self.samples += 1
             self.last_sample_wall = time.monotonic()
             self.last_time_ns = max(self.last_time_ns, time_ns)
+        if self.pairer.counters.skipped > skipped:     # throttled, with the totals
+            counters = self.pairer.counters
+            self.get_logger().warning(
+                f'{self.pairer.last_problem}; skipped so far: {counters.unpaired} unpaired, '
+                f'{counters.out_of_order} out of order', throttle_duration_sec=1.0)
 
     def residual_array(self, parts: list[np.ndarray]) -> np.ndarray:
         """(n_obs, p) residuals of one sample; of another size: NaN, so the core says STALE."""
@@ -110,7 +121,7 @@ class SupervisorNode(Node):
             reason = f'{NO_COMPLETE_SAMPLE} for {now - self.last_sample_wall:.1f} s'
         else:
             return
-        missing = self.sync.pending_streams()
+        missing = self.pairer.pending_streams()
         if missing:
             reason += f' (missing: {", ".join(missing)})'
         self.publisher.publish(to_bytes(self.supervisor.stale(self.last_time_ns, reason)))
