@@ -28,7 +28,11 @@ def _no_node_outlives_its_test():
     if node_module is None:
         return
     for obj in gc.get_objects():
-        if isinstance(obj, node_module.Node):
+        try:
+            is_node = isinstance(obj, node_module.Node)
+        except ReferenceError:   # a dead weakref.proxy (seen once after a WebSocket test)
+            continue
+        if is_node:
             try:
                 obj.destroy_node()
             except Exception:  # noqa: BLE001, S110 - already destroyed or context gone

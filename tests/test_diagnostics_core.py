@@ -76,7 +76,7 @@ def test_frequency_measured_between_updates_and_checked_against_expected():
     clock.t, count[0] = 1.5, 1400          # 900 Hz: outside 5 %
     stat = task.run(d.StatusWrapper())
     assert stat.level == d.WARN and stat.value('rate (Hz)') == '900.0'
-    assert stat.value('events since start') == '1400'
+    assert stat.value('events since start (count)') == '1400'
     free = d.FrequencyTask('y', lambda: count[0], expected_hz=lambda: None, clock=clock)
     clock.t = 2.5      # made at 1.5 s, counting from 0 then: 1400 events in 1 s
     stat = free.run(d.StatusWrapper())
@@ -128,7 +128,7 @@ def test_input_task_merges_rate_and_watchdog():
     clock.t, count[0] = 1.0, 1000
     stat = task.run(d.StatusWrapper())
     assert stat.level == d.OK and stat.message == '1000.0 Hz; input arriving'
-    assert [k for k, _ in stat.values] == ['rate (Hz)', 'events since start',
+    assert [k for k, _ in stat.values] == ['rate (Hz)', 'events since start (count)',
                                           'stale after (s)', 'silent for (s)']
     clock.t = 4.0
     stat = task.run(d.StatusWrapper())

@@ -46,3 +46,7 @@ class Synchroniser:
             return []
         parts = self._pending[min(self._pending)]
         return [s for s in self.streams if s not in parts]
+
+    def newest_pending_ns(self) -> int | None:
+        """Stamp of the newest incomplete sample, None if none is pending (for the lag)."""
+        return max(self._pending, default=None)

@@ -167,7 +167,7 @@ class FrequencyTask(DiagnosticTask):
         self._previous = (now, count)
         rate_hz = (count - before) / (now - then) if now > then else 0.0
         stat.add('rate (Hz)', f'{rate_hz:.1f}')
-        stat.add('events since start', str(count))
+        stat.add('events since start (count)', str(count))
         expected = self.expected_hz() if callable(self.expected_hz) else self.expected_hz
         if expected is None:
             stat.summary(OK, f'{rate_hz:.1f} Hz')

@@ -37,8 +37,10 @@ from sensor_msgs.msg import JointState
 from building_sim.scenario import load_scenario
 from building_sim.simulation import BuildingSimulator, PlantDivergedError, Sample
 from sil_common import cdr, contract
+from sil_common import diagnostics as health
 from sil_common.parameters import ParameterError, get_float, get_str
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
+from sil_common.ros_diagnostics import node_updater
 
 TRUTH_EVERY_SAMPLES = 100
 LINGER_S = 0.5
@@ -113,6 +115,18 @@ class SimulatorNode(Node):
         # wall clock: must fire while no data (and no /clock) moves
         self.create_timer(0.05, self.on_watchdog,
                           clock=WallClock(clock_type=ClockType.STEADY_TIME))
+        # /diagnostics: counts the node keeps anyway, sampled once a second
+        realtime_hz = 1.0 / self.sim.sample_time_s if self.mode == 'realtime' else None
+        self.health = node_updater(self, health.CompositeTask('plant', [
+            health.FunctionTask('plant', self.plant_health),
+            health.FrequencyTask('plant', lambda: self.sim.index, expected_hz=lambda: (
+                realtime_hz if self.started and not self.finished else None))]),
+            health.StaleTask('command input', lambda: self.command_ns if self.mode == 'realtime'
+                             else self.arrived.get(contract.COMMAND), what='command'),
+            health.CounterTask('commands', lambda: {
+                'late commands (samples)': self.late_commands,
+                'overruns (samples)': self.overruns,
+                'ignored messages (messages)': self.ignored_messages}))
 
     # -- readiness and supervision ------------------------------------------------------
     def unmet(self) -> list[str]:
@@ -149,6 +163,19 @@ class SimulatorNode(Node):
                 f'{", ".join(missing)} for {self.lockstep_timeout_s:g} s; stopping')
             self.exit_code = 1
             self.finish()
+
+    def plant_health(self, stat):
+        stat.add('mode (lockstep|realtime)', self.mode)
+        stat.add('sim time (s)', f'{self.sim.time_s():.3f}')
+        stat.add('samples simulated (samples)', str(self.sim.index))
+        if not self.started:
+            stat.summary(health.STALE, 'waiting for ' + (', '.join(self.unmet()) or 'start'))
+        elif self.finished:
+            stat.summary(health.ERROR if self.exit_code else health.OK,
+                         f'finished at t = {self.sim.time_s():.3f} s')
+        else:
+            stat.summary(health.OK, f'running, t = {self.sim.time_s():.3f} s')
+        return stat
 
     def start(self) -> None:
         self.started = True

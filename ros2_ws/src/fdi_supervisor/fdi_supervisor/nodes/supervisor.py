@@ -17,9 +17,11 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from fdi_supervisor.health import diagnosis_tasks
 from fdi_supervisor.supervisor import Diagnosis, Supervisor, SupervisorConfig
 from fdi_supervisor.synchroniser import Synchroniser
 from sil_common import cdr
+from sil_common import diagnostics as health
 from sil_common.contract import (
     COMMAND,
     DIAGNOSIS,
@@ -31,6 +33,7 @@ from sil_common.contract import (
 )
 from sil_common.parameters import get_float
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
+from sil_common.ros_diagnostics import node_updater
 from uio_bank.bank import bank_from_parameters
 
 PERIODIC_SAMPLES = 100        # publish at least every 100 samples (10 Hz of sim time)
@@ -72,6 +75,20 @@ class SupervisorNode(Node):
         self.last_time_ns = 0
         self.create_timer(WATCHDOG_PERIOD_S, self.watchdog,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # /diagnostics: the decision per component (as on /fdi/diagnosis), J_i and Th_i,
+        # and the node's own intake
+        self.last_diagnosis: Diagnosis | None = None
+        self.sample_time_ns = self.supervisor.config.sample_time_ns
+        self.health = node_updater(
+            self, *diagnosis_tasks(lambda: self.last_diagnosis, self.supervisor.config),
+            health.input_task('inputs', lambda: self.samples, what='complete sample'),
+            health.CounterTask('intake', lambda: {
+                'incomplete samples dropped (samples)': self.sync.dropped,
+                'undecodable (messages)': self.undecodable,
+                'invalid: NaN or wrong size (samples)': self.supervisor.intake.counts['invalid'],
+                'out of order (samples)': self.supervisor.intake.counts['out_of_order'],
+                'data gaps (gaps)': self.supervisor.intake.counts['gaps']}),
+            health.LagTask('lag', self.lag_samples, self.sample_time_ns / 1e9))
 
     def on_message(self, topic: str, field: str, data: bytes) -> None:
         # bytes that do not decode give an empty vector: that sample is STALE like NaN;
@@ -87,8 +104,8 @@ class SupervisorNode(Node):
             residuals = [parts[t] for t in self.topics[:-2]]
             if len({r.shape for r in residuals}) != 1:
                 residuals = np.full((len(residuals), 0), np.nan)   # sizes differ: STALE
-            diagnosis = self.supervisor.step(time_ns, residuals, parts[MEASUREMENT],
-                                             parts[COMMAND])
+            diagnosis = self.last_diagnosis = self.supervisor.step(
+                time_ns, residuals, parts[MEASUREMENT], parts[COMMAND])
             self.samples += 1
             self.last_sample_wall = time.monotonic()
             self.last_time_ns = max(self.last_time_ns, time_ns)
@@ -106,7 +123,15 @@ class SupervisorNode(Node):
         missing = self.sync.pending_streams()
         if missing:
             reason += f' (missing: {", ".join(missing)})'
-        self.publisher.publish(to_message(self.supervisor.stale(self.last_time_ns, reason)))
+        self.last_diagnosis = self.supervisor.stale(self.last_time_ns, reason)
+        self.publisher.publish(to_message(self.last_diagnosis))
+
+    def lag_samples(self) -> int | None:
+        """Samples between the newest incomplete sample and the last decided one."""
+        if self.last_sample_wall is None:
+            return None
+        newest = self.sync.newest_pending_ns()
+        return 0 if newest is None else max(0, newest - self.last_time_ns) // self.sample_time_ns
 
 
 def main(args=None):

@@ -13,8 +13,12 @@ from sensor_msgs.msg import JointState
 
 from lqr_controller.lqr import LqrController
 from sil_common import cdr, contract
+from sil_common import diagnostics as health
 from sil_common.model import load_model
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
+from sil_common.ros_diagnostics import node_updater
+
+NOT_FINITE = 'is not finite'
 
 
 class ControllerNode(Node):
@@ -31,8 +35,16 @@ class ControllerNode(Node):
         self.publisher = self.create_publisher(JointState, contract.COMMAND, SAMPLE_QOS)
         self.create_subscription(JointState, contract.MEASUREMENT, self.on_measurement,
                                  SAMPLE_QOS, raw=True)
+        self.received = self.nan_dropped = 0
+        self.health = node_updater(
+            self, health.input_task('measurement input', lambda: self.received,
+                                    what='measurement'),
+            health.CounterTask('rejected measurements', lambda: {
+                'NaN dropped (messages)': self.nan_dropped,
+                'rejected in all (messages)': self.rejected}))
 
     def on_measurement(self, data: bytes) -> None:
+        self.received += 1
         stamp, measurement, problem = cdr.joint_state_values(data, 'velocity')
         if problem is not None:
             problem = f'does not decode ({problem})'
@@ -41,10 +53,11 @@ class ControllerNode(Node):
         elif measurement.shape != (self.controller.model.n_outputs,):
             problem = f'has {measurement.size} velocities'
         elif not np.all(np.isfinite(measurement)):
-            problem = 'is not finite'
+            problem = NOT_FINITE
         if problem is not None:
             # no command for a bad sample: the estimator is not corrupted, the plant holds
             self.rejected += 1
+            self.nan_dropped += problem == NOT_FINITE
             self.get_logger().warning(f'measurement stamped {stamp} ns {problem}: no command '
                                       f'({self.rejected} rejected)', throttle_duration_sec=1.0)
             return

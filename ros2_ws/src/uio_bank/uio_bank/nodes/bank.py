@@ -12,9 +12,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from sil_common import cdr, contract
+from sil_common import diagnostics as health
 from sil_common.model import load_model
 from sil_common.pairing import StampPairer
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
+from sil_common.ros_diagnostics import node_updater
 from uio_bank.bank import design_bank
 from uio_bank.runtime import ResidualBank
 
@@ -40,12 +42,29 @@ class UioBankNode(Node):
         self.create_subscription(JointState, contract.COMMAND,
                                  lambda data: self.on_bytes(data, 'effort', False), SAMPLE_QOS,
                                  raw=True)
+        counters = self.pairer.counters
+        self.sample_time_ns = contract.sample_time_ns(model.sample_time)
+        self.health = node_updater(
+            self, health.input_task('inputs', lambda: counters.released, what='paired sample'),
+            health.CounterTask('pairing', lambda: {
+                'unpaired (half-samples)': counters.unpaired,
+                'out of order (messages)': counters.out_of_order,
+                'invalid: NaN or wrong size (messages)': counters.invalid}),
+            health.LagTask('lag', self.pairing_lag_samples, model.sample_time))
         blind = [o.number for o in self.design.observers if not self.design.usable[o.number - 1]]
         self.get_logger().info(f'{self.design.kind} bank, observers {list(self.bank.observers)}'
                                + (f'; blind (residual identically zero): {blind}' if blind else ''))
 
     def selected_observers(self, params) -> tuple[int, ...] | None:
         return None
+
+    def pairing_lag_samples(self) -> int | None:
+        """Samples between the newest half-sample received and the last pair released."""
+        released = self.pairer.last_released_ns
+        newest = max((max(q) for q in self.pairer.pending.values() if q), default=released)
+        if released is None:
+            return None
+        return (newest - released) // self.sample_time_ns
 
     def on_bytes(self, data: bytes, field: str, is_measurement: bool) -> None:
         stamp, values, problem = cdr.joint_state_values(data, field)
