@@ -23,6 +23,7 @@ from test_bag_support import (
 
 from sil_bag.reader import read_bag, read_joint_states
 from sil_bag.topics import contract_topics, per_sample_topics
+from sil_common.diagnostics import DIAGNOSTICS_TOPIC
 from sil_common.ros import SAMPLE_QOS
 
 SAMPLES = range(0, 600)
@@ -35,7 +36,9 @@ def recorded(tmp_path_factory):
     recorder = start_recorder(bag)
     rclpy.init()
     try:
-        published = publish_samples(SAMPLES, fault_from=300)
+        # every contract topic but /diagnostics, which the recorder's own health fills
+        published = publish_samples(SAMPLES, [t for t in contract_topics()
+                                              if t != DIAGNOSTICS_TOPIC], fault_from=300)
     finally:
         rclpy.shutdown()
     output = stop_process(recorder, signal.SIGINT)
@@ -58,11 +61,17 @@ def test_metadata_is_what_rosbag2_of_jazzy_writes(recorded):
         assert metadata['serialization_format'] == 'cdr'
         assert metadata['type_description_hash'] == store.hash_rihs01(metadata['type'])
         assert metadata['offered_qos_profiles'][0]['reliability'] == 'reliable'
+        if name == DIAGNOSTICS_TOPIC:   # the recorder's own health, QoS of diagnostic_updater
+            assert metadata['offered_qos_profiles'][0]['durability'] == 'volatile'
+            assert topic['message_count'] > 0
+            continue
         # what the publishers offer (nodes.support.SAMPLE_QOS), so a replay offers the same
         assert metadata['offered_qos_profiles'][0]['durability'] == 'transient_local'
         assert metadata['offered_qos_profiles'][0]['depth'] == SAMPLE_QOS.depth
         assert topic['message_count'] == len(published[name])
-    assert info['message_count'] == sum(len(v) for v in published.values())
+    assert info['ros_distro'] == 'jazzy'
+    assert info['message_count'] == sum(len(v) for v in published.values()) + \
+        topics[DIAGNOSTICS_TOPIC]['message_count']
 
 
 def test_mcap_has_ros2msg_schemas_with_dependencies_and_zstd_chunks(recorded):

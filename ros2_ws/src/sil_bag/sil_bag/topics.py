@@ -10,6 +10,7 @@ import importlib
 import struct
 
 from sil_common import contract
+from sil_common.diagnostics import DIAGNOSTICS_TOPIC
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
@@ -31,6 +32,7 @@ def contract_topics(n_observers: int = contract.N_OBSERVERS) -> dict[str, str]:
         contract.FAULT_TRUTH: DIAGNOSTIC_ARRAY,
         contract.COMMAND: JOINT_STATE,
         contract.DIAGNOSIS: DIAGNOSTIC_ARRAY,
+        DIAGNOSTICS_TOPIC: DIAGNOSTIC_ARRAY,     # REP-107 health, ~1 Hz per node
     }
     topics.update({topic: JOINT_STATE for topic in residual_topics(n_observers)})
     return topics

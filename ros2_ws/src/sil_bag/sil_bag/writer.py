@@ -11,6 +11,7 @@ bytes, so compressing a chunk or a slow disk never stalls the executor.
 
 from __future__ import annotations
 
+import os
 import queue
 import shutil
 import threading
@@ -19,6 +20,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import yaml
 from rosbags.interfaces import (
     Qos,
     QosDurability,
@@ -31,6 +33,11 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 from rosbags.typesys import Stores, get_typestore
 
 from sil_common.contract import SAMPLE_QOS_DEPTH, SAMPLE_QOS_DURABILITY
+from sil_common.diagnostics import (
+    DIAGNOSTICS_QOS_DEPTH,
+    DIAGNOSTICS_QOS_DURABILITY,
+    DIAGNOSTICS_TOPIC,
+)
 
 ROSBAG2_VERSION = 9  # what rosbag2 of Jazzy writes
 # A closed chunk sits in the file object's buffer until flushed; flushing this often bounds
@@ -46,14 +53,27 @@ def jazzy_typestore():
     return get_typestore(Stores.ROS2_JAZZY)
 
 
-def sample_qos(depth: int = SAMPLE_QOS_DEPTH) -> Qos:
+# RMW_DURATION_INFINITE as the RMW reports a default (unset) deadline, lifespan and lease
+# duration of a discovered publisher, so as rosbag2 records them (rosbag2_storage qos.cpp)
+INFINITE = QosTime(sec=9223372036, nsec=854775807)
+
+
+def sample_qos(depth: int = SAMPLE_QOS_DEPTH,
+               durability: str = SAMPLE_QOS_DURABILITY) -> Qos:
     """The offered QoS of the contract's publishers (SAMPLE_QOS), as metadata.yaml holds it."""
-    infinite = QosTime(sec=0, nsec=0)
     return Qos(history=QosHistory.KEEP_LAST, depth=depth,
                reliability=QosReliability.RELIABLE,
-               durability=QosDurability[SAMPLE_QOS_DURABILITY],
-               deadline=infinite, lifespan=infinite, liveliness=QosLiveliness.AUTOMATIC,
-               liveliness_lease_duration=infinite, avoid_ros_namespace_conventions=False)
+               durability=QosDurability[durability],
+               deadline=INFINITE, lifespan=INFINITE, liveliness=QosLiveliness.AUTOMATIC,
+               liveliness_lease_duration=INFINITE, avoid_ros_namespace_conventions=False)
+
+
+def offered_qos(topic: str, depth: int = SAMPLE_QOS_DEPTH) -> Qos:
+    """What the graph's publishers of ``topic`` offer: SAMPLE_QOS, but /diagnostics as
+    diagnostic_updater offers it (reliable, volatile, keep last 1)."""
+    if topic == DIAGNOSTICS_TOPIC:
+        return sample_qos(DIAGNOSTICS_QOS_DEPTH, DIAGNOSTICS_QOS_DURABILITY)
+    return sample_qos(depth)
 
 
 def prepare_bag_path(path: Path, overwrite: bool) -> None:
@@ -91,7 +111,7 @@ class BagWriter:
             raise BagWriteError(f'{self.path}: {error}') from error
         self._connections = {
             topic: self._writer.add_connection(topic, msgtype, typestore=typestore,
-                                               offered_qos_profiles=[sample_qos(qos_depth)])
+                                               offered_qos_profiles=[offered_qos(topic, qos_depth)])
             for topic, msgtype in topics.items()}
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._error: BaseException | None = None
@@ -143,12 +163,74 @@ class BagWriter:
             self._writer.abort()
             raise BagWriteError(f'{self.path}: writing failed: {self._error}')
         self._writer.close()
+        write_jazzy_metadata(self.path)
 
     def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+# metadata.yaml as rosbag2 of Jazzy encodes BagMetadata (rosbag2_storage/yaml.hpp, branch
+# jazzy): its key order at every level; values as rosbags computed them
+_BAG_KEYS = ('version', 'storage_identifier', 'duration', 'starting_time', 'message_count',
+             'topics_with_message_count', 'compression_format', 'compression_mode',
+             'relative_file_paths', 'files', 'custom_data', 'ros_distro')
+_TOPIC_KEYS = ('name', 'type', 'serialization_format', 'offered_qos_profiles',
+               'type_description_hash')
+_QOS_KEYS = ('history', 'depth', 'reliability', 'durability', 'deadline', 'lifespan',
+             'liveliness', 'liveliness_lease_duration', 'avoid_ros_namespace_conventions')
+_FILE_KEYS = ('path', 'starting_time', 'duration', 'message_count')
+_TIME_KEYS = ('sec', 'nsec')
+
+
+class _Rosbag2Dumper(yaml.SafeDumper):
+    """yaml-cpp's look: sequences indented under their key, null as ~, empty string as \"\"."""
+
+    def increase_indent(self, flow=False, indentless=False):
+        return super().increase_indent(flow, False)
+
+
+_Rosbag2Dumper.add_representer(type(None), lambda d, _: d.represent_scalar(
+    'tag:yaml.org,2002:null', '~'))
+_Rosbag2Dumper.add_representer(str, lambda d, text: d.represent_scalar(
+    'tag:yaml.org,2002:str', text, style='"' if text == '' else None))
+
+
+def _ordered(mapping: Mapping, keys: tuple[str, ...]) -> dict:
+    return {key: mapping[key] for key in keys if key in mapping} | {
+        key: value for key, value in mapping.items() if key not in keys}
+
+
+def write_jazzy_metadata(bag: Path | str, ros_distro: str | None = None) -> None:
+    """Rewrite the bag's metadata.yaml, written by rosbags, as rosbag2 of Jazzy writes it.
+
+    rosbags leaves ``ros_distro: rosbags`` (rosbag2 writes $ROS_DISTRO: the graph runs on
+    Jazzy, whose message definitions and RIHS01 type hashes the bag holds) and sorts every
+    mapping; the fields are put in rosbag2's order. The rest (version 9, type hashes,
+    offered QoS as strings, custom_data, files with durations and counts) is rosbags' own.
+    """
+    path = Path(bag) / 'metadata.yaml'
+    document = yaml.safe_load(path.read_text())
+    info = document['rosbag2_bagfile_information']
+    info['ros_distro'] = ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy'
+    topics = []
+    for entry in info.get('topics_with_message_count', []):
+        topic = _ordered(entry['topic_metadata'], _TOPIC_KEYS)
+        topic['offered_qos_profiles'] = [
+            {key: _ordered(value, _TIME_KEYS) if isinstance(value, dict) else value
+             for key, value in _ordered(q, _QOS_KEYS).items()}
+            for q in topic.get('offered_qos_profiles') or []]
+        topics.append({'topic_metadata': topic, 'message_count': entry['message_count']})
+    info['topics_with_message_count'] = topics
+    info['files'] = [_ordered(f, _FILE_KEYS) for f in info.get('files', [])]
+    text = yaml.dump({'rosbag2_bagfile_information': _ordered(info, _BAG_KEYS)},
+                     Dumper=_Rosbag2Dumper, sort_keys=False, default_flow_style=False,
+                     width=1 << 16)
+    temporary = path.with_suffix('.yaml.tmp')
+    temporary.write_text(text)
+    temporary.replace(path)
 
 
 @dataclass

@@ -21,9 +21,11 @@ from rclpy.utilities import remove_ros_args
 
 from sil_bag.topics import contract_topics, message_class, per_sample_topics, stamp_ns_of_cdr
 from sil_bag.writer import BagWriter, GapCounter
-from sil_common.contract import sample_time_ns
+from sil_common import diagnostics as health
+from sil_common.contract import SAMPLE_QOS_DEPTH, sample_time_ns
 from sil_common.parameters import get_float
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
+from sil_common.ros_diagnostics import DIAGNOSTICS_READER_QOS, node_updater
 
 DRAIN_IDLE_S = 0.3   # stop this long after the last message once asked to stop
 DRAIN_MAX_S = 5.0    # ...but never later than this
@@ -38,10 +40,21 @@ class Recorder(Node):
         self.writer = BagWriter(output, topics, overwrite=overwrite,
                                 qos_depth=SAMPLE_QOS.depth)
         for topic, msgtype in topics.items():
+            qos = DIAGNOSTICS_READER_QOS if topic == health.DIAGNOSTICS_TOPIC else SAMPLE_QOS
             self.create_subscription(message_class(msgtype), topic,
-                                     partial(self.on_message, topic), SAMPLE_QOS, raw=True)
+                                     partial(self.on_message, topic), qos, raw=True)
         self.stop_requested_at: float | None = None
         self.last_message_at = time.monotonic()
+        streams = self.gaps.topics.values()
+        self.health = node_updater(
+            self, health.input_task('inputs', lambda: sum(g.count for g in streams),
+                                    what='per-sample message'),
+            health.CounterTask('gaps', lambda: {
+                'missing samples (samples)': sum(g.missing for g in streams),
+                'out of order (messages)': sum(g.out_of_order for g in streams)}),
+            health.CompositeTask('bag', [
+                health.FunctionTask('bag', self.bag_health),
+                health.QueueTask('bag', self.writer.backlog, warn_depth=SAMPLE_QOS_DEPTH)]))
         print(f'recording {len(topics)} topics to {output}', flush=True)
 
     def request_stop(self, *_) -> None:
@@ -55,7 +68,21 @@ class Recorder(Node):
         return (now - self.last_message_at > DRAIN_IDLE_S
                 or now - self.stop_requested_at > DRAIN_MAX_S)
 
+    def bag_health(self, stat):
+        written_bytes = sum(p.stat().st_size for p in self.writer.path.glob('*.mcap'))
+        stat.add('bytes written (B)', str(written_bytes))
+        stat.add('messages written (messages)', str(self.writer.written))
+        stat.summary(health.OK, f'{written_bytes / 1e6:.1f} MB in {self.writer.path}')
+        return stat
+
     def on_message(self, topic: str, data: bytes) -> None:
+        if topic == health.DIAGNOSTICS_TOPIC:
+            # stamped on the nodes' wall clock, about 1 Hz each: logged at the sample time
+            # reached (as `ros2 bag record --use-sim-time` would) and not counted as the
+            # traffic a stop waits to drain
+            reached = [g.last_ns for g in self.gaps.topics.values() if g.last_ns is not None]
+            self.writer.write(topic, max(reached, default=0), data)
+            return
         stamp_ns = stamp_ns_of_cdr(data)
         self.last_message_at = time.monotonic()
         self.gaps.add(topic, stamp_ns)
