@@ -23,6 +23,7 @@ setup(
             'recorder = sil_bag.nodes.recorder:main',
             'replay = sil_bag.nodes.replay:main',
             'recover = sil_bag.cli:recover_main',
+            'foxglove = sil_bag.nodes.foxglove_bridge:main',
         ],
     },
 )
