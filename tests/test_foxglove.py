@@ -13,7 +13,10 @@ from __future__ import annotations
 import json
 import math
 import re
+import shutil
 import struct
+import subprocess
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -256,6 +259,65 @@ def test_layout_panels_read_the_recorded_bag(watched_run):
         j > th for j, th in zip(series[f'J_{i} evaluation'], series[f'Th_{i} threshold'],
                                 strict=True))]
     assert above, 'no observer above its threshold after the fault'
+
+
+# -- Foxglove's own readers on the bag (optional: needs npm and the npm registry) --------------
+JS_PACKAGES = ['@mcap/core@2', '@foxglove/rosmsg@5', '@foxglove/rosmsg2-serialization@3',
+               'fzstd@0.1']
+
+
+@pytest.fixture(scope='module')
+def foxglove_js() -> Path:
+    """A folder with Foxglove's MCAP and ROS 2 readers installed and tests/js/decode_bag.mjs."""
+    folder = Path(tempfile.gettempdir()) / 'sil_foxglove_js'
+    if not (folder / 'node_modules' / 'fzstd').is_dir():
+        if shutil.which('npm') is None or shutil.which('node') is None:
+            pytest.skip('node/npm not available')
+        folder.mkdir(exist_ok=True)
+        try:
+            result = subprocess.run(['npm', 'install', '--prefix', str(folder), '--no-audit',
+                                     '--no-fund', '--silent', *JS_PACKAGES],
+                                    capture_output=True, text=True, timeout=300)
+        except subprocess.TimeoutExpired:
+            pytest.skip('npm install timed out')
+        if result.returncode != 0:
+            pytest.skip(f'npm cannot install {" ".join(JS_PACKAGES)}: '
+                        f'{(result.stderr.strip().splitlines() or ["?"])[-1]}')
+    shutil.copy(ROOT / 'tests' / 'js' / 'decode_bag.mjs', folder / 'decode_bag.mjs')
+    return folder
+
+
+def test_foxglove_readers_decode_the_bag(watched_run, foxglove_js):
+    bag = watched_run[0]
+    topics = [contract.MEASUREMENT, contract.STATE, contract.DIAGNOSIS, '/diagnostics']
+    result = subprocess.run(['node', str(foxglove_js / 'decode_bag.mjs'),
+                             str(bag / 'bag.mcap'), *topics],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    decoded: dict[str, list] = {t: [] for t in topics}
+    for line in result.stdout.splitlines():
+        record = json.loads(line)
+        decoded[record['topic']].append((int(record['log_time']), record['message']))
+    contents = read_bag(bag, topics)
+    for topic in topics:
+        raw = contents.raw(topic)
+        assert len(decoded[topic]) == len(raw) > 0, topic
+        for i, (log_time, message) in enumerate(decoded[topic]):
+            assert log_time == int(raw.log_time_ns[i]), topic
+            ours = deserialize(raw, i)
+            stamp = message['header']['stamp']
+            assert (stamp['sec'], stamp['nanosec']) == (ours.header.stamp.sec,
+                                                        ours.header.stamp.nanosec)
+            if contract_topics()[topic] == DIAGNOSTIC_ARRAY:
+                assert [(s['name'], s['level'], s['message'], s['hardware_id'],
+                         [(kv['key'], kv['value']) for kv in s['values']])
+                        for s in message['status']] == [
+                    (s.name, s.level, s.message, s.hardware_id,
+                     [(kv.key, kv.value) for kv in s.values]) for s in ours.status], topic
+            else:
+                assert message['name'] == list(ours.name)
+                for field in ('position', 'velocity', 'effort'):
+                    assert message[field] == list(getattr(ours, field)), (topic, field)
 
 
 def test_decimator_admits_one_stamp_per_period_and_restarts_on_a_reset():
