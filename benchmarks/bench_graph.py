@@ -1,14 +1,15 @@
 #!/usr/bin/env python3
 """The whole graph at 1 kHz: real time, lockstep, one-node vs eight-process bank.
 
-    python benchmarks/bench_graph.py [--seconds 40] [--skip-eight]
+    python benchmarks/bench_graph.py [--seconds 40] [--skip-eight | --foxglove]
 
 Runs scripts/run_sil.py on El Centro (shortened to --seconds) in each configuration, one
 after the other in one run, and prints side by side: real-time factor, late commands and
 overruns of the simulator, latency from measurement to diagnosis (p50, p99; measured in
 the run script's process), and whether the bag holds every sample of every per-sample
 topic. Targets (issue 6): realtime RTF >= 0.99 with every sample recorded; lockstep >= 2x
-real time as one process.
+real time as one process. ``--foxglove``: realtime (twice) and lockstep without and with
+the live bridge (run_sil --foxglove), alternated, so its cost is read side by side.
 """
 
 from __future__ import annotations
@@ -59,6 +60,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seconds', type=float, default=40.0)
     parser.add_argument('--skip-eight', action='store_true', help='skip the 8-process bank')
+    parser.add_argument('--foxglove', action='store_true',
+                        help='only realtime runs without and with the live bridge, alternated '
+                             '(A B A B): its cost on the 1 kHz path side by side')
     args = parser.parse_args()
     workdir = Path(tempfile.mkdtemp(prefix='bench_graph_'))
     scenario = workdir / 'elcentro.yaml'
@@ -72,7 +76,13 @@ def main() -> None:
                                                          '--recorder-in-process']),
                       ('lockstep, 1 proc, no bag', ['--mode', 'lockstep', '--single-process',
                                                     '--no-record'])]
-    if not args.skip_eight:
+    if args.foxglove:
+        port = str(20000 + os.getpid() % 20000)      # not 8765: other runs may hold it
+        configurations = [(f'{mode}, {label} #{i}', ['--mode', mode, *extra])
+                          for mode, repeats in (('realtime', (1, 2)), ('lockstep', (1,)))
+                          for i in repeats for label, extra in (
+                              ('no bridge', []), ('live bridge', ['--foxglove', port]))]
+    elif not args.skip_eight:
         configurations += [('realtime, 8-process bank', ['--mode', 'realtime', '--bank', 'eight']),
                            ('lockstep, 8-process bank', ['--mode', 'lockstep', '--bank', 'eight'])]
     rows = [run(f'run{i}', scenario, workdir, *options) | {'label': label}

@@ -2,7 +2,8 @@
 """Run the SIL graph end to end: every node its own process, the run recorded.
 
     python scripts/run_sil.py [--scenario NAME|FILE] [--mode lockstep|realtime]
-                              [--bank one|eight] [--single-process] [--no-record] [--foxglove]
+                              [--bank one|eight] [--single-process] [--no-record]
+                              [--foxglove [PORT]]
 
 Starts controller, UIO bank (one node, or eight ``uio_observer`` processes), supervisor
 and recorder with ``ros2 run`` where the ``ros2`` command exists, else the installed
@@ -126,9 +127,9 @@ def main() -> int:
     parser.add_argument('--recorder-in-process', action='store_true',
                         help='--single-process: the recorder too (slower: it shares the GIL; '
                              'for the benchmark)')
-    parser.add_argument('--foxglove', action='store_true',
-                        help='also serve the live view on ws://127.0.0.1:8765 (Foxglove '
-                             'WebSocket; open docs/foxglove_layout.json in Foxglove)')
+    parser.add_argument('--foxglove', nargs='?', type=int, const=8765, default=None,
+                        metavar='PORT', help='also serve the live view on ws://127.0.0.1:PORT '
+                        '(default 8765; Foxglove WebSocket: open docs/foxglove_layout.json)')
     parser.add_argument('--stats', type=Path, default=None,
                         help='write run figures (real-time factor, late commands, latency) '
                              'as JSON to this file; measures latency')
@@ -188,8 +189,8 @@ def main() -> int:
     ros_args = ['--ros-args', '--params-file', str(params_file)]
     if args.single_process:
         graph = Graph(log_dir)
-        if args.foxglove:
-            start_foxglove(graph, ros_args)
+        if args.foxglove is not None:
+            start_foxglove(graph, ros_args, args.foxglove)
         return run_single_process(params_file, sim_overrides, record, bag, scenario,
                                   watcher_factory, print_summary, args.stats,
                                   recorder_in_process=args.recorder_in_process,
@@ -223,8 +224,8 @@ def main() -> int:
         graph.start('supervisor', executable('fdi_supervisor', 'supervisor') + ros_args)
         if record:
             start_recorder(graph, bag, ros_args)
-        if args.foxglove:
-            start_foxglove(graph, ros_args)
+        if args.foxglove is not None:
+            start_foxglove(graph, ros_args, args.foxglove)
         graph.start('simulator', executable('building_sim', 'simulator') + ros_args
                     + [arg for item in sim_overrides for arg in ('-p', item)], echo=True)
         simulator = graph.processes['simulator']
@@ -307,9 +308,10 @@ def start_recorder(graph: Graph, bag: Path, ros_args: list[str]) -> None:
     graph.start('recorder', executable('sil_bag', 'recorder') + ['-o', str(bag)] + ros_args)
 
 
-def start_foxglove(graph: Graph, ros_args: list[str]) -> None:
+def start_foxglove(graph: Graph, ros_args: list[str], port: int) -> None:
     """The live view as a process of its own (never on the 1 kHz path's interpreter)."""
-    graph.start('foxglove', executable('sil_bag', 'foxglove') + ros_args, echo=True)
+    graph.start('foxglove', executable('sil_bag', 'foxglove') + ['--port', str(port)] + ros_args,
+                echo=True)
 
 
 def run_single_process(params_file, sim_overrides, record, bag, scenario,
