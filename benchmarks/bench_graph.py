@@ -14,6 +14,8 @@ recorder on: RTF >= 0.99, 0 samples missing, late commands <= 0.5 %, latency p99
 process without a bag >= 5x; eight-process bank lockstep >= 0.5x; node CPU <= 1.0 ms per
 sample. The eight-process bank (eight residual topics, the old contract's deliveries per
 sample for the bank's output) runs in the same run as the reference.
+``--foxglove``: realtime (twice) and lockstep without and with the live bridge (run_sil
+--foxglove), alternated, so its cost is read side by side.
 """
 
 from __future__ import annotations
@@ -72,7 +74,8 @@ def main() -> None:
     parser.add_argument('--only', nargs='+', default=None,
                         help='run only the configurations whose label contains one of these')
     parser.add_argument('--foxglove', action='store_true',
-                        help='also the realtime run with the Foxglove bridge on')
+                        help='only realtime runs without and with the live bridge, alternated '
+                             '(A B A B): its cost on the 1 kHz path side by side')
     args = parser.parse_args()
     workdir = Path(tempfile.mkdtemp(prefix='bench_graph_'))
     scenario = workdir / 'elcentro.yaml'
@@ -86,12 +89,15 @@ def main() -> None:
                                                          '--recorder-in-process']),
                       ('lockstep, 1 proc, no bag', ['--mode', 'lockstep', '--single-process',
                                                     '--no-record'])]
-    if not args.skip_eight:
+    if args.foxglove:
+        port = str(20000 + os.getpid() % 20000)      # not 8765: other runs may hold it
+        configurations = [(f'{mode}, {label} #{i}', ['--mode', mode, *extra])
+                          for mode, repeats in (('realtime', (1, 2)), ('lockstep', (1,)))
+                          for i in repeats for label, extra in (
+                              ('no bridge', []), ('live bridge', ['--foxglove', port]))]
+    elif not args.skip_eight:
         configurations += [('realtime, 8-process bank', ['--mode', 'realtime', '--bank', 'eight']),
                            ('lockstep, 8-process bank', ['--mode', 'lockstep', '--bank', 'eight'])]
-    if args.foxglove:
-        configurations.insert(1, ('realtime, 1-node, foxglove', ['--mode', 'realtime',
-                                                                 '--foxglove']))
     if args.only:
         configurations = [c for c in configurations if any(o in c[0] for o in args.only)]
     rows = [run(f'run{i}', scenario, workdir, *options) | {'label': label}

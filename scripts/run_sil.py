@@ -3,6 +3,7 @@
 
     python scripts/run_sil.py [--scenario NAME|FILE] [--mode lockstep|realtime]
                               [--bank one|eight] [--single-process] [--no-record]
+                              [--foxglove [PORT]]
 
 Starts controller, UIO bank (one node, or eight ``uio_observer`` processes), supervisor
 and recorder with ``ros2 run`` where the ``ros2`` command exists, else the installed
@@ -127,6 +128,9 @@ def main() -> int:
     parser.add_argument('--recorder-in-process', action='store_true',
                         help='--single-process: the recorder too (slower: it shares the GIL; '
                              'for the benchmark)')
+    parser.add_argument('--foxglove', nargs='?', type=int, const=8765, default=None,
+                        metavar='PORT', help='also serve the live view on ws://127.0.0.1:PORT '
+                        '(default 8765; Foxglove WebSocket: open docs/foxglove_layout.json)')
     parser.add_argument('--stats', type=Path, default=None,
                         help='write run figures (real-time factor, late commands, latency) '
                              'as JSON to this file; measures latency')
@@ -187,10 +191,13 @@ def main() -> int:
     watcher_factory = functools.partial(DiagnosisWatcher, measure_latency=bool(args.stats))
     ros_args = ['--ros-args', '--params-file', str(params_file)]
     if args.single_process:
+        graph = Graph(log_dir)
+        if args.foxglove is not None:
+            start_foxglove(graph, ros_args, args.foxglove)
         return run_single_process(params_file, sim_overrides, record, recorded, bag, scenario,
                                   watcher_factory, print_summary, args.stats,
                                   recorder_in_process=args.recorder_in_process,
-                                  graph=Graph(log_dir), ros_args=ros_args)
+                                  graph=graph, ros_args=ros_args)
 
     graph = Graph(log_dir)
     print(f'[run] scenario {scenario.name}: {scenario.description}')
@@ -221,6 +228,8 @@ def main() -> int:
         graph.start('supervisor', executable('fdi_supervisor', 'supervisor') + ros_args + split)
         if record:
             start_recorder(graph, bag, ros_args, recorded)
+        if args.foxglove is not None:
+            start_foxglove(graph, ros_args, args.foxglove)
         graph.start('simulator', executable('building_sim', 'simulator') + ros_args
                     + [arg for item in sim_overrides for arg in ('-p', item)], echo=True)
         simulator = graph.processes['simulator']
@@ -329,6 +338,12 @@ def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: 
 def start_recorder(graph: Graph, bag: Path, ros_args: list[str], topics: list[str]) -> None:
     graph.start('recorder', executable('sil_bag', 'recorder') + ['-o', str(bag), '--topics',
                                                                  *topics] + ros_args)
+
+
+def start_foxglove(graph: Graph, ros_args: list[str], port: int) -> None:
+    """The live view as a process of its own (never on the 1 kHz path's interpreter)."""
+    graph.start('foxglove', executable('sil_bag', 'foxglove') + ['--port', str(port)] + ros_args,
+                echo=True)
 
 
 def run_single_process(params_file, sim_overrides, record, recorded, bag, scenario,

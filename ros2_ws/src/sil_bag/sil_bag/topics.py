@@ -12,6 +12,7 @@ import importlib
 import struct
 
 from sil_common import contract
+from sil_common.diagnostics import DIAGNOSTICS_TOPIC
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
@@ -42,6 +43,7 @@ def contract_topics(n_observers: int, *, residuals: str = 'both',
         contract.FAULT_TRUTH: DIAGNOSTIC_ARRAY,
         contract.COMMAND: JOINT_STATE,
         contract.DIAGNOSIS: DIAGNOSTIC_ARRAY,
+        DIAGNOSTICS_TOPIC: DIAGNOSTIC_ARRAY,     # REP-107 health, ~1 Hz per node
     })
     if residuals in ('merged', 'both'):
         topics[contract.RESIDUALS] = JOINT_STATE

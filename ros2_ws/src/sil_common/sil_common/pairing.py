@@ -114,3 +114,7 @@ class StampPairer:
             return []
         parts = self.pending[min(self.pending)]
         return [s for s in self.streams if s not in parts]
+
+    def newest_pending_ns(self) -> int | None:
+        """Stamp of the newest incomplete sample, None if none is pending (for the lag)."""
+        return max(self.pending, default=None)

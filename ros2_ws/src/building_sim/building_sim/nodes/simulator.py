@@ -40,8 +40,10 @@ from building_sim.pacing import LockstepGate, PacingSettings, RealtimeDeadlines
 from building_sim.scenario import load_scenario
 from building_sim.simulation import BuildingSimulator, PlantDivergedError, Sample
 from sil_common import cdr, contract
+from sil_common import diagnostics as health
 from sil_common.parameters import get_str
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
+from sil_common.ros_diagnostics import node_updater
 
 LINGER_S = 0.5
 WAIT_REPORT_S = 5.0                 # say what is missing while waiting this long
@@ -100,8 +102,20 @@ class SimulatorNode(Node):
         self.exit_code = 0
         self.last_truth: dict[str, bool] = {}
         self.undecodable = 0
+        self.last_command_ns: int | None = None
         self.last_report = time.monotonic()
         self.wall_start = 0.0
+        # /diagnostics: counts the node keeps anyway, sampled once a second
+        realtime_hz = 1.0 / self.sim.sample_time_s if self.realtime is not None else None
+        self.health = node_updater(self, health.CompositeTask('plant', [
+            health.FunctionTask('plant', self.plant_health),
+            health.FrequencyTask('plant', lambda: self.sim.index, expected_hz=lambda: (
+                realtime_hz if self.started and not self.finished else None))]),
+            health.StaleTask('command input', lambda: self.last_command_ns, what='command'),
+            health.CounterTask('commands', lambda: {
+                'late commands (samples)': self.late_commands,
+                'overruns (samples)': self.overruns,
+                'ignored messages (messages)': self.ignored_messages}))
         self.get_logger().info(
             f'scenario {scenario.name or "?"} ({scenario.duration_s:g} s, {self.sim.n_samples} '
             f'samples), mode {pacing.mode}; waiting for {pacing.required_subscribers or "no"} '
@@ -153,6 +167,19 @@ class SimulatorNode(Node):
                 missing.append(f'{topic} ({matched}/{count})')
         return missing
 
+    def plant_health(self, stat):
+        stat.add('mode (lockstep|realtime)', self.pacing.mode)
+        stat.add('sim time (s)', f'{self.sim.time_s():.3f}')
+        stat.add('samples simulated (samples)', str(self.sim.index))
+        if not self.started:
+            stat.summary(health.STALE, 'waiting for ' + (', '.join(self.unmet()) or 'start'))
+        elif self.finished:
+            stat.summary(health.ERROR if self.exit_code else health.OK,
+                         f'finished at t = {self.sim.time_s():.3f} s')
+        else:
+            stat.summary(health.OK, f'running, t = {self.sim.time_s():.3f} s')
+        return stat
+
     def start(self) -> None:
         self.started = True
         self.wall_start = time.monotonic()
@@ -185,6 +212,7 @@ class SimulatorNode(Node):
                                       + (f': {problem}' if problem else ''),
                                       throttle_duration_sec=1.0)
             return
+        self.last_command_ns = stamp
         if self.realtime is not None:
             self.realtime.hold(stamp, command)
         else:
