@@ -26,7 +26,7 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 from building_sim.faults import Fault  # noqa: E402
 from building_sim.scenario import load_scenario  # noqa: E402
 from fdi_evaluation import closed_loop as offline  # noqa: E402
-from fdi_supervisor.supervisor import ERROR, OK, STALE  # noqa: E402
+from fdi_evaluation.scoring import score_diagnosis  # noqa: E402
 from sil_common.parameters import load_parameters  # noqa: E402
 
 BANKS = ('paper', 'robust')
@@ -61,28 +61,11 @@ def score(kind, scenario):
     params, bank = bank_for(kind)
     run = offline.run(params, bank, scenario)
     record = offline.diagnose(params, bank, run)
-    names = record.status_names
-    t = record.time_ns / 1e9
-    fdi = record.levels[:, names.index('fdi')]
-    onset = scenario.faults[0].start_s if scenario.faults else np.inf
-    target = scenario.faults[0].component if scenario.faults else None
-    before = t < onset - 1e-9
-    alarm = (fdi != OK) & (fdi != STALE)
-    wrong = np.zeros_like(alarm)
-    for c in COMPONENTS:
-        if c != target:
-            wrong |= record.levels[:, names.index(c)] == ERROR
-    out = {'false_alarm': bool(np.any(alarm & before)),
-           'false_isolation': bool(np.any(wrong)), 'detected': False, 'isolated': False,
-           'detection_delay_s': None, 'isolation_delay_s': None}
-    if target is not None:
-        hits = np.nonzero(alarm & ~before)[0]
-        if hits.size:
-            out['detected'], out['detection_delay_s'] = True, t[hits[0]] - onset
-        right = np.nonzero((record.levels[:, names.index(target)] == ERROR) & ~before)[0]
-        if right.size:
-            out['isolated'], out['isolation_delay_s'] = True, t[right[0]] - onset
-    return out
+    first = scenario.faults[0] if scenario.faults else None
+    s = score_diagnosis(record, first and first.component, first and first.start_s)
+    return {'false_alarm': s.false_alarm, 'false_isolation': s.wrong_isolation,
+            'detected': s.detected, 'isolated': s.isolated,
+            'detection_delay_s': s.detection_delay_s, 'isolation_delay_s': s.isolation_delay_s}
 
 
 def scenarios():

@@ -3,7 +3,7 @@
 <package format="3">
   <name>fdi_evaluation</name>
   <version>0.2.0</version>
-  <description>Offline evaluation of the monitor: closed-loop runs, threshold calibration, design report, bag analysis, plots and simulated bags.</description>
+  <description>Offline evaluation of the monitor: closed-loop runs, threshold calibration, design report, bag analysis, plots, simulated bags and fault-injection campaigns.</description>
   <maintainer email="sil-fdi@example.com">SIL FDI maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -17,8 +17,11 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- campaigns also need dask, distributed and pyarrow: pip-only here (requirements.txt) -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-psutil</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -25,7 +25,7 @@ from typing import Any
 import yaml
 
 from building_sim.faults import ACTUATOR_KINDS, SENSOR_KINDS, Fault
-from building_sim.ground_motion import GroundMotion
+from building_sim.ground_motion import GroundMotion, read_record_csv
 
 
 class ScenarioError(ValueError):
@@ -101,7 +101,7 @@ def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
         where = f':{mark.line + 1}' if mark is not None else ''
         problem = getattr(error, 'problem', None) or str(error)
         raise ScenarioError(f'{source}{where}: not valid YAML: {problem}') from None
-    reader = _Reader(source)
+    reader = YamlReader(source)
     if root is None:
         raise ScenarioError(f'{source}: empty scenario file')
     top = reader.mapping(root, 'scenario', required=('duration_s',),
@@ -110,27 +110,9 @@ def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
     duration = reader.number(top['duration_s'], 'duration_s', positive=True)
     description = reader.string(top['description'], 'description') if 'description' in top else ''
 
-    ground = GroundMotion()
-    if 'ground_motion' in top:
-        gm = reader.mapping(top['ground_motion'], 'ground_motion', required=('kind',),
-                            optional=('amplitude', 'amplitude_of', 'frequency_hz', 'peak_m_s2',
-                                      'start_s', 'end_s'))
-        kind = reader.choice(gm['kind'], 'ground_motion.kind', GroundMotion.KINDS)
-        values: dict[str, Any] = {'kind': kind}
-        for key in ('amplitude', 'frequency_hz', 'peak_m_s2', 'start_s', 'end_s'):
-            if key in gm:
-                values[key] = reader.number(gm[key], f'ground_motion.{key}', non_negative=True)
-        if 'amplitude_of' in gm:
-            values['amplitude_of'] = reader.choice(gm['amplitude_of'], 'ground_motion.amplitude_of',
-                                                   ('displacement', 'acceleration'))
-        if kind == 'sinusoid' and not {'amplitude', 'frequency_hz'} <= values.keys():
-            raise reader.error(top['ground_motion'],
-                               'a sinusoid needs amplitude and frequency_hz')
-        if values.get('frequency_hz', 1.0) <= 0:
-            raise reader.error(gm['frequency_hz'], 'ground_motion.frequency_hz must be positive')
-        if 'end_s' in values and values['end_s'] <= values.get('start_s', 0.0):
-            raise reader.error(gm['end_s'], 'ground_motion.end_s must be after start_s')
-        ground = GroundMotion(**values)
+    base_dir = Path(source).parent
+    ground = read_ground_motion(reader, top['ground_motion'], base_dir) \
+        if 'ground_motion' in top else GroundMotion()
 
     noise = SensorNoise()
     if 'sensor_noise' in top:
@@ -155,39 +137,82 @@ def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
         components = ([f'sensor_{j}' for j in range(1, n_stories + 1)]
                       + [f'actuator_{i}' for i in range(1, n_dampers + 1)])
         for number, item in enumerate(node.value, start=1):
-            where = f'faults[{number}]'
-            entry = reader.mapping(item, where, required=('component', 'kind', 'start_s'),
-                                   optional=('magnitude', 'end_s', 'period_s', 'duty'))
-            component = reader.choice(entry['component'], f'{where}.component', components)
-            kinds = SENSOR_KINDS if component.startswith('sensor') else ACTUATOR_KINDS
-            kind = reader.choice(entry['kind'], f'{where}.kind', kinds)
-            values = {key: reader.number(entry[key], f'{where}.{key}',
-                                         non_negative=key != 'magnitude')
-                      for key in ('start_s', 'magnitude', 'end_s', 'period_s', 'duty')
-                      if key in entry}
-            if 'end_s' in values and values['end_s'] <= values['start_s']:
-                raise reader.error(entry['end_s'], f'{where}.end_s must be after start_s')
-            if kind == 'intermittent' and values.get('period_s', 1.0) <= 0:
-                raise reader.error(entry['period_s'], f'{where}.period_s must be positive')
-            if kind == 'intermittent' and not 0 < values.get('duty', 0.5) <= 1:
-                raise reader.error(entry['duty'], f'{where}.duty is the fraction of each period '
-                                   'the fault is on: in (0, 1]')
-            if kind != 'stuck' and 'magnitude' not in values:
-                # a default would inject nothing (bias 0) or zero the sensor (gain 0)
-                raise reader.error(item, f'{where} ({kind}) is missing \'magnitude\'')
-            if kind == 'loss_of_effectiveness' and not 0 <= values.get('magnitude', 0) <= 1:
-                raise reader.error(entry['magnitude'],
-                                   f'{where}.magnitude of a loss of effectiveness is in [0, 1]')
-            if values['start_s'] >= duration:
-                raise reader.error(entry['start_s'],
-                                   f'{where}.start_s is not before duration_s = {duration}')
-            faults.append(Fault(component=component, kind=kind, **values))
+            faults.append(read_fault(reader, item, f'faults[{number}]', components, duration))
     return Scenario(duration_s=duration, ground_motion=ground, sensor_noise=noise,
                     model_mismatch=mismatch, faults=tuple(faults), description=description,
                     name=name)
 
 
-class _Reader:
+def read_ground_motion(reader: YamlReader, node: yaml.Node, base_dir: Path) -> GroundMotion:
+    """The ``ground_motion`` mapping of a scenario; a csv record's ``file`` is relative to
+    ``base_dir`` (the scenario's folder) and is read here, so a bad record fails at load."""
+    gm = reader.mapping(node, 'ground_motion', required=('kind',),
+                        optional=('amplitude', 'amplitude_of', 'frequency_hz', 'peak_m_s2',
+                                  'start_s', 'end_s', 'file', 'dt_s'))
+    kind = reader.choice(gm['kind'], 'ground_motion.kind', GroundMotion.KINDS)
+    values: dict[str, Any] = {'kind': kind}
+    for key in ('amplitude', 'frequency_hz', 'peak_m_s2', 'start_s', 'end_s'):
+        if key in gm:
+            values[key] = reader.number(gm[key], f'ground_motion.{key}', non_negative=True)
+    if 'amplitude_of' in gm:
+        values['amplitude_of'] = reader.choice(gm['amplitude_of'], 'ground_motion.amplitude_of',
+                                               ('displacement', 'acceleration'))
+    if kind == 'sinusoid' and not {'amplitude', 'frequency_hz'} <= values.keys():
+        raise reader.error(node, 'a sinusoid needs amplitude and frequency_hz')
+    if values.get('frequency_hz', 1.0) <= 0:
+        raise reader.error(gm['frequency_hz'], 'ground_motion.frequency_hz must be positive')
+    if 'end_s' in values and values['end_s'] <= values.get('start_s', 0.0):
+        raise reader.error(gm['end_s'], 'ground_motion.end_s must be after start_s')
+    if (kind == 'csv') != ('file' in gm) or (kind == 'csv') != ('dt_s' in gm):
+        raise reader.error(node, 'file and dt_s are for a csv record, and a csv record needs '
+                           'both')
+    if kind == 'csv':
+        values['dt_s'] = reader.number(gm['dt_s'], 'ground_motion.dt_s', positive=True)
+        values['file'] = str(base_dir / reader.string(gm['file'], 'ground_motion.file'))
+        values.setdefault('peak_m_s2', None)          # no peak given: as recorded
+        try:
+            record = read_record_csv(values['file'])
+        except ValueError as error:
+            raise reader.error(gm['file'], f'ground_motion.file: {error}') from None
+        if values['peak_m_s2'] is not None and not record.any():
+            raise reader.error(gm['file'], 'ground_motion.file: a record of zeros cannot be '
+                               'scaled to peak_m_s2')
+    return GroundMotion(**values)
+
+
+def read_fault(reader: YamlReader, node: yaml.Node, where: str, components: list[str],
+               duration_s: float) -> Fault:
+    """One entry of a scenario's ``faults`` list (``where`` names it in errors)."""
+    entry = reader.mapping(node, where, required=('component', 'kind', 'start_s'),
+                           optional=('magnitude', 'end_s', 'period_s', 'duty'))
+    component = reader.choice(entry['component'], f'{where}.component', components)
+    kinds = SENSOR_KINDS if component.startswith('sensor') else ACTUATOR_KINDS
+    kind = reader.choice(entry['kind'], f'{where}.kind', kinds)
+    values = {key: reader.number(entry[key], f'{where}.{key}',
+                                 non_negative=key != 'magnitude')
+              for key in ('start_s', 'magnitude', 'end_s', 'period_s', 'duty')
+              if key in entry}
+    if 'end_s' in values and values['end_s'] <= values['start_s']:
+        raise reader.error(entry['end_s'], f'{where}.end_s must be after start_s')
+    if kind == 'intermittent' and values.get('period_s', 1.0) <= 0:
+        raise reader.error(entry['period_s'], f'{where}.period_s must be positive')
+    if kind == 'intermittent' and not 0 < values.get('duty', 0.5) <= 1:
+        raise reader.error(entry['duty'], f'{where}.duty is the fraction of each period '
+                           'the fault is on: in (0, 1]')
+    if kind != 'stuck' and 'magnitude' not in values:
+        # a default would inject nothing (bias 0) or zero the sensor (gain 0)
+        raise reader.error(node, f'{where} ({kind}) is missing \'magnitude\'')
+    if kind == 'loss_of_effectiveness' and not 0 <= values.get('magnitude', 0) <= 1:
+        raise reader.error(entry['magnitude'],
+                           f'{where}.magnitude of a loss of effectiveness is in [0, 1]')
+    if values['start_s'] >= duration_s:
+        raise reader.error(entry['start_s'],
+                           f'{where}.start_s is not before duration_s = {duration_s}')
+    return Fault(component=component, kind=kind, **values)
+
+
+
+class YamlReader:
     """Typed access to YAML nodes; every error names the source line."""
 
     def __init__(self, source: str):
