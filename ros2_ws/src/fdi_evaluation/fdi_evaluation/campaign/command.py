@@ -18,6 +18,7 @@ import argparse
 import hashlib
 import logging
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -56,11 +57,26 @@ def default_workers() -> int:
 
 def local_cluster(n_workers: int, **settings: Any):
     """A LocalCluster of ``n_workers`` single-threaded processes, everything it opens
-    (scheduler, nannies, workers) bound to 127.0.0.1, no dashboard."""
+    (scheduler, nannies, workers) bound to 127.0.0.1, no dashboard.
+
+    Ctrl-C is the command's alone: a terminal sends SIGINT to the whole process group, and
+    a worker that took it would die mid-run with a traceback. The cluster's event-loop
+    thread, started here, inherits SIGINT blocked and so does every worker process it
+    spawns (at start and when a nanny restarts a dead worker: the mask survives fork and
+    exec); the main thread keeps receiving it. multiprocessing's resource tracker is
+    started first: starting it from the loop thread would unblock SIGINT there."""
+    from multiprocessing import resource_tracker
+
     from distributed import LocalCluster
-    return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                        host=LOOPBACK, dashboard_address=None,
-                        silence_logs=settings.pop('silence_logs', logging.ERROR), **settings)
+    resource_tracker.ensure_running()
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                            host=LOOPBACK, dashboard_address=None,
+                            silence_logs=settings.pop('silence_logs', logging.ERROR),
+                            **settings)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 @contextmanager
