@@ -22,7 +22,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -181,25 +181,21 @@ def run_campaign(spec_path: Path, folder: Path, resume: bool, workers: int | Non
                   + (f'{scheduler}' if scheduler else 'the given client' if client is not None
                      else f'{workers} local worker(s)'), file=sys.stderr)
             from tqdm import tqdm
-            bar = tqdm(total=len(campaign.runs), initial=len(campaign.runs) - len(todo),
-                       unit='run', desc=campaign.name, file=sys.stderr, smoothing=0.1,
-                       mininterval=0.5, disable=not progress, dynamic_ncols=True)
-
-            def on_row(row: dict) -> None:
-                journal.append(row)
-                bar.update(1)
-
             start = time.monotonic()
             try:
-                if client is not None:
-                    lost = execute(client, todo, on_row)
-                else:
-                    with dask_client(workers, scheduler) as own:
-                        lost = execute(own, todo, on_row)
+                with nullcontext(client) if client is not None else \
+                        dask_client(workers, scheduler) as active:
+                    with tqdm(total=len(campaign.runs), initial=len(campaign.runs) - len(todo),
+                              unit='run', desc=campaign.name, file=sys.stderr, smoothing=0.1,
+                              mininterval=0.5, disable=not progress, dynamic_ncols=True) as bar:
+
+                        def on_row(row: dict) -> None:
+                            journal.append(row)
+                            bar.update(1)
+
+                        lost = execute(active, todo, on_row)
             except KeyboardInterrupt:
                 interrupted = True
-            finally:
-                bar.close()
             print(f'{len(journal.rows)} of {len(campaign.runs)} runs done '
                   f'({time.monotonic() - start:.1f} s this session)', file=sys.stderr)
         else:

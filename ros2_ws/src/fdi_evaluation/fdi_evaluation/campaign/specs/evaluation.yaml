@@ -4,7 +4,7 @@
 #   ladder               fault sizes at 3 s in El Centro's strong motion, 5 s runs: the
 #                        smallest size isolated within 0.5 s (metrics.isolation_deadline_s)
 #   fault_free_elcentro  40 s of El Centro, 20 noise seeds x stiffness -5 %, 0, +5 %
-# 260 runs; about 6 minutes on 2 cores here.
+# 260 runs; 7.8 minutes on 2 workers here (shared machine, load average ~10).
 name: evaluation
 description: the supervisor evaluation of docs/evaluation.md (benchmarks/bench_evaluation.py) as a campaign
 bank: [paper, robust]
