@@ -1,13 +1,15 @@
 #!/usr/bin/env python3
 """Campaign throughput: runs/s on Dask with 1 and 2 workers, against a process pool.
 
-    python benchmarks/bench_campaign.py [--runs 20] [--seconds 4]
+    python benchmarks/bench_campaign.py [--runs 16] [--seconds 4] [--repeat 3]
 
 The same --runs closed-loop runs (El Centro, --seconds long, faults on every component)
 go through, one after the other in this one benchmark run:
   - a Dask LocalCluster of 1 worker, then of 2 workers (the campaign's own ``execute``),
   - a plain concurrent.futures ProcessPoolExecutor of 2 processes (same ``run_one``),
-each warmed up first (bank designed in every worker) so that only the runs are timed;
+each warmed up first (bank designed in every worker) so that only the runs are timed,
+the batches interleaved (--repeat rounds; the fastest batch of each counts: the machine
+is shared and its load drifts);
 then 200 empty tasks through Dask and through the pool (the per-task overhead alone),
 and two 20 s runs in this process (the cost of a run of the length campaigns use), from
 which the time of a 10,000-run campaign of 20 s runs on 2 workers is projected.
@@ -57,47 +59,65 @@ def noop(value):
     return value
 
 
-def dask_runs(runs: list[dict], workers: int) -> dict:
-    from distributed import Client
-    start = time.perf_counter()
-    with local_cluster(workers) as cluster, Client(cluster) as client:
-        client.wait_for_workers(workers)
-        key = (runs[0]['parameters'], runs[0]['parameters_sha256'], runs[0]['bank'])
-        client.run(warm, key)
-        startup = time.perf_counter() - start
+class DaskBackend:
+    """A warm local cluster (the campaign's own) running batches through ``execute``."""
+
+    def __init__(self, workers: int, key: tuple[str, str, str]):
+        from distributed import Client
+        start = time.perf_counter()
+        self.cluster = local_cluster(workers)
+        self.client = Client(self.cluster)
+        self.client.wait_for_workers(workers)
+        self.client.run(warm, key)
+        self.startup_s = time.perf_counter() - start
+
+    def batch(self, runs: list[dict]) -> tuple[float, float]:
+        """(wall s, mean s a run took inside its worker)."""
         rows: list[dict] = []
         start = time.perf_counter()
-        lost = execute(client, runs, rows.append)
+        lost = execute(self.client, runs, rows.append)
         wall = time.perf_counter() - start
-        pids = [info['pid'] for info in client.run(lambda: {'pid': os.getpid()}).values()]
-        rss = [psutil.Process(pid).memory_info().rss for pid in pids]
+        assert not lost and len(rows) == len(runs) and not any(r['error'] for r in rows)
+        return wall, sum(r['elapsed_s'] for r in rows) / len(rows)
+
+    def empty_task_ms(self, count: int = 200) -> float:
         start = time.perf_counter()
-        futures = client.map(noop, range(200), pure=False)
-        client.gather(futures)
-        empty = time.perf_counter() - start
-    assert not lost and len(rows) == len(runs) and not any(r['error'] for r in rows), lost
-    return {'wall_s': wall, 'startup_s': startup, 'rss_mb': [r / 2**20 for r in rss],
-            'empty_task_ms': 1e3 * empty / 200,
-            'busy_s': sum(r['elapsed_s'] for r in rows)}
+        self.client.gather(self.client.map(noop, range(count), pure=False))
+        return 1e3 * (time.perf_counter() - start) / count
+
+    def rss_mb(self) -> list[float]:
+        pids = self.client.run(os.getpid).values()
+        return [psutil.Process(pid).memory_info().rss / 2**20 for pid in pids]
+
+    def close(self) -> None:
+        self.client.close()
+        self.cluster.close()
 
 
-def pool_runs(runs: list[dict], workers: int) -> dict:
-    key = (runs[0]['parameters'], runs[0]['parameters_sha256'], runs[0]['bank'])
-    context = multiprocessing.get_context('spawn')      # as Dask's workers are started
-    start = time.perf_counter()
-    with ProcessPoolExecutor(workers, mp_context=context, initializer=warm,
-                             initargs=(key,)) as pool:
-        list(pool.map(noop, range(workers)))             # every process up and warm
-        startup = time.perf_counter() - start
+class PoolBackend:
+    """A warm concurrent.futures process pool (spawned, as Dask's workers are)."""
+
+    def __init__(self, workers: int, key: tuple[str, str, str]):
         start = time.perf_counter()
-        rows = list(pool.map(run_one, runs))
+        self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context('spawn'),
+                                        initializer=warm, initargs=(key,))
+        list(self.pool.map(noop, range(workers)))        # every process up and warm
+        self.startup_s = time.perf_counter() - start
+
+    def batch(self, runs: list[dict]) -> tuple[float, float]:
+        start = time.perf_counter()
+        rows = list(self.pool.map(run_one, runs))
         wall = time.perf_counter() - start
+        assert len(rows) == len(runs) and not any(r['error'] for r in rows)
+        return wall, sum(r['elapsed_s'] for r in rows) / len(rows)
+
+    def empty_task_ms(self, count: int = 200) -> float:
         start = time.perf_counter()
-        list(pool.map(noop, range(200)))
-        empty = time.perf_counter() - start
-    assert len(rows) == len(runs) and not any(r['error'] for r in rows)
-    return {'wall_s': wall, 'startup_s': startup, 'empty_task_ms': 1e3 * empty / 200,
-            'busy_s': sum(r['elapsed_s'] for r in rows)}
+        list(self.pool.map(noop, range(count)))
+        return 1e3 * (time.perf_counter() - start) / count
+
+    def close(self) -> None:
+        self.pool.shutdown()
 
 
 def serial_run_s(seconds: float, count: int = 2) -> float:
@@ -111,48 +131,65 @@ def serial_run_s(seconds: float, count: int = 2) -> float:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--runs', type=int, default=20)
+    parser.add_argument('--runs', type=int, default=16)
     parser.add_argument('--seconds', type=float, default=4.0, help='length of each run (s)')
+    parser.add_argument('--repeat', type=int, default=3,
+                        help='batches per configuration, interleaved; the fastest counts')
     args = parser.parse_args(argv)
     os.chdir(tempfile.mkdtemp())           # Dask's scratch space
     runs = plan(args.runs, args.seconds)
+    key = (runs[0]['parameters'], runs[0]['parameters_sha256'], runs[0]['bank'])
     load_before = os.getloadavg()
-    one = dask_runs(runs, 1)
-    two = dask_runs(runs, 2)
-    pool = pool_runs(runs, 2)
+    backends = {'dask1': DaskBackend(1, key), 'dask2': DaskBackend(2, key),
+                'pool2': PoolBackend(2, key)}
+    walls: dict[str, list[tuple[float, float]]] = {name: [] for name in backends}
+    try:
+        for _ in range(args.repeat):       # interleaved: the machine's load drifts
+            for name, backend in backends.items():
+                walls[name].append(backend.batch(runs))
+        empty = {name: backend.empty_task_ms() for name, backend in backends.items()}
+        rss = backends['dask1'].rss_mb() + backends['dask2'].rss_mb()
+    finally:
+        for backend in backends.values():
+            backend.close()
     per_run_short = serial_run_s(args.seconds)
     per_run_long = serial_run_s(CAMPAIGN_RUN_S)
     load_after = os.getloadavg()
 
-    rate = {name: len(runs) / r['wall_s'] for name, r in
-            (('dask1', one), ('dask2', two), ('pool2', pool))}
+    best_batch = {name: min(w) for name, w in walls.items()}    # least disturbed batch
+    best = {name: batch[0] for name, batch in best_batch.items()}
+    rate = {name: len(runs) / wall for name, wall in best.items()}
     scaling = rate['dask2'] / rate['dask1']
-    overhead_ms = 1e3 * (two['wall_s'] - pool['wall_s']) / len(runs)
-    # a 20 s run costs per_run_long serially; 2 workers finish runs at rate['dask2'] of
-    # runs costing per_run_short: their parallelism is rate * per_run_short
-    parallelism = rate['dask2'] * per_run_short
-    projected_h = CAMPAIGN_RUNS * per_run_long / parallelism / 3600
+    overhead_ms = 1e3 * (best['dask2'] - best['pool2']) / len(runs)
+    # 2 workers finish rate['dask2'] short runs per second; a 20 s run costs what
+    # long_per_short short ones do (measured back to back in this process)
+    long_per_short = per_run_long / per_run_short
+    projected_h = CAMPAIGN_RUNS * long_per_short / rate['dask2'] / 3600
     print(f'{len(runs)} runs of {args.seconds:g} s (El Centro, faults on every component), '
           f'load average {load_before[0]:.1f} before, {load_after[0]:.1f} after '
           f'({os.cpu_count()} cores)')
-    print(f'{"":<26}{"runs/s":>8}{"wall s":>9}{"start s":>9}{"empty task ms":>15}')
-    for name, label, r in (('dask1', 'Dask, 1 worker', one), ('dask2', 'Dask, 2 workers', two),
-                           ('pool2', 'ProcessPool, 2 processes', pool)):
-        print(f'{label:<26}{rate[name]:>8.2f}{r["wall_s"]:>9.2f}{r["startup_s"]:>9.2f}'
-              f'{r["empty_task_ms"]:>15.2f}')
+    print(f'{"":<26}{"runs/s":>8}{"best wall s":>12}{"all walls s":>16}{"s/run in":>10}'
+          f'{"start s":>9}{"empty task ms":>15}')
+    print(f'{"":<26}{"":>8}{"":>12}{"":>16}{"worker":>10}')
+    for name, label in (('dask1', 'Dask, 1 worker'), ('dask2', 'Dask, 2 workers'),
+                        ('pool2', 'ProcessPool, 2 processes')):
+        print(f'{label:<26}{rate[name]:>8.2f}{best[name]:>12.2f}'
+              f'{" ".join(f"{w:.2f}" for w, _ in walls[name]):>16}'
+              f'{best_batch[name][1]:>10.3f}{backends[name].startup_s:>9.2f}'
+              f'{empty[name]:>15.2f}')
     print(f'scaling 2 workers / 1 worker: {scaling:.2f}x (target >= 1.8x)')
     print(f'Dask against the process pool, 2 workers: {rate["dask2"] / rate["pool2"]:.2f}x '
           f'the pool\'s runs/s; {overhead_ms:+.1f} ms per run '
-          f'({two["empty_task_ms"]:.2f} vs {pool["empty_task_ms"]:.2f} ms per empty task)')
-    print(f'memory per worker (RSS after the runs): '
-          f'{", ".join(f"{m:.0f}" for m in one["rss_mb"] + two["rss_mb"])} MB')
+          f'({empty["dask2"]:.2f} vs {empty["pool2"]:.2f} ms per empty task)')
+    print(f'memory per worker (RSS after the runs): {", ".join(f"{m:.0f}" for m in rss)} MB')
     print(f'one run in this process: {per_run_short:.3f} s for {args.seconds:g} s, '
           f'{per_run_long:.3f} s for {CAMPAIGN_RUN_S:g} s '
           f'({CAMPAIGN_RUN_S / per_run_long:.0f}x real time)')
     verdict = 'met' if projected_h < 1 else \
         f'MISSED: the run engine needs a {projected_h:.1f}x speed-up'
     print(f'projected {CAMPAIGN_RUNS} runs of {CAMPAIGN_RUN_S:g} s on 2 workers: '
-          f'{projected_h:.2f} h (parallelism {parallelism:.2f}); target < 1 h: {verdict}')
+          f'{projected_h:.2f} h (= {CAMPAIGN_RUNS} x {long_per_short:.2f} / '
+          f'{rate["dask2"]:.2f} runs/s); target < 1 h: {verdict}')
     return 0
 
 

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from urllib.parse import urlparse
 
 import numpy as np
 import psutil
@@ -287,7 +288,7 @@ def test_local_cluster_listens_on_loopback_only(cluster):
     assert local.scheduler_address.startswith('tcp://127.0.0.1:')
     workers = client.scheduler_info()['workers']
     assert len(workers) == 2 and all(a.startswith('tcp://127.0.0.1:') for a in workers)
-    assert local.dashboard_link is None or '127.0.0.1' in local.dashboard_link
+    assert urlparse(local.dashboard_link).hostname == '127.0.0.1'   # its HTTP server
     me = psutil.Process()
     opened = _listening(me) - before
     assert opened, 'the scheduler listens in this process: its socket should be seen'

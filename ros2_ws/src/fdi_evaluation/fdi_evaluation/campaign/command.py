@@ -57,7 +57,7 @@ def default_workers() -> int:
 
 def local_cluster(n_workers: int, **settings: Any):
     """A LocalCluster of ``n_workers`` single-threaded processes, everything it opens
-    (scheduler, nannies, workers) bound to 127.0.0.1, no dashboard.
+    (scheduler and its HTTP server, nannies, workers) bound to 127.0.0.1, no dashboard.
 
     Ctrl-C is the command's alone: a terminal sends SIGINT to the whole process group, and
     a worker that took it would die mid-run with a traceback. The cluster's event-loop
@@ -71,8 +71,11 @@ def local_cluster(n_workers: int, **settings: Any):
     resource_tracker.ensure_running()
     previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
+        # no dashboard; the scheduler's HTTP server (health, metrics) still starts, on a
+        # free loopback port instead of 8787 (another user's cluster may hold that)
         return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                             host=LOOPBACK, dashboard_address=None,
+                            scheduler_kwargs={'dashboard_address': f'{LOOPBACK}:0'},
                             silence_logs=settings.pop('silence_logs', logging.ERROR),
                             **settings)
     finally:
