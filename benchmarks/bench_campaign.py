@@ -11,7 +11,8 @@ each warmed up first (bank designed in every worker) so that only the runs are t
 the batches interleaved (--repeat rounds; the fastest batch of each counts: the machine
 is shared and its load drifts);
 then 200 empty tasks through Dask and through the pool (the per-task overhead alone),
-and two 20 s runs in this process (the cost of a run of the length campaigns use), from
+and two 20 s runs one after the other in a worker (the cost of a run of the length
+campaigns use; the pool's processes get the workers' one BLAS thread too), from
 which the time of a 10,000-run campaign of 20 s runs on 2 workers is projected.
 Targets (issue 13): scaling 2 workers / 1 worker >= 1.8x; 10,000 runs < 1 h on 2 workers.
 The machine's load average is printed beside the figures: it is shared.
@@ -59,6 +60,19 @@ def noop(value):
     return value
 
 
+def timed_run(run: dict) -> dict:
+    """run_one, plus the CPU time its thread got (against its wall time: the CPU share)."""
+    start = time.thread_time()
+    row = run_one(run)
+    row['cpu_s'] = time.thread_time() - start
+    return row
+
+
+def _per_run(rows: list[dict]) -> tuple[float, float]:
+    return (sum(r['elapsed_s'] for r in rows) / len(rows),
+            sum(r['cpu_s'] for r in rows) / len(rows))
+
+
 class DaskBackend:
     """A warm local cluster (the campaign's own) running batches through ``execute``."""
 
@@ -71,14 +85,14 @@ class DaskBackend:
         self.client.run(warm, key)
         self.startup_s = time.perf_counter() - start
 
-    def batch(self, runs: list[dict]) -> tuple[float, float]:
-        """(wall s, mean s a run took inside its worker)."""
+    def batch(self, runs: list[dict]) -> tuple[float, float, float]:
+        """(wall s, mean wall s and CPU s of a run inside its worker)."""
         rows: list[dict] = []
         start = time.perf_counter()
-        lost = execute(self.client, runs, rows.append)
+        lost = execute(self.client, runs, rows.append, engine=timed_run)
         wall = time.perf_counter() - start
         assert not lost and len(rows) == len(runs) and not any(r['error'] for r in rows)
-        return wall, sum(r['elapsed_s'] for r in rows) / len(rows)
+        return (wall, *_per_run(rows))
 
     def empty_task_ms(self, count: int = 200) -> float:
         start = time.perf_counter()
@@ -104,12 +118,12 @@ class PoolBackend:
         list(self.pool.map(noop, range(workers)))        # every process up and warm
         self.startup_s = time.perf_counter() - start
 
-    def batch(self, runs: list[dict]) -> tuple[float, float]:
+    def batch(self, runs: list[dict]) -> tuple[float, float, float]:
         start = time.perf_counter()
-        rows = list(self.pool.map(run_one, runs))
+        rows = list(self.pool.map(timed_run, runs))
         wall = time.perf_counter() - start
         assert len(rows) == len(runs) and not any(r['error'] for r in rows)
-        return wall, sum(r['elapsed_s'] for r in rows) / len(rows)
+        return (wall, *_per_run(rows))
 
     def empty_task_ms(self, count: int = 200) -> float:
         start = time.perf_counter()
@@ -120,13 +134,18 @@ class PoolBackend:
         self.pool.shutdown()
 
 
-def serial_run_s(seconds: float, count: int = 2) -> float:
-    runs = plan(count, seconds)
-    run_one(runs[0])                                    # bank design, imports
-    start = time.perf_counter()
-    for run in runs:
-        run_one(run)
-    return (time.perf_counter() - start) / count
+def serial_costs(short_s: float, long_s: float, rounds: int = 3) -> tuple[float, float]:
+    """Fastest wall time (s) of a short and of a long run, one after the other,
+    alternated ``rounds`` times (the load drifts)."""
+    short, long = plan(1, short_s)[0], plan(1, long_s)[0]
+    run_one(short)                                      # bank design, imports
+    best = [float('inf'), float('inf')]
+    for _ in range(rounds):
+        for i, run in enumerate((short, long)):
+            start = time.perf_counter()
+            run_one(run)
+            best[i] = min(best[i], time.perf_counter() - start)
+    return best[0], best[1]
 
 
 def main(argv=None) -> int:
@@ -139,21 +158,29 @@ def main(argv=None) -> int:
     os.chdir(tempfile.mkdtemp())           # Dask's scratch space
     runs = plan(args.runs, args.seconds)
     key = (runs[0]['parameters'], runs[0]['parameters_sha256'], runs[0]['bank'])
+    import dask
+    import distributed  # noqa: F401 - loads the distributed.* config
+    # Dask's nannies start workers with one BLAS/OpenMP thread each; the pool's processes
+    # get the same (with the default 2 threads each on 2 cores a run took ~2x as long)
+    os.environ.update({key: str(value) for key, value in
+                       dask.config.get('distributed.nanny.pre-spawn-environ').items()})
     load_before = os.getloadavg()
     backends = {'dask1': DaskBackend(1, key), 'dask2': DaskBackend(2, key),
                 'pool2': PoolBackend(2, key)}
-    walls: dict[str, list[tuple[float, float]]] = {name: [] for name in backends}
+    walls: dict[str, list[tuple[float, float, float]]] = {name: [] for name in backends}
     try:
         for _ in range(args.repeat):       # interleaved: the machine's load drifts
             for name, backend in backends.items():
                 walls[name].append(backend.batch(runs))
         empty = {name: backend.empty_task_ms() for name, backend in backends.items()}
         rss = backends['dask1'].rss_mb() + backends['dask2'].rss_mb()
+        # one run after the other in a worker (one BLAS thread, as in a campaign)
+        client = backends['dask1'].client
+        per_run_short, per_run_long = client.submit(serial_costs, args.seconds, CAMPAIGN_RUN_S,
+                                                    pure=False).result()
     finally:
         for backend in backends.values():
             backend.close()
-    per_run_short = serial_run_s(args.seconds)
-    per_run_long = serial_run_s(CAMPAIGN_RUN_S)
     load_after = os.getloadavg()
 
     best_batch = {name: min(w) for name, w in walls.items()}    # least disturbed batch
@@ -162,34 +189,42 @@ def main(argv=None) -> int:
     scaling = rate['dask2'] / rate['dask1']
     overhead_ms = 1e3 * (best['dask2'] - best['pool2']) / len(runs)
     # 2 workers finish rate['dask2'] short runs per second; a 20 s run costs what
-    # long_per_short short ones do (measured back to back in this process)
+    # long_per_short short ones do (measured back to back in one worker)
     long_per_short = per_run_long / per_run_short
     projected_h = CAMPAIGN_RUNS * long_per_short / rate['dask2'] / 3600
     print(f'{len(runs)} runs of {args.seconds:g} s (El Centro, faults on every component), '
           f'load average {load_before[0]:.1f} before, {load_after[0]:.1f} after '
           f'({os.cpu_count()} cores)')
-    print(f'{"":<26}{"runs/s":>8}{"best wall s":>12}{"all walls s":>16}{"s/run in":>10}'
-          f'{"start s":>9}{"empty task ms":>15}')
-    print(f'{"":<26}{"":>8}{"":>12}{"":>16}{"worker":>10}')
+    print(f'{"":<26}{"runs/s":>7}{"best wall s":>12}{"all walls s":>16}{"run wall s":>11}'
+          f'{"run CPU s":>10}{"start s":>8}{"empty task ms":>14}')
     for name, label in (('dask1', 'Dask, 1 worker'), ('dask2', 'Dask, 2 workers'),
                         ('pool2', 'ProcessPool, 2 processes')):
-        print(f'{label:<26}{rate[name]:>8.2f}{best[name]:>12.2f}'
-              f'{" ".join(f"{w:.2f}" for w, _ in walls[name]):>16}'
-              f'{best_batch[name][1]:>10.3f}{backends[name].startup_s:>9.2f}'
-              f'{empty[name]:>15.2f}')
-    print(f'scaling 2 workers / 1 worker: {scaling:.2f}x (target >= 1.8x)')
+        _, run_wall, run_cpu = best_batch[name]
+        print(f'{label:<26}{rate[name]:>7.2f}{best[name]:>12.2f}'
+              f'{" ".join(f"{w[0]:.2f}" for w in walls[name]):>16}{run_wall:>11.3f}'
+              f'{run_cpu:>10.3f}{backends[name].startup_s:>8.2f}{empty[name]:>14.2f}')
+    cores = {name: workers * best_batch[name][2] / best_batch[name][1] for name, workers in
+             (('dask1', 1), ('dask2', 2), ('pool2', 2))}
+    print(f'scaling 2 workers / 1 worker: {scaling:.2f}x (target >= 1.8x); cores the '
+          f'machine gave the runs (CPU s / wall s of a run x workers): '
+          f'{cores["dask1"]:.2f} with 1 worker, {cores["dask2"]:.2f} with 2 '
+          f'(pool {cores["pool2"]:.2f})')
     print(f'Dask against the process pool, 2 workers: {rate["dask2"] / rate["pool2"]:.2f}x '
           f'the pool\'s runs/s; {overhead_ms:+.1f} ms per run '
           f'({empty["dask2"]:.2f} vs {empty["pool2"]:.2f} ms per empty task)')
     print(f'memory per worker (RSS after the runs): {", ".join(f"{m:.0f}" for m in rss)} MB')
-    print(f'one run in this process: {per_run_short:.3f} s for {args.seconds:g} s, '
+    print(f'one run at a time in a worker: {per_run_short:.3f} s for {args.seconds:g} s, '
           f'{per_run_long:.3f} s for {CAMPAIGN_RUN_S:g} s '
           f'({CAMPAIGN_RUN_S / per_run_long:.0f}x real time)')
+    # on 2 cores of its own a campaign runs at the CPU cost of its runs
+    free_h = CAMPAIGN_RUNS * long_per_short * best_batch['dask2'][2] / 2 / 3600
     verdict = 'met' if projected_h < 1 else \
         f'MISSED: the run engine needs a {projected_h:.1f}x speed-up'
     print(f'projected {CAMPAIGN_RUNS} runs of {CAMPAIGN_RUN_S:g} s on 2 workers: '
           f'{projected_h:.2f} h (= {CAMPAIGN_RUNS} x {long_per_short:.2f} / '
           f'{rate["dask2"]:.2f} runs/s); target < 1 h: {verdict}')
+    print(f'the same on 2 free cores, from the CPU time of a run: {free_h:.2f} h '
+          f'(= {CAMPAIGN_RUNS} x {long_per_short:.2f} x {best_batch["dask2"][2]:.3f} s / 2)')
     return 0
 
 
