@@ -26,7 +26,7 @@ from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Any
 
-from fdi_evaluation.campaign.engine import bank_for, run_one
+from fdi_evaluation.campaign.engine import chain_for, run_one
 from fdi_evaluation.campaign.spec import Campaign, SpecError, load_spec
 from fdi_evaluation.campaign.spec import spec_path as spec_file
 from fdi_evaluation.campaign.store import (
@@ -130,13 +130,12 @@ def execute(client, runs: Sequence[Mapping[str, Any]], on_row: Callable[[dict], 
 
 
 def _check_banks(campaign: Campaign) -> None:
-    """Design each (parameter file, bank) once here, so a missing calibration is one
-    error before the campaign instead of a table of failed runs."""
-    from fdi_evaluation.closed_loop import supervisor_config
+    """Make each (parameter file, bank) chain once here, so a missing calibration is one
+    error before the campaign instead of a table of failed runs (and the compiled kernels
+    are in numba's cache before the workers start)."""
     for key in sorted({(r['parameters'], r['parameters_sha256'], r['bank'])
                        for r in campaign.runs}):
-        params, bank = bank_for(*key)
-        supervisor_config(params, bank)
+        chain_for(*key)
 
 
 def _metadata(campaign: Campaign, spec_path: Path) -> dict[str, Any]:

@@ -2,8 +2,10 @@
 
 Everything a campaign computes goes through :func:`run_one`, so a faster chain (compiled,
 or many runs stepped as arrays) replaces this module's body and nothing else. Today it is
-the offline closed loop of :mod:`fdi_evaluation.closed_loop` (the same per-sample cores as
-the nodes) scored by :func:`fdi_evaluation.scoring.score_diagnosis`.
+the compiled offline chain :class:`fdi_evaluation.fast_chain.FastChain` (the same
+decisions at the same samples as :mod:`fdi_evaluation.closed_loop`, which steps the nodes'
+cores; streams equal to rounding, tests/test_fast_chain.py), scored by
+:func:`fdi_evaluation.scoring.score_diagnosis`.
 """
 
 from __future__ import annotations
@@ -11,12 +13,14 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from fdi_evaluation import closed_loop
-from fdi_evaluation.campaign.spec import file_sha256, scenario_of
+from fdi_evaluation.campaign.spec import file_sha256, parameter_set_sha256, scenario_of
+from fdi_evaluation.fast_chain import FastChain
 from fdi_evaluation.scoring import score_diagnosis
 from sil_common.parameters import load_parameters
 
@@ -33,22 +37,26 @@ SCORE_COLUMNS = {
 }
 TIMING_COLUMNS = ('elapsed_s',)
 
-_BANKS: dict[tuple[str, str, str], tuple[dict[str, Any], Any]] = {}
+_BANKS: dict[tuple[str, str, str], FastChain] = {}
 
 
 class FileChangedError(RuntimeError):
     """A file of the run is not the one the campaign was planned with."""
 
 
-def bank_for(parameters: str, parameters_sha256: str, bank: str):
-    """(params, bank design) of a parameter file and bank kind, designed once per process."""
+def chain_for(parameters: str, parameters_sha256: str, bank: str) -> FastChain:
+    """The compiled chain of a parameter file and bank kind, made once per process."""
     key = (parameters, parameters_sha256, bank)
     if key not in _BANKS:
         params = load_parameters(parameters or None, {'uio.bank': bank})
-        if parameters and file_sha256(parameters) != parameters_sha256:
-            raise FileChangedError(f'{parameters}: changed since the campaign was planned '
+        if parameter_set_sha256(parameters or None) != parameters_sha256:
+            raise FileChangedError(f'{parameters or "the shipped parameter file"} or its '
+                                   'calibration changed since the campaign was planned '
                                    '(or differs on this worker)')
-        _BANKS[key] = (params, closed_loop.design(params))
+        design = closed_loop.design(params)
+        dirs = [Path(parameters).parent] if parameters else []
+        _BANKS[key] = FastChain(params, design,
+                                closed_loop.supervisor_config(params, design, dirs))
     return _BANKS[key]
 
 
@@ -71,20 +79,18 @@ def run_one(run_spec: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _scores(run_spec: Mapping[str, Any]) -> dict[str, Any]:
-    params, bank = bank_for(run_spec['parameters'], run_spec['parameters_sha256'],
-                            run_spec['bank'])
+    chain = chain_for(run_spec['parameters'], run_spec['parameters_sha256'], run_spec['bank'])
     if run_spec['ground_motion_kind'] == 'csv' and \
             file_sha256(run_spec['ground_motion_file']) != run_spec['ground_motion_sha256']:
         raise FileChangedError(f'{run_spec["ground_motion_file"]}: changed since the campaign '
                                'was planned (or differs on this worker)')
     scenario = scenario_of(run_spec)
-    run = closed_loop.run(params, bank, scenario)
-    diagnosis = closed_loop.diagnose(params, bank, run)
+    simulation, _, diagnosis = chain.run(scenario)
     fault = scenario.faults[0] if scenario.faults else None
     score = score_diagnosis(diagnosis, fault.component if fault else None,
                             fault.start_s if fault else None)
-    n = run.simulation.state.shape[1] // 2          # state: [drifts (m), velocities (m/s)]
-    state = run.simulation.state
+    n = simulation.state.shape[1] // 2          # state: [drifts (m), velocities (m/s)]
+    state = simulation.state
     return {
         'error': '',
         'detected': score.detected if fault else None,
@@ -101,5 +107,5 @@ def _scores(run_spec: Mapping[str, Any]) -> dict[str, Any]:
         'first_alarm_time_s': score.first_alarm_s,
         'peak_drift_m': float(np.max(np.abs(state[:, :n]))),
         'peak_velocity_m_s': float(np.max(np.abs(state[:, n:]))),
-        'peak_force_N': float(np.max(np.abs(run.simulation.applied_force))),
+        'peak_force_N': float(np.max(np.abs(simulation.applied_force))),
     }

@@ -89,6 +89,23 @@ def file_sha256(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def parameter_set_sha256(path: str | Path | None) -> str:
+    """SHA-256 of a parameter file (None: the shipped one) and of the calibration files it
+    names, so a recalibration changes the run ids (and a worker with other constants is
+    refused)."""
+    from fdi_supervisor.calibration import find_calibration_file
+    file = Path(path) if path else default_parameter_file()
+    digest = hashlib.sha256(file.read_bytes())
+    params = load_parameters(file)
+    prefix = 'supervisor.calibration_files.'
+    for key in sorted(k for k in params if k.startswith(prefix)):
+        try:
+            digest.update(find_calibration_file(str(params[key]), [file.parent]).read_bytes())
+        except ParameterError:
+            digest.update(b'missing')     # refused by the supervisor of the runs themselves
+    return digest.hexdigest()
+
+
 def run_id(run: Mapping[str, Any]) -> str:
     """Stable id of a run: hash of its parameters (files by content, not by path)."""
     content = {k: v for k, v in run.items() if k != 'run_id' and k not in PATH_COLUMNS}
@@ -371,11 +388,11 @@ class _Expander:
                    ) -> tuple[str, str, dict[str, Any]]:
         """(absolute path or '' for the shipped file, its SHA-256, the parameters)."""
         if node is None:
-            return '', file_sha256(default_parameter_file()), load_parameters()
+            return '', parameter_set_sha256(None), load_parameters()
         file = self.path(self.reader.string(node, f'{where}parameters')).resolve()
         try:
             params = load_parameters(file)
-            return str(file), file_sha256(file), params
+            return str(file), parameter_set_sha256(file), params
         except (ParameterError, OSError) as error:
             raise self.reader.error(node, f'{where}parameters: {error}') from None
 
