@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, MutableMapping
+from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -16,6 +18,29 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from sil_common.contract import SAMPLE_QOS_DEPTH, SAMPLE_QOS_DURABILITY
 from sil_common.parameters import ParameterError, load_parameters, unknown_parameters
+
+# The Fast DDS profile scripts/env.sh loads (sil_common/config): every socket on loopback.
+LOOPBACK_PROFILE = 'fastdds_loopback.xml'
+PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+
+
+def confine_dds_to_loopback_profile(environ: MutableMapping[str, str] = os.environ) -> bool:
+    """With the loopback profile loaded, leave discovery to it: ROS_AUTOMATIC_DISCOVERY_RANGE
+    becomes SYSTEM_DEFAULT. True if the profile is loaded.
+
+    rmw_fastrtps of Jazzy adds an unrestricted UDP transport of its own in LOCALHOST mode,
+    which binds sockets to every interface whatever the profile says; the profile itself
+    discovers as LOCALHOST does. Runs on import (before any rclpy.init of the project), so
+    a LOCALHOST exported by hand, by a test or by a script does not undo the profile.
+    """
+    loaded = any(Path(environ.get(name, '')).name == LOOPBACK_PROFILE
+                 for name in PROFILE_VARIABLES)
+    if loaded:
+        environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'
+    return loaded
+
+
+confine_dds_to_loopback_profile()
 
 # Per-sample streams at 1 kHz: reliable and deep enough for a second of backlog, so a
 # slow subscriber delays the graph instead of losing samples. Transient local: discovery
