@@ -2,7 +2,9 @@
 
 Subscribes /building/measurement, publishes /control/command; the LQR gain, the Kalman
 estimator and the force limit come from the ``controller.*`` parameters. Both streams are
-CDR bytes (``sil_common.cdr``): no rclpy message conversion on the 1 kHz path.
+CDR bytes (``sil_common.cdr``): no rclpy message conversion on the 1 kHz path. Stamps pass
+a ``sil_common.stamps.StampGuard``: one stamped far ahead is refused (warned once), a time
+reset (a new run) restarts the estimator with a warning.
 """
 
 from __future__ import annotations
@@ -14,7 +16,9 @@ from sensor_msgs.msg import JointState
 from lqr_controller.lqr import LqrController
 from sil_common import cdr, contract
 from sil_common.model import load_model
+from sil_common.parameters import get_float
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
+from sil_common.stamps import ACCEPT, RESET, StampGuard
 
 
 class ControllerNode(Node):
@@ -26,7 +30,7 @@ class ControllerNode(Node):
         self.controller = LqrController.from_parameters(params, model)
         self.command_bytes = cdr.JointStateEncoder(contract.damper_names(model.n_inputs),
                                                    n_effort=model.n_inputs)
-        self.last_stamp_ns = -1
+        self.stamps = StampGuard(contract.sample_time_ns(get_float(params, 'sample_time_s')))
         self.rejected = 0
         self.publisher = self.create_publisher(JointState, contract.COMMAND, SAMPLE_QOS)
         self.create_subscription(JointState, contract.MEASUREMENT, self.on_measurement,
@@ -34,13 +38,20 @@ class ControllerNode(Node):
 
     def on_measurement(self, data: bytes) -> None:
         stamp, measurement, problem = cdr.joint_state_values(data, 'velocity')
+        verdict = None
         if problem is not None:
             problem = f'does not decode ({problem})'
-        elif stamp <= self.last_stamp_ns:
-            problem = f'out of order (after {self.last_stamp_ns} ns)'
-        elif measurement.shape != (self.controller.model.n_outputs,):
+        else:
+            verdict = self.stamps.admit(stamp)
+            if self.stamps.warrants_warning(verdict):
+                self.get_logger().warning(f'measurement: {self.stamps.last_problem}')
+            if verdict == RESET:
+                self.controller.reset()     # the estimate belongs to the old timeline
+            elif verdict != ACCEPT:
+                problem = f'refused ({self.stamps.last_problem})'
+        if problem is None and measurement.shape != (self.controller.model.n_outputs,):
             problem = f'has {measurement.size} velocities'
-        elif not np.all(np.isfinite(measurement)):
+        elif problem is None and not np.all(np.isfinite(measurement)):
             problem = 'is not finite'
         if problem is not None:
             # no command for a bad sample: the estimator is not corrupted, the plant holds
@@ -48,7 +59,6 @@ class ControllerNode(Node):
             self.get_logger().warning(f'measurement stamped {stamp} ns {problem}: no command '
                                       f'({self.rejected} rejected)', throttle_duration_sec=1.0)
             return
-        self.last_stamp_ns = stamp
         command = self.controller.step(measurement)
         self.publisher.publish(self.command_bytes.encode(stamp, effort=command.tolist()))
 
