@@ -50,6 +50,7 @@ class Graph:
     def __init__(self, log_dir: Path):
         self.log_dir = log_dir
         self.processes: dict[str, subprocess.Popen] = {}
+        self.reported: set[str] = set()       # deaths already reported during the run
         self.lock = threading.Lock()
 
     def start(self, name: str, command: list[str], echo: bool = False) -> None:
@@ -81,8 +82,24 @@ class Graph:
         return used
 
     def report_death(self, name: str, code: int) -> None:
+        self.reported.add(name)
         print(f'[run] error: node {name} died with exit status {code}; stopping the run '
               f'(log: {self.log_dir / (name + ".log")})', file=sys.stderr)
+
+    def report_exit_statuses(self) -> list[str]:
+        """After stop(): name every node that did not exit with status 0 (the recorder's
+        full disk, a node that ignored SIGINT and SIGTERM...); the names."""
+        failed = []
+        for name, process in self.processes.items():
+            code = process.poll()
+            if code == 0 or name in self.reported:
+                continue
+            failed.append(name)
+            how = (f'was killed by signal {-code}' if code is not None and code < 0
+                   else f'exited with status {code}')
+            print(f'[run] error: node {name} {how} (log: {self.log_dir / (name + ".log")})',
+                  file=sys.stderr, flush=True)
+        return failed
 
     def dead(self) -> list[tuple[str, int]]:
         return [(name, p.returncode) for name, p in self.processes.items()
@@ -151,6 +168,10 @@ def main() -> int:
             raise ValueError('--scenario: empty name')
         scenario_name = args.scenario or params['simulator.scenario']
         scenario = load_scenario(scenario_name)
+        # the simulator's own checks (a run shorter than one sample, a fault on a damper
+        # the building lacks...) here, before any node starts
+        from building_sim.simulation import BuildingSimulator
+        BuildingSimulator(params, scenario)
         args.mode = args.mode or params['simulator.mode']
         if args.mode not in ('lockstep', 'realtime'):
             raise ValueError(f'{params_file}: simulator.mode {args.mode!r} is not lockstep or '
@@ -231,8 +252,7 @@ def main() -> int:
             print('[run] interrupted: stopping every node')
             exit_code = 130
         elif simulator.returncode not in (None, 0):
-            print(f'[run] error: node simulator exited with status {simulator.returncode}',
-                  file=sys.stderr)
+            graph.report_death('simulator', simulator.returncode)
             exit_code = 1
         else:
             # let the last diagnoses arrive before the supervisor is stopped
@@ -245,6 +265,8 @@ def main() -> int:
         executor.shutdown(timeout_sec=1.0)
         watcher.destroy_node()
         rclpy.try_shutdown()
+    if graph.report_exit_statuses() and exit_code == 0:
+        exit_code = 1
     print_summary(scenario, watcher, bag if record else None)
     if args.stats:
         match = DONE.search((log_dir / 'simulator.log').read_text())
@@ -370,6 +392,8 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
         executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown()
         graph.stop()
+    if graph.report_exit_statuses() and not exit_code:
+        exit_code = 1
     print_summary(scenario, watcher, bag if record else None)
     if stats_path:
         write_stats(stats_path, {'samples': simulator.sim.index,

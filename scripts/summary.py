@@ -36,6 +36,7 @@ class DiagnosisWatcher(Node):
         self.last: dict[str, tuple[int, str]] = {}
         # the supervisor's last decision on data (not its watchdog's STALE after the end)
         self.last_decision: tuple[float, int, str] | None = None
+        self.last_time_s: float | None = None   # latest sample time diagnosed (the run's reach)
         self.count = 0
         self.measured_at: dict[int, float] = {}
         self.latency_s: list[float] = []
@@ -69,6 +70,7 @@ class DiagnosisWatcher(Node):
                 break
             del self.measured_at[oldest]
         time_s = stamp / 1e9
+        self.last_time_s = max(time_s, self.last_time_s or 0.0)
         for status in msg.status:
             level = level_of(status)
             self.last[status.name] = (level, status.message)
@@ -99,7 +101,11 @@ def print_summary(scenario, watcher: DiagnosisWatcher, bag) -> None:
             verdict = 'isolated'
             cells = (f'{start:12.3f}', f'{found[0]:12.3f}', f'{found[0] - start:8.3f}s')
         elif start is not None:
-            verdict = 'MISSED'
+            # a run stopped early never reached a later fault: not a miss of the monitor
+            reached = watcher.last_time_s is not None and watcher.last_time_s >= start
+            verdict = 'MISSED' if reached else (
+                'not reached (no diagnosis)' if watcher.last_time_s is None
+                else f'not reached (run ended at {watcher.last_time_s:.3f} s)')
             cells = (f'{start:12.3f}', f'{"-":>12}', f'{"-":>9}')
         else:
             verdict = 'FALSE ALARM'

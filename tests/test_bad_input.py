@@ -29,8 +29,9 @@ def test_duration_shorter_than_a_sample_or_too_long_is_a_value_error():
     params = load_parameters()
     with pytest.raises(ValueError, match='shorter than one sample'):
         BuildingSimulator(params, parse_scenario('duration_s: 0.0001\n'))
-    with pytest.raises(ValueError, match='does not fit in memory'):
-        BuildingSimulator(params, parse_scenario('duration_s: 1.0e+12\n'))
+    from building_sim.scenario import Scenario
+    with pytest.raises(ValueError, match='does not fit in memory'):   # the schema bounds it
+        BuildingSimulator(params, Scenario(duration_s=1.0e12))
 
 
 def test_a_diverging_plant_stops_with_an_error():

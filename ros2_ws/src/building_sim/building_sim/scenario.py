@@ -11,7 +11,8 @@ A scenario is a YAML file (see ``building_sim/scenarios/*.yaml`` for the shipped
       - {component: sensor_1, kind: bias, start_s: 13.33, magnitude: 4.0}
 
 A malformed file fails at load time with ``ScenarioError`` naming the file, the line and
-the problem (unknown key, unknown component, negative time, wrong type).
+the problem (unknown key, unknown component, negative time, wrong type, a value beyond its
+physical bound: :data:`LIMITS`).
 """
 
 from __future__ import annotations
@@ -30,6 +31,32 @@ from building_sim.ground_motion import GroundMotion
 
 class ScenarioError(ValueError):
     """A scenario that cannot be run; the message names file, line and problem."""
+
+
+# Physical bounds of the scenario schema: |value| <= limit. Far above anything a building
+# test means (the shipped scenarios use at most 40 s, 0.5 MN, 4 m/s), far below what could
+# overflow float64 in the supervisor (squares and window sums of 1e8 N stay near 1e20).
+# (limit, unit, what it is)
+LIMITS = {
+    'duration_s': (3600.0, 's', 'one hour of 1 kHz samples'),
+    'time_s': (3600.0, 's', 'no later than the longest run'),
+    'frequency_hz': (100.0, 'Hz', 'the structural band, well below the 500 Hz Nyquist rate'),
+    'ground_acceleration_m_s2': (100.0, 'm/s^2', 'about 10 g'),
+    'ground_displacement_m': (10.0, 'm', 'ground displacement'),
+    'velocity_m_s': (100.0, 'm/s', 'inter-story velocity'),
+    'velocity_rate_m_s2': (100.0, 'm/s per s', 'sensor drift rate'),
+    'gain': (100.0, '', 'sensor gain'),
+    'force_N': (1.0e8, 'N', '100 MN, 200 times the largest damper fault of the paper'),
+    'scale': (100.0, '', 'model mismatch scale'),
+    'seed': (2**32 - 1, '', 'the largest seed numpy takes'),
+}
+# which bound each key (or fault kind's magnitude) has
+_KEY_LIMITS = {'duration_s': 'duration_s', 'start_s': 'time_s', 'end_s': 'time_s',
+               'period_s': 'time_s', 'frequency_hz': 'frequency_hz',
+               'peak_m_s2': 'ground_acceleration_m_s2', 'std_m_s': 'velocity_m_s',
+               'stiffness_scale': 'scale', 'damping_scale': 'scale'}
+_MAGNITUDE_LIMITS = {'bias': 'velocity_m_s', 'intermittent': 'velocity_m_s',
+                     'drift': 'velocity_rate_m_s2', 'gain': 'gain', 'additive': 'force_N'}
 
 
 @dataclass(frozen=True)
@@ -107,7 +134,8 @@ def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
     top = reader.mapping(root, 'scenario', required=('duration_s',),
                          optional=('description', 'ground_motion', 'sensor_noise',
                                    'model_mismatch', 'faults'))
-    duration = reader.number(top['duration_s'], 'duration_s', positive=True)
+    duration = reader.number(top['duration_s'], 'duration_s', positive=True,
+                             limit='duration_s')
     description = reader.string(top['description'], 'description') if 'description' in top else ''
 
     ground = GroundMotion()
@@ -118,11 +146,18 @@ def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
         kind = reader.choice(gm['kind'], 'ground_motion.kind', GroundMotion.KINDS)
         values: dict[str, Any] = {'kind': kind}
         for key in ('amplitude', 'frequency_hz', 'peak_m_s2', 'start_s', 'end_s'):
-            if key in gm:
-                values[key] = reader.number(gm[key], f'ground_motion.{key}', non_negative=True)
+            if key in gm and key != 'amplitude':
+                values[key] = reader.number(gm[key], f'ground_motion.{key}', non_negative=True,
+                                            limit=_KEY_LIMITS[key])
         if 'amplitude_of' in gm:
             values['amplitude_of'] = reader.choice(gm['amplitude_of'], 'ground_motion.amplitude_of',
                                                    ('displacement', 'acceleration'))
+        if 'amplitude' in gm:
+            of = values.get('amplitude_of', GroundMotion.amplitude_of)
+            values['amplitude'] = reader.number(
+                gm['amplitude'], 'ground_motion.amplitude', non_negative=True,
+                limit='ground_displacement_m' if of == 'displacement'
+                else 'ground_acceleration_m_s2')
         if kind == 'sinusoid' and not {'amplitude', 'frequency_hz'} <= values.keys():
             raise reader.error(top['ground_motion'],
                                'a sinusoid needs amplitude and frequency_hz')
@@ -136,16 +171,18 @@ def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
     if 'sensor_noise' in top:
         sn = reader.mapping(top['sensor_noise'], 'sensor_noise', optional=('std_m_s', 'seed'))
         noise = SensorNoise(
-            std_m_s=reader.number(sn['std_m_s'], 'sensor_noise.std_m_s', non_negative=True)
-            if 'std_m_s' in sn else 0.0,
-            seed=reader.integer(sn['seed'], 'sensor_noise.seed') if 'seed' in sn else 0)
+            std_m_s=reader.number(sn['std_m_s'], 'sensor_noise.std_m_s', non_negative=True,
+                                  limit='velocity_m_s') if 'std_m_s' in sn else 0.0,
+            seed=reader.integer(sn['seed'], 'sensor_noise.seed', limit='seed')
+            if 'seed' in sn else 0)
 
     mismatch = ModelMismatch()
     if 'model_mismatch' in top:
         mm = reader.mapping(top['model_mismatch'], 'model_mismatch',
                             optional=('stiffness_scale', 'damping_scale'))
         mismatch = ModelMismatch(**{key: reader.number(mm[key], f'model_mismatch.{key}',
-                                                       positive=True) for key in mm})
+                                                       positive=True, limit=_KEY_LIMITS[key])
+                                    for key in mm})
 
     faults = []
     if 'faults' in top:
@@ -161,8 +198,9 @@ def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
             component = reader.choice(entry['component'], f'{where}.component', components)
             kinds = SENSOR_KINDS if component.startswith('sensor') else ACTUATOR_KINDS
             kind = reader.choice(entry['kind'], f'{where}.kind', kinds)
+            limits = {**_KEY_LIMITS, 'duty': None, 'magnitude': _MAGNITUDE_LIMITS.get(kind)}
             values = {key: reader.number(entry[key], f'{where}.{key}',
-                                         non_negative=key != 'magnitude')
+                                         non_negative=key != 'magnitude', limit=limits[key])
                       for key in ('start_s', 'magnitude', 'end_s', 'period_s', 'duty')
                       if key in entry}
             if 'end_s' in values and values['end_s'] <= values['start_s']:
@@ -220,7 +258,7 @@ class _Reader:
         return yaml.safe_load(node.value) if node.style is None else node.value
 
     def number(self, node: yaml.Node, what: str, positive: bool = False,
-               non_negative: bool = False) -> float:
+               non_negative: bool = False, limit: str | None = None) -> float:
         value = self._scalar(node, what)
         if isinstance(value, str) and node.style is None:
             try:            # YAML 1.1 reads 1e-4 (no dot) as text; a person means a number
@@ -237,12 +275,23 @@ class _Reader:
             raise self.error(node, f'{what} must be positive, got {value:g}')
         if non_negative and value < 0:
             raise self.error(node, f'{what} must not be negative, got {value:g}')
+        self._check_limit(node, what, value, limit)
         return value
 
-    def integer(self, node: yaml.Node, what: str) -> int:
+    def _check_limit(self, node: yaml.Node, what: str, value: float, limit: str | None) -> None:
+        if limit is None:
+            return
+        bound, unit, meaning = LIMITS[limit]
+        if abs(value) > bound:
+            shown = f'{bound:g}' if isinstance(bound, float) else str(bound)
+            raise self.error(node, f'{what} = {value:g} is beyond the limit of '
+                                   f'{shown}{" " + unit if unit else ""} ({meaning})')
+
+    def integer(self, node: yaml.Node, what: str, limit: str | None = None) -> int:
         value = self._scalar(node, what)
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise self.error(node, f'{what} must be a non-negative integer, got {node.value!r}')
+        self._check_limit(node, what, value, limit)
         return value
 
     def string(self, node: yaml.Node, what: str) -> str:

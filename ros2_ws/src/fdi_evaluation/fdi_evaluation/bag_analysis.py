@@ -80,7 +80,9 @@ def _decode_part(path, topics: list[str], time_range) -> dict:
 
 
 def _merge(parts: list[dict], topics: list[str]) -> dict:
-    merged = {'notes': parts[0]['notes'], 'path': parts[0]['path']}
+    # every part's notes, once each (a corrupt chunk is noted by the part that read it)
+    notes = list(dict.fromkeys(note for p in parts for note in p['notes']))
+    merged = {'notes': notes, 'path': parts[0]['path']}
     for topic in topics:
         pieces = [p[topic] for p in parts]
         first = pieces[0]

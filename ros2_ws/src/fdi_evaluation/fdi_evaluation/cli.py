@@ -4,7 +4,10 @@
     plot BAG [-o DIR] [--params FILE] [--bank paper|robust]
     plot --paper-figures DIR [--bags DIR] [--params FILE]   # the paper's figures 2-5
 
-Every failure is one line ``error: <file>: <problem>`` and exit status 2.
+Every failure is one line ``error: <file>: <problem>`` and exit status 2. A bag that is read
+only in part (a corrupt chunk skipped, a recorder that did not close it) is analysed and
+plotted as far as it goes with a ``note:`` line saying what is missing; a corrupt chunk
+(data written but lost) makes the exit status 1.
 """
 
 from __future__ import annotations
@@ -16,13 +19,19 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from sil_bag.reader import BagError
+from sil_bag.reader import CORRUPT_CHUNK, BagError
 from sil_bag.writer import BagWriteError
 from sil_common.parameters import ParameterError, load_parameters
 
 # The paper's figures 2-5 and the shipped scenarios that reproduce them.
 PAPER_FIGURES = {'fig2': 'fault_free', 'fig3': 'paper_sensor_fault',
                  'fig4': 'paper_actuator_fault', 'fig5': 'paper_sinusoid'}
+FIGURE_SUFFIXES = ('.png', '.jpg', '.jpeg', '.pdf', '.svg')
+
+
+def _status(notes: list[str]) -> int:
+    """1 if the reader lost data it found in the bag (a corrupt chunk), else 0."""
+    return 1 if any(CORRUPT_CHUNK in note for note in notes) else 0
 
 
 def _parameters(options, bank: str | None = None) -> dict:
@@ -60,7 +69,7 @@ def _analyze(options) -> int:
         print(line)
     print(f'time: {done - start:.2f} s (the bag read by {options.workers} process(es) while '
           f'the bank is designed; {waited:.2f} s from then to the end)')
-    return 0
+    return _status(analysis.record.notes)
 
 
 def analyze_main(args=None) -> int:
@@ -73,7 +82,9 @@ def analyze_main(args=None) -> int:
     return _run(_analyze, parser, args)
 
 
-def _plot_bag(bag: str | Path, out: Path, options, stem: str | None = None) -> list[Path]:
+def _plot_bag(bag: str | Path, out: Path, options, stem: str | None = None
+              ) -> tuple[list[Path], list[str]]:
+    """(figure paths, the reader's notes) of one bag."""
     from fdi_evaluation.bag_analysis import analyze, load_record
     from fdi_evaluation.plots import plot_banks, plot_residual_evaluations, plot_response
     record = load_record(bag, response=True)
@@ -83,28 +94,46 @@ def _plot_bag(bag: str | Path, out: Path, options, stem: str | None = None) -> l
     chosen = analyses[options.bank or load_parameters(options.params)['uio.bank']]
     return [plot_residual_evaluations(chosen, out / f'{stem}_residuals.png'),
             plot_response(record, out / f'{stem}_response.png'),
-            plot_banks(analyses['paper'], analyses['robust'], out / f'{stem}_banks.png')]
+            plot_banks(analyses['paper'], analyses['robust'], out / f'{stem}_banks.png')
+            ], record.notes
+
+
+def _figure_directory(text: str) -> Path:
+    """-o: the directory of the figures; created if its parent exists."""
+    out = Path(text)
+    if out.suffix.lower() in FIGURE_SUFFIXES and not out.is_dir():
+        raise ValueError(f'-o {out}: is the directory of the figures, not a file name '
+                         f'(they are named <bag>_residuals.png, ...)')
+    if out.exists() and not out.is_dir():
+        raise ValueError(f'-o {out}: exists and is not a directory')
+    if not out.parent.is_dir():
+        raise ValueError(f'-o {out}: no such directory {out.parent}')
+    out.mkdir(exist_ok=True)
+    return out
 
 
 def _plot(options) -> int:
     if options.paper_figures is not None:
         from building_sim.scenario import load_scenario
         from fdi_evaluation.simulated_bag import write_simulated_bag
-        out = Path(options.paper_figures)
+        out = _figure_directory(options.paper_figures)
         bags = Path(options.bags or Path(os.environ.get('SIL_ROOT', '.')) / 'bags')
         for figure, scenario in PAPER_FIGURES.items():
             bag = bags / f'paper_{figure}_{scenario}'
             write_simulated_bag(bag, _parameters(options), load_scenario(scenario),
                                 overwrite=True)
-            for path in _plot_bag(bag, out, options, stem=f'{figure}_{scenario}'):
+            for path in _plot_bag(bag, out, options, stem=f'{figure}_{scenario}')[0]:
                 print(path)
         return 0
     if options.bag is None:
         raise ValueError('give a bag, or --paper-figures DIR')
-    out = Path(options.output or '.')
-    for path in _plot_bag(options.bag, out, options):
+    out = _figure_directory(options.output or '.')
+    paths, notes = _plot_bag(options.bag, out, options)
+    for note in notes:      # the figure of a half bag must not look complete
+        print(f'note: {note}')
+    for path in paths:
         print(path)
-    return 0
+    return _status(notes)
 
 
 def plot_main(args=None) -> int:

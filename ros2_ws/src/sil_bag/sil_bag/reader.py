@@ -5,6 +5,10 @@ whose recorder was killed, up to its last complete chunk), rosbags' Jazzy type s
 deserialises. Any problem - missing, empty, truncated beyond use, foreign file - is a
 :class:`BagError` whose one-line message names the file and the problem.
 
+Every chunk's CRC is verified (both readers check it): a corrupt chunk is skipped, the
+rest of the bag is read, and ``Bag.notes`` names the chunk (its byte offset and time span)
+and what was still read; ``Bag.corrupt_chunks`` lists them.
+
 Per-sample JointState and AccelStamped topics are decoded in bulk (a 40 s bag holds
 ~500k messages; deserialising each in Python costs ~10 us): messages of a topic that have
 the same byte length and the same bytes outside the stamp and the float64 payload have
@@ -22,8 +26,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, Message, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 
 from sil_bag.topics import ACCEL_STAMPED, JOINT_STATE, stamp_ns_of_cdr
@@ -32,6 +36,9 @@ from sil_common import cdr
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 METADATA_FILE = 'metadata.yaml'
+# How a note about a corrupt chunk begins (analyze and plot exit 1 on it: data was lost).
+CORRUPT_CHUNK = 'corrupt chunk'
+_CHUNK_CRC_OFFSET = 1 + 8 + 24      # opcode, length, start/end time, uncompressed size
 
 
 class BagError(Exception):
@@ -51,6 +58,16 @@ class RawTopic:
         return len(self.data)
 
 
+@dataclass(frozen=True)
+class CorruptChunk:
+    """A chunk whose CRC (or decompression) failed: its messages are not read."""
+
+    offset: int                      # byte offset of the chunk record in the .mcap file
+    start_ns: int                    # log time span its header claims
+    end_ns: int
+    reason: str
+
+
 @dataclass
 class Bag:
     """What a bag holds: raw messages per topic, and whether it was closed properly."""
@@ -61,6 +78,7 @@ class Bag:
     types: dict[str, str]            # every topic of the bag -> type, read or not
     complete: bool                   # False: summary missing (recorder killed), salvaged
     notes: list[str] = field(default_factory=list)
+    corrupt_chunks: list[CorruptChunk] = field(default_factory=list)
 
     def raw(self, topic: str) -> RawTopic:
         """The messages of ``topic``; an empty RawTopic if the bag has none."""
@@ -158,21 +176,72 @@ def read_bag(path: Path | str, topics: Iterable[str] | None = None,
     notes: list[str] = []
     if not (bag_path / METADATA_FILE).exists() and bag_path.is_dir():
         notes.append(f'{bag_path}: no {METADATA_FILE} (recorder did not close the bag)')
-    if complete and bag_path.is_dir() and (bag_path / METADATA_FILE).exists():
-        return _read_rosbag2(bag_path, mcap_path, wanted, time_range)
+    if complete:
+        try:
+            if bag_path.is_dir() and (bag_path / METADATA_FILE).exists():
+                bag = _read_rosbag2(bag_path, mcap_path, wanted, time_range)
+            else:
+                bag = _read_closed_mcap(bag_path, mcap_path, wanted, notes)
+            unverified = _chunks_without_crc(mcap_path)
+            if unverified:
+                bag.notes.append(f'{mcap_path}: {unverified} chunk(s) carry no CRC (written '
+                                 f'by another writer): not verified')
+            return bag
+        except BagError as error:
+            # a corrupt chunk stops both readers: read the records one by one instead,
+            # skipping what is corrupt; if that finds nothing wrong, the error stands
+            bag = _read_records(bag_path, mcap_path, wanted, True, notes)
+            if not bag.corrupt_chunks:
+                raise error from None
+            return _in_time_range(bag, time_range)
+    return _in_time_range(_read_records(bag_path, mcap_path, wanted, False, notes), time_range)
+
+
+def _in_time_range(bag: Bag, time_range: tuple[int, int] | None) -> Bag:
+    if time_range is None:
+        return bag
+    start, stop = time_range
+    for topic, raw in bag.topics.items():
+        keep = np.flatnonzero((raw.log_time_ns >= start) & (raw.log_time_ns < stop))
+        bag.topics[topic] = RawTopic(topic, raw.msgtype, raw.log_time_ns[keep],
+                                     [raw.data[i] for i in keep])
+    return bag
+
+
+def _read_closed_mcap(bag_path: Path, mcap_path: Path, wanted, notes: list[str]) -> Bag:
     try:
         with mcap_path.open('rb') as stream:
-            if complete:
-                schemas, channels, messages = _read_indexed(stream, wanted)
-            else:
-                schemas, channels, messages, cut = _read_stream(stream, wanted)
-                notes.append(f'{mcap_path}: not closed properly (no summary); read '
-                             f'{sum(len(m[0]) for m in messages.values())} messages, '
-                             f'up to byte {cut} of the last complete chunk; '
-                             f'`recover` rewrites it as a closed bag')
+            schemas, channels, messages = _read_indexed(stream, wanted)
     except Exception as error:  # noqa: BLE001 - mcap, zstd, struct... errors: one line
         problem = str(error).splitlines()[0] if str(error) else type(error).__name__
         raise _fail(mcap_path, f'corrupt MCAP: {problem}') from None
+    return _bag(bag_path, mcap_path, schemas, channels, messages, True, notes, [])
+
+
+def _read_records(bag_path: Path, mcap_path: Path, wanted, complete: bool,
+                  notes: list[str]) -> Bag:
+    """Every record that can be read, in file order, corrupt chunks skipped."""
+    try:
+        with mcap_path.open('rb') as stream:
+            schemas, channels, messages, cut, corrupt = _read_stream(stream, wanted)
+    except OSError as error:
+        raise _fail(mcap_path, f'cannot read: {error.strerror}') from None
+    read = sum(len(m[0]) for m in messages.values())
+    if not complete:
+        notes.append(f'{mcap_path}: not closed properly (no summary); read {read} messages, '
+                     f'up to byte {cut} of the last complete chunk; `recover` rewrites it '
+                     f'as a closed bag')
+    for chunk in corrupt:
+        notes.append(f'{mcap_path}: {CORRUPT_CHUNK} at byte {chunk.offset} '
+                     f'({chunk.start_ns / 1e9:.3f}-{chunk.end_ns / 1e9:.3f} s: '
+                     f'{chunk.reason}): its messages are lost; read {read} messages of the '
+                     f'other chunks')
+    if not complete and not messages and not channels:
+        raise _fail(mcap_path, 'truncated before its first message')
+    return _bag(bag_path, mcap_path, schemas, channels, messages, complete, notes, corrupt)
+
+
+def _bag(bag_path, mcap_path, schemas, channels, messages, complete, notes, corrupt) -> Bag:
     types = {}
     for channel in channels.values():
         schema = schemas.get(channel.schema_id)
@@ -189,9 +258,21 @@ def read_bag(path: Path | str, topics: Iterable[str] | None = None,
             log_time = log_time[order]
             data = [data[i] for i in order]
         result[channel.topic] = RawTopic(channel.topic, types[channel.topic], log_time, data)
-    if not complete and not result and not channels:
-        raise _fail(mcap_path, 'truncated before its first message')
-    return Bag(bag_path, mcap_path, result, types, complete, notes)
+    return Bag(bag_path, mcap_path, result, types, complete, notes, list(corrupt))
+
+
+def _chunks_without_crc(mcap_path: Path) -> int:
+    """Chunks of a closed MCAP whose CRC field is 0 (not verifiable), from its index."""
+    with mcap_path.open('rb') as stream:
+        try:
+            summary = make_reader(stream).get_summary()
+        except Exception:  # noqa: BLE001 - no readable index: the readers said what
+            return 0
+        missing = 0
+        for index in summary.chunk_indexes if summary else ():
+            stream.seek(index.chunk_start_offset + _CHUNK_CRC_OFFSET)
+            missing += stream.read(4) == bytes(4)
+        return missing
 
 
 def _read_rosbag2(bag_path: Path, mcap_path: Path, wanted, time_range=None) -> Bag:
@@ -223,7 +304,7 @@ def _read_rosbag2(bag_path: Path, mcap_path: Path, wanted, time_range=None) -> B
 
 
 def _read_indexed(stream, wanted):
-    reader = make_reader(stream)
+    reader = make_reader(stream, validate_crcs=True)
     summary = reader.get_summary()
     if summary is None:
         raise ValueError('no summary section')
@@ -241,29 +322,62 @@ def _read_indexed(stream, wanted):
 
 
 def _read_stream(stream, wanted):
-    """Records of an MCAP without a summary, up to the first incomplete one."""
+    """Records of an MCAP in file order, up to the first incomplete one; a chunk whose CRC
+    or decompression fails is skipped and listed. (schemas, channels, messages by channel,
+    byte offset after the last complete record, corrupt chunks)."""
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     messages: dict[int, tuple[list[int], list[bytes]]] = {}
     keep: dict[int, bool] = {}
-    cut = 0
-    records = StreamReader(stream).records
-    try:
-        for record in records:
-            if isinstance(record, Message):
-                if keep.get(record.channel_id):
-                    times, data = messages.setdefault(record.channel_id, ([], []))
-                    times.append(record.log_time)
-                    data.append(record.data)
-            elif isinstance(record, Schema):
-                schemas[record.id] = record
-            elif isinstance(record, Channel):
-                channels[record.id] = record
-                keep[record.id] = wanted is None or record.topic in wanted
-            cut = stream.tell()
-    except Exception:  # noqa: BLE001 - whatever the cut breaks, what precedes it is kept
-        pass
-    return schemas, channels, messages, cut
+    corrupt: list[CorruptChunk] = []
+    cut = len(MCAP_MAGIC)
+
+    def take(record) -> None:
+        if isinstance(record, Message):
+            if keep.get(record.channel_id):
+                times, data = messages.setdefault(record.channel_id, ([], []))
+                times.append(record.log_time)
+                data.append(record.data)
+        elif isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+            keep[record.id] = wanted is None or record.topic in wanted
+
+    for start, record, end in walk_records(stream):
+        if isinstance(record, Chunk):
+            try:
+                inner = breakup_chunk(record, validate_crc=True)
+            except Exception as error:  # noqa: BLE001 - CRC, zstd, struct: the chunk is bad
+                reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+                corrupt.append(CorruptChunk(start, record.message_start_time,
+                                            record.message_end_time, reason))
+                inner = []
+            for item in inner:
+                take(item)
+        else:
+            take(record)
+        cut = end
+    return schemas, channels, messages, cut, corrupt
+
+
+def walk_records(stream) -> Iterator[tuple[int, object, int]]:
+    """(start offset, record, end offset) of the top-level records of an MCAP stream up to
+    the first one that is incomplete or unreadable (chunks are not opened)."""
+    if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+        return
+    records = StreamReader(stream, skip_magic=True, emit_chunks=True).records
+    start = stream.tell()
+    while True:
+        try:
+            record = next(records)
+        except StopIteration:
+            return
+        except Exception:  # noqa: BLE001 - whatever the cut breaks, what precedes it is kept
+            return
+        end = stream.tell()
+        yield start, record, end
+        start = end
 
 
 def iter_time_ordered(bag: Bag, topics: Iterable[str] | None = None

@@ -1,11 +1,15 @@
 """Rewrite a bag whose recorder was killed (no MCAP summary, no metadata.yaml) as a
-closed bag that every tool opens; no rclpy."""
+closed bag that every tool opens; cut a bag whose writing failed to its readable part;
+no rclpy."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from sil_bag.reader import iter_time_ordered, read_bag
+from mcap.records import Chunk, Message
+from mcap.stream_reader import breakup_chunk
+
+from sil_bag.reader import iter_time_ordered, read_bag, walk_records
 from sil_bag.writer import BagWriter
 
 
@@ -29,3 +33,27 @@ def recover_bag(path: Path | str, output: Path | str | None = None, *,
             writer.write(topic, log_time_ns, data)
             count += 1
     return target, count, bag.notes
+
+
+def cut_to_complete_records(mcap_path: Path | str) -> tuple[int, int]:
+    """Truncate an MCAP file after its last complete record (a write that failed halfway
+    leaves a partial one; cutting it also gives the space back on a full disk).
+
+    Returns (messages the file still holds, last log time ns of them, 0 if none)."""
+    messages, last_ns, cut = 0, 0, None
+    with Path(mcap_path).open('r+b') as stream:
+        for _, record, end in walk_records(stream):
+            inner = [record]
+            if isinstance(record, Chunk):
+                try:
+                    inner = breakup_chunk(record, validate_crc=True)
+                except Exception:  # noqa: BLE001 - a bad chunk holds nothing readable
+                    inner = []
+            for item in inner:
+                if isinstance(item, Message):
+                    messages += 1
+                    last_ns = max(last_ns, item.log_time)
+            cut = end
+        if cut is not None:
+            stream.truncate(cut)
+    return messages, last_ns

@@ -4,17 +4,27 @@ rosbags does the file format: ``metadata.yaml`` with the fields rosbag2 of Jazzy
 an ``.mcap`` file with ``ros2msg`` schemas (with their dependencies) and ``cdr`` channels,
 zstd-compressed chunks of 1 MiB (``CompressionMode.STORAGE``: the compression is inside
 the MCAP chunks, so ``metadata.yaml`` says no file/message compression, as rosbag2 does).
+Every chunk carries the CRC32 of its uncompressed records (rosbags writes 0, i.e. none;
+:func:`_write_chunk_crcs` fills it in), so readers can tell a corrupt chunk.
 
-Writing runs on its own thread behind a queue: the subscription callbacks only append
-bytes, so compressing a chunk or a slow disk never stalls the executor.
+Writing runs on its own thread behind a bounded queue: the subscription callbacks only
+append bytes, so compressing a chunk or a slow disk never stalls the executor; what does
+not fit in the queue is dropped and counted. The first write error (a full disk) stops
+the writing: :attr:`BagWriter.failure` says so at once, and :meth:`BagWriter.close`
+truncates the file to its last complete record (readable by every reader of the project,
+``recover`` closes it) and raises :class:`BagWriteError` with one line naming the path,
+the cause and what the bag still holds.
 """
 
 from __future__ import annotations
 
 import queue
 import shutil
+import struct
 import threading
 import time
+import zlib
+from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,10 +46,18 @@ ROSBAG2_VERSION = 9  # what rosbag2 of Jazzy writes
 # A closed chunk sits in the file object's buffer until flushed; flushing this often bounds
 # what a SIGKILL can lose to the open chunk plus this much.
 FLUSH_PERIOD_S = 0.2
+# Messages waiting for the writer thread at most: 7 s of the graph's 13 per-sample topics
+# at 1 kHz (~30 MB); beyond it messages are dropped and counted, never queued without end.
+MAX_QUEUE_MESSAGES = 100_000
+# MCAP chunk record: opcode (1), length (8), message start/end time and uncompressed size
+# (3 x 8), then the uint32 CRC of the uncompressed records.
+_CHUNK_CRC_OFFSET = 1 + 8 + 24
+# What a directory given to --overwrite may hold to count as a bag.
+_BAG_ENTRY_SUFFIXES = ('.mcap', '.yaml', '.yaml.tmp')
 
 
-class BagWriteError(Exception):
-    """The bag cannot be created or written; the message names the path."""
+class BagWriteError(OSError):
+    """The bag cannot be created or written; the message (one line) names the path."""
 
 
 def jazzy_typestore():
@@ -56,27 +74,76 @@ def sample_qos(depth: int = SAMPLE_QOS_DEPTH) -> Qos:
                liveliness_lease_duration=infinite, avoid_ros_namespace_conventions=False)
 
 
+def _cause(error: BaseException) -> str:
+    """An OSError as its strerror (``No space left on device``), anything else its text."""
+    if isinstance(error, OSError) and error.strerror:
+        return error.strerror
+    return str(error).splitlines()[0] if str(error) else type(error).__name__
+
+
+def is_bag(path: Path) -> bool:
+    """A .mcap file, or a directory holding nothing but metadata.yaml and .mcap files."""
+    if path.is_file():
+        return path.suffix == '.mcap'
+    if not path.is_dir() or path.is_symlink():
+        return False
+    return all(entry.is_file() and entry.name.endswith(_BAG_ENTRY_SUFFIXES)
+               for entry in path.iterdir())
+
+
 def prepare_bag_path(path: Path, overwrite: bool) -> None:
-    """Refuse an existing bag unless ``overwrite``; then the old one is removed."""
-    if path.exists():
-        if not overwrite:
-            raise BagWriteError(f'{path}: exists already; give --overwrite to replace it')
-        if path.is_dir():
-            shutil.rmtree(path)
-        else:
-            path.unlink()
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Refuse an existing bag unless ``overwrite``; then the old one is removed. Only a
+    bag is ever removed (``-o ~ --overwrite`` must not delete a home directory)."""
+    try:
+        if path.exists() or path.is_symlink():
+            if not overwrite:
+                raise BagWriteError(f'{path}: exists already; give --overwrite to replace it')
+            if not is_bag(path):
+                raise BagWriteError(f'{path}: is not a bag (only a directory of metadata.yaml '
+                                    f'and .mcap files, or a .mcap file, is replaced); not '
+                                    f'removed')
+            if path.is_dir():
+                shutil.rmtree(path)
+            else:
+                path.unlink()
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except BagWriteError:
+        raise
+    except OSError as error:
+        raise BagWriteError(f'{path}: cannot create the bag: {_cause(error)}') from None
+
+
+def _write_chunk_crcs(storage) -> None:
+    """Make rosbags' MCAP storage write the CRC32 of every chunk (it writes 0).
+
+    The CRC is computed on the chunk's uncompressed records before rosbags compresses and
+    writes them, and patched into the chunk record it has just written.
+    """
+    close_chunk = storage.close_chunk
+
+    def close_chunk_with_crc() -> None:
+        crc = zlib.crc32(storage.chunk.bio.getbuffer())
+        start = storage.bio.tell()
+        close_chunk()
+        end = storage.bio.tell()
+        storage.bio.seek(start + _CHUNK_CRC_OFFSET)
+        storage.bio.write(struct.pack('<I', crc))
+        storage.bio.seek(end)
+
+    storage.close_chunk = close_chunk_with_crc
 
 
 class BagWriter:
     """A rosbag2 MCAP bag written from a background thread.
 
-    ``write(topic, log_time_ns, data)`` may be called from any thread and only enqueues;
+    ``write(topic, log_time_ns, data)`` may be called from any thread and only enqueues
+    (False: not queued - dropped, counted in ``dropped``, or writing has failed);
     ``close()`` drains the queue, writes the summary and ``metadata.yaml``.
     """
 
     def __init__(self, path: Path | str, topics: Mapping[str, str], *, overwrite: bool = False,
-                 qos_depth: int = SAMPLE_QOS_DEPTH, custom_data: Mapping[str, str] | None = None):
+                 qos_depth: int = SAMPLE_QOS_DEPTH, custom_data: Mapping[str, str] | None = None,
+                 max_queue: int = MAX_QUEUE_MESSAGES):
         self.path = Path(path)
         prepare_bag_path(self.path, overwrite)
         typestore = jazzy_typestore()
@@ -88,20 +155,30 @@ class BagWriter:
         try:
             self._writer.open()
         except Exception as error:  # rosbags raises WriterError or OSError here
-            raise BagWriteError(f'{self.path}: {error}') from error
+            raise BagWriteError(f'{self.path}: cannot create the bag: {_cause(error)}') from None
+        self.mcap_path = Path(self._writer.storage.path)
+        _write_chunk_crcs(self._writer.storage)
         self._connections = {
             topic: self._writer.add_connection(topic, msgtype, typestore=typestore,
                                                offered_qos_profiles=[sample_qos(qos_depth)])
             for topic, msgtype in topics.items()}
+        self.max_queue = int(max_queue)
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
-        self._error: BaseException | None = None
+        self.dropped: Counter[str] = Counter()   # topic -> messages the full queue refused
+        self.failure: str | None = None          # one line, set at the first write error
         self.written = 0
         self._closed = False
         self._thread = threading.Thread(target=self._run, name='bag-writer', daemon=True)
         self._thread.start()
 
-    def write(self, topic: str, log_time_ns: int, data: bytes) -> None:
+    def write(self, topic: str, log_time_ns: int, data: bytes) -> bool:
+        if self.failure is not None:
+            return False
+        if self._queue.qsize() >= self.max_queue:
+            self.dropped[topic] += 1
+            return False
         self._queue.put((topic, log_time_ns, data))
+        return True
 
     def backlog(self) -> int:
         """Messages received but not yet handed to the file format (approximate)."""
@@ -129,20 +206,43 @@ class BagWriter:
                     # chunk is complete, so a flush never leaves half a chunk behind.
                     writer.storage.bio.flush()
                     next_flush = now + FLUSH_PERIOD_S
-        except BaseException as error:  # surfaced by close(); the thread must not die silently
-            self._error = error
+        except BaseException as error:  # the thread must not die silently
+            self.failure = f'{self.path}: writing failed: {_cause(error)}'
 
     def close(self) -> None:
-        """Write everything queued, the MCAP summary and metadata.yaml. Idempotent."""
+        """Write everything queued, the MCAP summary and metadata.yaml. Idempotent.
+
+        After a write error: the file is cut to its last complete record and
+        BagWriteError says what it still holds."""
         if self._closed:
             return
         self._closed = True
-        self._queue.put(None)
-        self._thread.join()
-        if self._error is not None:
+        if self._thread.is_alive():   # else it stopped at a write error
+            self._queue.put(None)
+            self._thread.join()
+        if self.failure is None:
+            try:
+                self._writer.close()
+                return
+            except Exception as error:  # noqa: BLE001 - e.g. the summary on a full disk
+                self.failure = f'{self.path}: closing failed: {_cause(error)}'
+        raise BagWriteError(f'{self.failure}; {self._salvage()}')
+
+    def _salvage(self) -> str:
+        """Cut the .mcap after its last complete record; what it holds, as text."""
+        from sil_bag.recovery import cut_to_complete_records
+        try:
             self._writer.abort()
-            raise BagWriteError(f'{self.path}: writing failed: {self._error}')
-        self._writer.close()
+        except OSError:
+            pass          # the buffered tail could not be flushed either
+        try:
+            messages, last_ns = cut_to_complete_records(self.mcap_path)
+        except OSError as error:
+            return f'the bag could not be cut to its readable part: {_cause(error)}'
+        if not messages:
+            return 'the bag holds no readable message'
+        return (f'the bag holds the {messages} messages up to t = {last_ns / 1e9:.3f} s '
+                f'(readable, not closed: `recover` rewrites it as a closed bag)')
 
     def __enter__(self) -> BagWriter:
         return self

@@ -71,6 +71,45 @@ def node_parameters(node: Node) -> dict[str, Any]:
     return load_parameters(None, overrides)
 
 
+def command_line_overrides(args: list[str]) -> dict[str, str]:
+    """``name -> value text`` of every ``-p/--param name:=value`` after ``--ros-args``."""
+    overrides, in_ros_args, tokens = {}, False, iter(args)
+    for token in tokens:
+        if token == '--ros-args':
+            in_ros_args = True
+        elif token == '--':
+            in_ros_args = False
+        elif in_ros_args and token in ('-p', '--param'):
+            name, separator, value = next(tokens, '').partition(':=')
+            if separator:
+                overrides[name] = value
+    return overrides
+
+
+def check_overrides_applied(node: Node, overrides: dict[str, str]) -> None:
+    """A ParameterError for a ``-p`` value ROS did not apply.
+
+    rcl silently drops a ``-p`` value of another type than the params file's, e.g.
+    ``-p supervisor.stale_timeout_s:=abc`` over the file's 0.5: the node ran on 0.5,
+    printing nothing.
+    """
+    import yaml
+    for name, text in overrides.items():
+        if not node.has_parameter(name):
+            continue
+        try:
+            wanted = yaml.safe_load(text)
+        except yaml.YAMLError:
+            wanted = text
+        actual = node.get_parameter(name).value
+        if isinstance(actual, (list, tuple)) or hasattr(actual, 'tolist'):
+            actual = list(actual)
+        if type(wanted) is not type(actual) or wanted != actual:
+            raise ParameterError(
+                f'parameter {name}: -p value {text!r} was not applied by ROS (it kept '
+                f'{actual!r} of the parameter file: give a {type(actual).__name__})')
+
+
 def make_executor():
     """The executor of every node: EventsExecutor keeps up with 1 kHz where others did not."""
     from rclpy.experimental import EventsExecutor
@@ -98,10 +137,11 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None,
              spin: Callable[[Node, Any, list], int] | None = None) -> int:
     """Create the node, spin it until shutdown or ``done(node)``, and exit cleanly.
 
-    Ctrl-C and SIGTERM are a normal stop; a bad parameter is a one-line error, exit 2.
-    ``spin(node, executor, stop)`` replaces the spin loop (``stop`` becomes non-empty on a
-    signal) and returns the exit status. At the end the node's ``close()`` runs if it has
-    one, and its publishers are flushed (:func:`flush_publishers`).
+    Ctrl-C and SIGTERM are a normal stop; a bad parameter, or a file the node cannot
+    open, is a one-line error, exit 2. ``spin(node, executor, stop)`` replaces the spin
+    loop (``stop`` becomes non-empty on a signal) and returns the exit status. At the end
+    the node's ``close()`` runs if it has one (a non-zero int it returns is the exit
+    status), and its publishers are flushed (:func:`flush_publishers`).
     """
     try:
         rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
@@ -115,7 +155,9 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None,
         signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
         try:
             node = factory()
-        except (ParameterError, ValueError) as error:
+            check_overrides_applied(node, command_line_overrides(
+                list(sys.argv if args is None else args)))
+        except (ParameterError, ValueError, OSError) as error:
             print(f'error: {error}', file=sys.stderr)
             return 2
         executor = make_executor()
@@ -131,7 +173,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None,
         finally:
             close = getattr(node, 'close', None)
             if close is not None:
-                close()
+                status = close() or status
             late = flush_publishers(node)
             if late:
                 print(f'warning: {node.get_name()}: not every subscriber acknowledged the last '

@@ -4,6 +4,10 @@
 
 Bag time stamps are the messages' sample times (header.stamp, or /clock's clock), like
 ``ros2 bag record --use-sim-time``. At exit it reports per-sample topics' counts and gaps.
+
+It never fails silently: the first write error (a full disk) stops it with one line naming
+the bag, the cause and what the bag still holds (cut to its last complete record, readable),
+exit status 1; messages its bounded queue had to drop are counted, reported, exit status 1.
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import struct
 import sys
 import time
 from functools import partial
@@ -20,7 +25,7 @@ from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
 from sil_bag.topics import contract_topics, message_class, per_sample_topics, stamp_ns_of_cdr
-from sil_bag.writer import BagWriter, GapCounter
+from sil_bag.writer import BagWriteError, BagWriter, GapCounter
 from sil_common.contract import sample_time_ns
 from sil_common.parameters import get_float
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
@@ -42,6 +47,7 @@ class Recorder(Node):
                                      partial(self.on_message, topic), SAMPLE_QOS, raw=True)
         self.stop_requested_at: float | None = None
         self.last_message_at = time.monotonic()
+        self.undecodable = 0
         print(f'recording {len(topics)} topics to {output}', flush=True)
 
     def request_stop(self, *_) -> None:
@@ -49,6 +55,8 @@ class Recorder(Node):
             self.stop_requested_at = time.monotonic()
 
     def drained(self) -> bool:
+        if self.writer.failure is not None:
+            return True               # writing failed: stop now, close() says why
         if self.stop_requested_at is None:
             return False
         now = time.monotonic()
@@ -56,14 +64,30 @@ class Recorder(Node):
                 or now - self.stop_requested_at > DRAIN_MAX_S)
 
     def on_message(self, topic: str, data: bytes) -> None:
-        stamp_ns = stamp_ns_of_cdr(data)
+        try:
+            stamp_ns = stamp_ns_of_cdr(data)
+        except (struct.error, IndexError):
+            self.undecodable += 1
+            self.get_logger().warning(f'{topic}: {len(data)} bytes without a stamp, not '
+                                      f'recorded ({self.undecodable} so far)',
+                                      throttle_duration_sec=1.0)
+            return
         self.last_message_at = time.monotonic()
         self.gaps.add(topic, stamp_ns)
-        self.writer.write(topic, stamp_ns, data)
+        if not self.writer.write(topic, stamp_ns, data) and self.writer.failure is None \
+                and sum(self.writer.dropped.values()) == 1:
+            self.get_logger().error(f'the writer is {self.writer.max_queue} messages behind: '
+                                    'dropping messages (counted, reported at the end)')
 
-    def close(self) -> None:
-        self.writer.close()
-        print(f'bag closed: {self.writer.path} ({self.writer.written} messages)')
+    def close(self) -> int:
+        """Close the bag and report; the exit status (1: the bag lacks data it was sent)."""
+        status = 0
+        try:
+            self.writer.close()
+            print(f'bag closed: {self.writer.path} ({self.writer.written} messages)')
+        except BagWriteError as error:
+            print(f'error: recorder: {error}', file=sys.stderr, flush=True)
+            status = 1
         for line in self.gaps.report():
             print('  ' + line)
         missing = self.gaps.total_missing()
@@ -71,6 +95,17 @@ class Recorder(Node):
             print('gaps: no per-sample message received', flush=True)
         else:
             print(f'gaps: {missing} samples missing' if missing else 'gaps: none', flush=True)
+        dropped = self.writer.dropped
+        if dropped:
+            print(f'error: recorder: dropped {sum(dropped.values())} messages the writer could '
+                  f'not keep up with (queue of {self.writer.max_queue}): '
+                  + ', '.join(f'{t} {n}' for t, n in sorted(dropped.items())),
+                  file=sys.stderr, flush=True)
+            status = 1
+        if self.undecodable:
+            print(f'warning: recorder: {self.undecodable} messages without a stamp not '
+                  'recorded', file=sys.stderr, flush=True)
+        return status
 
 
 def default_bag_path() -> Path:
