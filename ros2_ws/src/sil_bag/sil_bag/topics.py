@@ -45,10 +45,20 @@ def per_sample_topics(n_observers: int = contract.N_OBSERVERS) -> set[str]:
             contract.STATE, contract.COMMAND, *residual_topics(n_observers)}
 
 
+# The message types of the contract and the module each class lives in. Only these are
+# ever imported: a type name read from a bag must not choose a Python module to import.
+CONTRACT_TYPES = {JOINT_STATE: 'sensor_msgs.msg', DIAGNOSTIC_ARRAY: 'diagnostic_msgs.msg',
+                  ACCEL_STAMPED: 'geometry_msgs.msg', CLOCK_TYPE: 'rosgraph_msgs.msg'}
+
+
 def message_class(msgtype: str):
-    """The rclpy message class of ``pkg/msg/Name``."""
-    package, _, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{package}.msg'), name)
+    """The rclpy message class of a contract type ``pkg/msg/Name``; a ValueError for any
+    other type."""
+    module = CONTRACT_TYPES.get(msgtype)
+    if module is None:
+        raise ValueError(f'message type {msgtype!r} is not one of the contract '
+                         f'({", ".join(sorted(CONTRACT_TYPES))})')
+    return getattr(importlib.import_module(module), msgtype.rsplit('/', 1)[1])
 
 
 _STAMP = struct.Struct('<iI')

@@ -24,7 +24,7 @@ from rosgraph_msgs.msg import Clock
 
 from sil_bag.reader import BagError, read_bag
 from sil_bag.replay_core import PaceGate, replay_topics, sample_groups, wall_offset_s
-from sil_bag.topics import contract_topics, message_class, stamp_ns_of_cdr
+from sil_bag.topics import CONTRACT_TYPES, contract_topics, message_class, stamp_ns_of_cdr
 from sil_common.contract import CLOCK, ns_to_stamp, sample_time_ns
 from sil_common.parameters import get_float
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
@@ -122,6 +122,22 @@ def replay(node: Replay, executor, stop: list) -> tuple[int, float]:
     return published, time.monotonic() - start
 
 
+def contract_typed(types: dict[str, str], topics: list[str]) -> tuple[list[str], list[str]]:
+    """(topics replayed, problems of the others): a contract topic must have its contract
+    type; any other topic a type of the contract (no other message class is loaded)."""
+    contract = contract_topics()
+    kept, problems = [], []
+    for topic in topics:
+        msgtype = types[topic]
+        if topic in contract and msgtype != contract[topic]:
+            problems.append(f'{topic} has type {msgtype}, the contract says {contract[topic]}')
+        elif msgtype not in CONTRACT_TYPES:
+            problems.append(f'{topic} has type {msgtype}, not a type of the contract')
+        else:
+            kept.append(topic)
+    return kept, problems
+
+
 def parse_arguments(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog='replay', description=__doc__.splitlines()[0])
     parser.add_argument('bag', help='bag directory or .mcap file')
@@ -162,7 +178,11 @@ def main(args=None):
     options = parse_arguments(remove_ros_args(argv)[1:])
     try:
         bag = read_bag(options.bag)
-        topics = replay_topics(bag, options.topics)
+        topics, skipped = contract_typed(bag.types, replay_topics(bag, options.topics))
+        for problem in skipped:
+            print(f'warning: {bag.path}: {problem}: not replayed', file=sys.stderr)
+        if not topics:
+            raise ValueError(f'{bag.path}: no topic of a contract type to replay')
         groups = list(sample_groups(bag, topics))
     except (BagError, ValueError) as error:
         print(f'error: {error}', file=sys.stderr)
