@@ -148,7 +148,11 @@ def main() -> int:
                              'as JSON to this file; measures latency')
     args = parser.parse_args()
 
+    # LOCALHOST unless env.sh loaded the loopback DDS profile (sil_common.ros leaves
+    # discovery to it then: SYSTEM_DEFAULT)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    from sil_common.ros import confine_dds_to_loopback_profile
+    confine_dds_to_loopback_profile()
     from building_sim.scenario import ScenarioError, load_scenario
     from sil_common import contract
     from sil_common.parameters import (
