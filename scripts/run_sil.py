@@ -346,10 +346,12 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
     executor = make_executor()
     watcher = watcher_factory()
     nodes = [watcher, ControllerNode(), UioBankNode(), SupervisorNode()]
+    recorder = None
     if record and recorder_in_process:
         from sil_bag.nodes.recorder import Recorder
         from sil_bag.topics import contract_topics
-        nodes.append(Recorder(bag, contract_topics(), overwrite=False))
+        recorder = Recorder(bag, contract_topics(), overwrite=False)
+        nodes.append(recorder)
     elif record:
         start_recorder(graph, bag, ros_args)
     simulator = SimulatorNode()
@@ -364,6 +366,11 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
 
     def recorder_died() -> bool:
         nonlocal exit_code
+        failure = recorder.writer.failure if recorder is not None else None
+        if failure is not None:          # the in-process recorder's write error
+            print(f'[run] error: recorder: {failure}; stopping the run', file=sys.stderr)
+            exit_code = 1
+            return True
         for name, code in graph.dead():
             graph.report_death(name, code)
             exit_code = 1
@@ -388,8 +395,8 @@ def run_single_process(params_file, sim_overrides, record, bag, scenario,
     finally:
         for node in reversed(nodes):
             close = getattr(node, 'close', None)
-            if close is not None:
-                close()
+            if close is not None and close() and not exit_code:   # the recorder's status
+                exit_code = 1
             if not recorder_in_process:    # the recorder process acknowledges what it got
                 flush_publishers(node)
             node.destroy_node()
