@@ -52,6 +52,7 @@ class Graph:
     def __init__(self, log_dir: Path):
         self.log_dir = log_dir
         self.processes: dict[str, subprocess.Popen] = {}
+        self.reported: set[str] = set()       # deaths already reported during the run
         self.lock = threading.Lock()
 
     def start(self, name: str, command: list[str], echo: bool = False) -> None:
@@ -83,8 +84,24 @@ class Graph:
         return used
 
     def report_death(self, name: str, code: int) -> None:
+        self.reported.add(name)
         print(f'[run] error: node {name} died with exit status {code}; stopping the run '
               f'(log: {self.log_dir / (name + ".log")})', file=sys.stderr)
+
+    def report_exit_statuses(self) -> list[str]:
+        """After stop(): name every node that did not exit with status 0 (the recorder's
+        full disk, a node that ignored SIGINT and SIGTERM...); the names."""
+        failed = []
+        for name, process in self.processes.items():
+            code = process.poll()
+            if code == 0 or name in self.reported:
+                continue
+            failed.append(name)
+            how = (f'was killed by signal {-code}' if code is not None and code < 0
+                   else f'exited with status {code}')
+            print(f'[run] error: node {name} {how} (log: {self.log_dir / (name + ".log")})',
+                  file=sys.stderr, flush=True)
+        return failed
 
     def dead(self) -> list[tuple[str, int]]:
         return [(name, p.returncode) for name, p in self.processes.items()
@@ -136,7 +153,11 @@ def main() -> int:
                              'as JSON to this file; measures latency')
     args = parser.parse_args()
 
+    # LOCALHOST unless env.sh loaded the loopback DDS profile (sil_common.ros leaves
+    # discovery to it then: SYSTEM_DEFAULT)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    from sil_common.ros import confine_dds_to_loopback_profile
+    confine_dds_to_loopback_profile()
     from building_sim.scenario import ScenarioError, load_scenario
     from sil_common.parameters import (
         default_parameter_file,
@@ -155,6 +176,10 @@ def main() -> int:
             raise ValueError('--scenario: empty name')
         scenario_name = args.scenario or params['simulator.scenario']
         scenario = load_scenario(scenario_name)
+        # the simulator's own checks (a run shorter than one sample, a fault on a damper
+        # the building lacks...) here, before any node starts
+        from building_sim.simulation import BuildingSimulator
+        BuildingSimulator(params, scenario)
         args.mode = args.mode or params['simulator.mode']
         if args.mode not in ('lockstep', 'realtime'):
             raise ValueError(f'{params_file}: simulator.mode {args.mode!r} is not lockstep or '
@@ -244,8 +269,7 @@ def main() -> int:
             print('[run] interrupted: stopping every node')
             exit_code = 130
         elif simulator.returncode not in (None, 0):
-            print(f'[run] error: node simulator exited with status {simulator.returncode}',
-                  file=sys.stderr)
+            graph.report_death('simulator', simulator.returncode)
             exit_code = 1
         else:
             # let the last diagnoses arrive before the supervisor is stopped
@@ -263,6 +287,8 @@ def main() -> int:
         executor.shutdown(timeout_sec=1.0)
         watcher.destroy_node()
         rclpy.try_shutdown()
+    if graph.report_exit_statuses() and exit_code == 0:
+        exit_code = 1
     print_summary(scenario, watcher, bag if record else None)
     if args.stats:
         match = DONE.search((log_dir / 'simulator.log').read_text())
@@ -367,9 +393,11 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
     executor = make_executor()
     watcher = watcher_factory()
     nodes = [watcher, ControllerNode(), UioBankNode(), SupervisorNode()]
+    recorder = None
     if record and recorder_in_process:
         from sil_bag.nodes.recorder import Recorder
-        nodes.append(Recorder(bag, recorded, overwrite=False))
+        recorder = Recorder(bag, recorded, overwrite=False)
+        nodes.append(recorder)
     elif record:
         start_recorder(graph, bag, ros_args, recorded)
     simulator = SimulatorNode()
@@ -384,6 +412,11 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
 
     def recorder_died() -> bool:
         nonlocal exit_code
+        failure = recorder.writer.failure if recorder is not None else None
+        if failure is not None:          # the in-process recorder's write error
+            print(f'[run] error: recorder: {failure}; stopping the run', file=sys.stderr)
+            exit_code = 1
+            return True
         for name, code in graph.dead():
             graph.report_death(name, code)
             exit_code = 1
@@ -408,14 +441,16 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
     finally:
         for node in reversed(nodes):
             close = getattr(node, 'close', None)
-            if close is not None:
-                close()
+            if close is not None and close() and not exit_code:   # the recorder's status
+                exit_code = 1
             if not recorder_in_process:    # the recorder process acknowledges what it got
                 flush_publishers(node)
             node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown()
         graph.stop()
+    if graph.report_exit_statuses() and not exit_code:
+        exit_code = 1
     print_summary(scenario, watcher, bag if record else None)
     if stats_path:
         write_stats(stats_path, {'samples': simulator.sim.index,

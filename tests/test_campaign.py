@@ -140,7 +140,7 @@ duration_s: 2.0
 bank: robust
 sensor_noise: {seed: [1, 2]}
 faults:
-  - {component: [sensor_2, actuator_2], kind: [bias, additive], magnitude: [0.01, 3.0e+4],
+  - {component: [sensor_2, actuator_2], kind: [bias, additive], magnitude: [0.01, 50.0],
      start_s: 1.0}
   - {component: actuator_3, kind: stuck, magnitude: [1, 2], start_s: 1.0}
 fault_free: true
@@ -154,8 +154,8 @@ def test_spec_expands_to_the_grid_with_stable_content_ids(tmp_path):
     assert len(runs) == 2 * (1 + 2 * 2 + 1)
     faults = {(r['fault_component'], r['fault_kind'], r['fault_magnitude']) for r in runs}
     assert faults == {(None, None, None), ('sensor_2', 'bias', 0.01),
-                      ('sensor_2', 'bias', 3.0e4), ('actuator_2', 'additive', 0.01),
-                      ('actuator_2', 'additive', 3.0e4), ('actuator_3', 'stuck', None)}
+                      ('sensor_2', 'bias', 50.0), ('actuator_2', 'additive', 0.01),
+                      ('actuator_2', 'additive', 50.0), ('actuator_3', 'stuck', None)}
     assert {r['noise_seed'] for r in runs} == {1, 2}
     assert all(r['run_id'] == run_id(r) for r in runs) and len({r['run_id'] for r in runs}) \
         == len(runs)
@@ -248,8 +248,10 @@ def test_bad_command_lines_are_one_line_errors(tmp_path, capsys):
 
 def test_a_run_that_raises_is_a_row_with_its_error(tmp_path):
     spec = ('scenario: fault_free\nduration_s: 0.5\nfaults:\n  - {component: sensor_1, '
-            'kind: bias, magnitude: 1.0e+308, start_s: 0.1}\n')     # LQR forces overflow
-    run = parse_spec(spec, 'diverging.yaml', tmp_path).runs[0]
+            'kind: bias, magnitude: 1.0, start_s: 0.1}\n')
+    # a spec cannot ask for more than the scenario schema's bounds (100 m/s); a run spec
+    # handed to the engine directly can: the LQR forces overflow
+    run = dict(parse_spec(spec, 'diverging.yaml', tmp_path).runs[0], fault_magnitude=1.0e308)
     row = run_one(run)
     assert row['error'].startswith('PlantDivergedError: the plant state is not finite')
     assert all(row[c] is None for c in SCORE_COLUMNS if c not in ('error', 'elapsed_s'))
@@ -305,21 +307,17 @@ def test_campaign_on_the_cluster_equals_the_runs_one_by_one(cluster, tmp_path, c
     spec = tmp_path / 'small.yaml'
     spec.write_text(SPEC.replace('[1, 2]', '[1]')
                     + 'ground_motion:\n  - scenario\n  - {kind: csv, file: pulse.csv, '
-                    'dt_s: 0.2, peak_m_s2: 2.0}\ngroups:\n  - {name: grid}\n'
-                    '  - name: diverging\n    sensor_noise: {seed: 1}\n    ground_motion: '
-                    'scenario\n    fault_free: false\n    faults:\n      - {component: '
-                    'sensor_1, kind: bias, magnitude: 1.0e+308, start_s: 1.0}\n')
+                    'dt_s: 0.2, peak_m_s2: 2.0}\ngroups:\n  - {name: grid}\n')
     out = tmp_path / 'out'
     assert command.run_campaign(spec, out, resume=False, client=client, progress=False) == 0
     rows, metadata = read_table(out)
     plan = load_spec(spec).runs
-    assert len(plan) == 2 * 6 + 1     # 2 motions x (fault-free + 5 faults), diverging
+    assert len(plan) == 2 * 6         # 2 motions x (fault-free + 5 faults)
     serial = {run['run_id']: _comparable(run_one(run)) for run in plan}
     assert sorted(r['run_id'] for r in rows) == sorted(serial)
     for row in rows:
         assert _comparable(row) == serial[row['run_id']], row['run_id']
-    errors = [r for r in rows if r['error']]
-    assert len(errors) == 1 and errors[0]['group'] == 'diverging'
+    assert [r for r in rows if r['error']] == []
     assert metadata['planned'] == len(plan)
     # the summary from the table alone: rebuilt identically, and its numbers by hand
     summary = (out / 'summary.md').read_text()
@@ -329,14 +327,13 @@ def test_campaign_on_the_cluster_equals_the_runs_one_by_one(cluster, tmp_path, c
     assert (out / 'summary.md').read_text() == summary
     assert (out / 'probability_grid.png').stat().st_size > 0
     cell = [r for r in rows if r['group'] == 'grid' and r['fault_component'] == 'sensor_2'
-            and r['fault_magnitude'] == 3.0e4]
+            and r['fault_magnitude'] == 50.0]
     isolated = sum(bool(r['isolated']) for r in cell) / len(cell)
     line = next(t for t in summary.splitlines()
-                if t.startswith('| robust | sensor_2 | bias | 30000 m/s |'))
+                if t.startswith('| robust | sensor_2 | bias | 50 m/s |'))
     assert line.split(' | ')[4:7] == [str(len(cell)),
                                       f'{sum(bool(r["detected"]) for r in cell) / len(cell):.2f}',
                                       f'{isolated:.2f}']
-    assert '| 1 | PlantDivergedError: the plant state is not finite' in summary
     text, _ = summarise(rows, metadata)
     assert text + '\n' in summary
     assert all(in_time(r, 1.0) == (r['isolated'] and r['isolation_delay_s'] <= 1.0
@@ -353,7 +350,7 @@ duration_s: 2.0
 bank: robust
 sensor_noise: {seed: [1, 2, 3, 4]}
 faults:
-  - {component: [sensor_2, actuator_2], kind: [bias, additive], magnitude: [0.01, 3.0e+4],
+  - {component: [sensor_2, actuator_2], kind: [bias, additive], magnitude: [0.01, 50.0],
      start_s: 1.0}
 """
 

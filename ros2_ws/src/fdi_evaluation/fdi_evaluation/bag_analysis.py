@@ -89,7 +89,9 @@ def contract_topics_types(bag_types: Mapping[str, str]) -> dict[str, str]:
 
 
 def _merge(parts: list[dict], topics: list[str]) -> dict:
-    merged = {'notes': parts[0]['notes'], 'path': parts[0]['path']}
+    # every part's notes, once each (a corrupt chunk is noted by the part that read it)
+    notes = list(dict.fromkeys(note for p in parts for note in p['notes']))
+    merged = {'notes': notes, 'path': parts[0]['path']}
     topics = [t for t in parts[0] if t not in ('notes', 'path')]
     for topic in topics:
         pieces = [p[topic] for p in parts]

@@ -9,6 +9,12 @@ rejected and counted as out of order. A stream declared with a size has its valu
 checked (that many finite floats) and bad ones rejected as invalid; a stream without one
 passes its values on as they are, for the consumer to judge (the supervisor turns them
 into a STALE diagnosis of that sample).
+
+With ``sample_time_ns`` every stream's stamps also pass a ``sil_common.stamps`` guard: a
+stamp far ahead of the stream's last one is refused (counted ``ahead``) instead of
+moving the mark past every normal sample, and a time reset (a new run, a restarted bag)
+clears the pending samples and the last released stamp; ``resets`` counts them, and the
+node that owns the pairer drops the state it built on the old timeline when it grows.
 """
 
 from __future__ import annotations
@@ -19,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from sil_common.stamps import AHEAD, BEHIND, RESET, StreamGuards
+
 # Incomplete samples kept at most (1 s at 1 kHz): beyond that the oldest is dropped.
 MAX_PENDING = 1000
 
@@ -28,12 +36,13 @@ class PairingCounters:
     unpaired: int = 0        # messages dropped because a partner of their stamp never came
     out_of_order: int = 0    # stamp at or before the last released one, or received twice
     invalid: int = 0         # wrong length or NaN/inf (streams with a size), or no stamp
+    ahead: int = 0           # stamp too far ahead of its stream's last one (stamp guard)
     released: int = 0        # complete samples handed on
 
     @property
     def skipped(self) -> int:
-        """Messages that were not handed on (unpaired, out of order or invalid)."""
-        return self.unpaired + self.out_of_order + self.invalid
+        """Messages that were not handed on (unpaired, out of order, invalid or ahead)."""
+        return self.unpaired + self.out_of_order + self.invalid + self.ahead
 
 
 class StampPairer:
@@ -43,7 +52,7 @@ class StampPairer:
     """
 
     def __init__(self, streams: Sequence[str] | Mapping[str, int | None],
-                 max_pending: int = MAX_PENDING):
+                 max_pending: int = MAX_PENDING, sample_time_ns: int | None = None):
         sizes = streams if isinstance(streams, Mapping) else dict.fromkeys(streams)
         self.sizes: dict[str, int | None] = dict(sizes)
         self.streams = tuple(self.sizes)
@@ -52,6 +61,9 @@ class StampPairer:
         self.last_released_ns: int | None = None
         self.counters = PairingCounters()
         self.last_problem = ''
+        self.guards = (None if sample_time_ns is None
+                       else StreamGuards(self.streams, sample_time_ns))
+        self.resets = 0              # time resets seen: the owner clears its state
 
     def add(self, stream: str, stamp_ns: int, values) -> list[tuple[int, dict[str, Any]]]:
         """Store one message; the samples it completes (at most one), oldest first."""
@@ -86,6 +98,20 @@ class StampPairer:
                 return None, self.reject('invalid', f'{stream} stamped {stamp_ns} ns has '
                                          f'{vector.size} values (need {size} finite)')
             values = vector
+        # the stamp guard sees only messages whose values are usable: a bad message must
+        # not move a stream's timeline
+        if self.guards is not None:
+            verdict = self.guards.admit(stream, stamp_ns)
+            if verdict == RESET:           # a new timeline: nothing pending can complete
+                self.pending.clear()
+                self.last_released_ns = None
+                self.resets += 1
+                self.last_problem = f'{stream}: {self.guards.problem(stream)}'
+            elif verdict == AHEAD:
+                return None, self.reject('ahead', f'{stream}: {self.guards.problem(stream)}')
+            elif verdict == BEHIND:
+                return None, self.reject('out_of_order',
+                                         f'{stream}: {self.guards.problem(stream)}')
         if self.last_released_ns is not None and stamp_ns <= self.last_released_ns:
             return None, self.reject('out_of_order', f'{stream} stamped {stamp_ns} ns is at '
                                      f'or before the last paired sample '

@@ -66,7 +66,8 @@ class SupervisorNode(Node):
                            else contract.residual_topics(self.n_observers))
         self.topics = residual_topics + [MEASUREMENT, COMMAND]
         # values unchecked: the supervisor answers a bad one with a STALE diagnosis
-        self.pairer = StampPairer(self.topics)
+        self.pairer = StampPairer(self.topics,
+                                  sample_time_ns=self.supervisor.config.sample_time_ns)
         self.publisher = self.create_publisher(DiagnosticArray, DIAGNOSIS, SAMPLE_QOS)
         for topic in self.topics:
             field = 'effort' if topic == COMMAND else 'velocity'
@@ -104,8 +105,13 @@ class SupervisorNode(Node):
                                       f'messages)', throttle_duration_sec=1.0)
             if stamp is None:
                 return
-        skipped = self.pairer.counters.skipped
-        for time_ns, parts in self.pairer.add(topic, stamp, values):
+        skipped, resets = self.pairer.counters.skipped, self.pairer.resets
+        released = self.pairer.add(topic, stamp, values)
+        if self.pairer.resets > resets:      # a new timeline: a fresh supervisor
+            self.supervisor = Supervisor(self.supervisor.config)
+            self.last_time_ns = 0
+            self.get_logger().warning(f'{self.pairer.last_problem}; supervisor reset')
+        for time_ns, parts in released:
             residuals = self.residual_array([parts[t] for t in self.topics[:-2]])
             diagnosis = self.last_diagnosis = self.supervisor.step(
                 time_ns, residuals, parts[MEASUREMENT], parts[COMMAND])

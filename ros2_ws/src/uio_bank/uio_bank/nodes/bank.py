@@ -44,7 +44,8 @@ class UioBankNode(Node):
                                                       SAMPLE_QOS) for i in self.bank.observers]
         self.residual_bytes = cdr.JointStateEncoder(names, n_velocity=len(names))
         self.pairer = StampPairer({contract.MEASUREMENT: model.n_outputs,
-                                   contract.COMMAND: model.n_inputs})
+                                   contract.COMMAND: model.n_inputs},
+                                  sample_time_ns=contract.sample_time_ns(model.sample_time))
         self.rejected = 0
         self.create_subscription(JointState, contract.MEASUREMENT,
                                  lambda data: self.on_bytes(data, 'velocity', True), SAMPLE_QOS,
@@ -90,9 +91,13 @@ class UioBankNode(Node):
         self.on_values(contract.stamp_to_ns(msg.header.stamp), values, is_measurement)
 
     def on_values(self, stamp: int, values, is_measurement: bool) -> None:
-        before = self.pairer.counters.skipped
+        before, resets = self.pairer.counters.skipped, self.pairer.resets
         stream = contract.MEASUREMENT if is_measurement else contract.COMMAND
-        for time_ns, parts in self.pairer.add(stream, stamp, values):
+        released = self.pairer.add(stream, stamp, values)
+        if self.pairer.resets > resets:      # a new timeline: the observers start afresh
+            self.bank.reset()
+            self.get_logger().warning(f'{self.pairer.last_problem}; observers reset')
+        for time_ns, parts in released:
             residuals = self.bank.step(parts[contract.MEASUREMENT], parts[contract.COMMAND])
             if len(self.publishers_) == 1:
                 self.publishers_[0].publish(self.residual_bytes.encode(
