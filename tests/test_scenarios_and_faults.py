@@ -171,3 +171,171 @@ def test_actuator_fault_changes_only_its_force(healthy, kind, magnitude, expecte
     np.testing.assert_array_equal(faulty.measurement[:START_K + 1],
                                   healthy.measurement[:START_K + 1])
     assert np.all(faulty.measurement[START_K + 1] != healthy.measurement[START_K + 1])
+
+
+# -- MR damper and load-cell faults (building.actuator: mr) ---------------------------------
+
+MR_PARAMS = {**load_parameters(), 'building.actuator': 'mr'}
+V_MAX = 2.25
+
+
+def _mr_run(faults, command=None, load_cell_std_N=25.0, params=MR_PARAMS):
+    """Open loop (a known voltage law), El Centro-like shaking at 1.5 m/s^2, 3 Hz."""
+    scenario = Scenario(duration_s=0.5, ground_motion=GroundMotion(
+        kind='sinusoid', amplitude=1.5, amplitude_of='acceleration', frequency_hz=3.0),
+        sensor_noise=SensorNoise(std_m_s=1e-4, seed=3, load_cell_std_N=load_cell_std_N),
+        faults=tuple(faults))
+    return simulate(params, scenario, command=command or (lambda y: np.array([V_MAX, 1.0, 0.5])))
+
+
+@pytest.fixture(scope='module')
+def mr_healthy():
+    return _mr_run([])
+
+
+def _from_sample(k0, column, value, base=(V_MAX, 1.0, 0.5)):
+    """A voltage law that sets damper ``column`` to ``value`` from sample k0 on."""
+    counter = iter(range(10**6))
+
+    def law(y):
+        voltage = np.array(base)
+        if next(counter) >= k0:
+            voltage[column] = value
+        return voltage
+    return law
+
+
+@pytest.mark.parametrize('kind, magnitude, value', [
+    ('driver_failure', None, 0.0),          # passive-off from the onset
+    ('stuck_voltage', V_MAX, V_MAX),        # passive-on from the onset
+    ('stuck_voltage', 1.7, 1.7),
+])
+def test_driver_faults_equal_that_voltage_commanded(mr_healthy, kind, magnitude, value):
+    """Second computation: a healthy damper commanded the voltage the faulty driver outputs."""
+    column = 0 if kind == 'driver_failure' else 2
+    fault = Fault(f'actuator_{column + 1}', kind, START, magnitude or 0.0)
+    faulty = _mr_run([fault])
+    commanded = _mr_run([], _from_sample(START_K, column, value))
+    np.testing.assert_array_equal(faulty.command, mr_healthy.command)
+    np.testing.assert_array_equal(faulty.applied_force, commanded.applied_force)
+    np.testing.assert_array_equal(faulty.state, commanded.state)
+    # the driver lag: nothing changes at the onset, the force changes right after it
+    np.testing.assert_array_equal(faulty.applied_force[:START_K + 1],
+                                  mr_healthy.applied_force[:START_K + 1])
+    assert faulty.applied_force[START_K + 1, column] != mr_healthy.applied_force[START_K + 1,
+                                                                                 column]
+    assert faulty.fault_active[fault.component][START_K] and not \
+        faulty.fault_active[fault.component][START_K - 1]
+
+
+def test_mr_degradation_is_the_field_dependent_force_lost():
+    """Closed form: alpha, c0, c1 are linear in u and u follows v linearly, so a damper
+    with a fraction d of its field-dependent parts lost at voltage V is a healthy one at
+    (1 - d) V (from rest)."""
+    fraction = 0.6
+    voltages = np.array([V_MAX, 1.0, 0.5])
+    degraded = _mr_run([Fault('actuator_2', 'mr_degradation', 0.0, fraction)],
+                       lambda y: voltages)
+    healthy = _mr_run([], lambda y: voltages * [1.0, 1.0 - fraction, 1.0])
+    np.testing.assert_allclose(degraded.applied_force, healthy.applied_force, rtol=1e-9,
+                               atol=1e-6)
+    np.testing.assert_allclose(degraded.state, healthy.state, rtol=1e-9, atol=1e-15)
+    total_loss = _mr_run([Fault('actuator_2', 'mr_degradation', 0.0, 1.0)], lambda y: voltages)
+    passive_off = _mr_run([], lambda y: voltages * [1.0, 0.0, 1.0])
+    np.testing.assert_allclose(total_loss.applied_force, passive_off.applied_force, rtol=1e-9,
+                               atol=1e-6)
+
+
+def test_mr_degradation_acts_from_its_onset_on_its_damper(mr_healthy):
+    faulty = _mr_run([Fault('actuator_1', 'mr_degradation', START, 0.5)])
+    np.testing.assert_array_equal(faulty.applied_force[:START_K],
+                                  mr_healthy.applied_force[:START_K])
+    # the field-dependent coefficients drop at the onset: |f| smaller at once
+    assert abs(faulty.applied_force[START_K, 0]) < 0.9 * abs(mr_healthy.applied_force[START_K, 0])
+    np.testing.assert_array_equal(faulty.applied_force[START_K, 1:],
+                                  mr_healthy.applied_force[START_K, 1:])
+
+
+@pytest.mark.parametrize('kind, magnitude, expected', [
+    ('bias', 500.0, lambda f, t: f + 500.0),
+    ('drift', 2e3, lambda f, t: f + 2e3 * (t - START)),
+    ('gain', 0.8, lambda f, t: 0.8 * f),
+    ('intermittent', 300.0, lambda f, t: f + 300.0 * (((t - START) / 0.1) % 1.0 < 0.3)),
+])
+def test_load_cell_fault_changes_only_its_reading(mr_healthy, kind, magnitude, expected):
+    fault = Fault('load_cell_2', kind, START, magnitude, period_s=0.1, duty=0.3)
+    faulty = _mr_run([fault])
+    np.testing.assert_array_equal(faulty.state, mr_healthy.state)        # open loop
+    np.testing.assert_array_equal(faulty.applied_force, mr_healthy.applied_force)
+    np.testing.assert_array_equal(faulty.measurement, mr_healthy.measurement)
+    for i in (0, 2):
+        np.testing.assert_array_equal(faulty.measured_force[:, i], mr_healthy.measured_force[:, i])
+    np.testing.assert_array_equal(faulty.measured_force[:START_K, 1],
+                                  mr_healthy.measured_force[:START_K, 1])
+    t = mr_healthy.time_s[START_K:]
+    np.testing.assert_allclose(faulty.measured_force[START_K:, 1],
+                               expected(mr_healthy.measured_force[START_K:, 1], t), rtol=1e-12)
+    assert faulty.fault_active['load_cell_2'][START_K] and not faulty.fault_active[
+        'load_cell_2'][START_K - 1]
+
+
+def test_stuck_load_cell_holds_its_last_reading(mr_healthy):
+    faulty = _mr_run([Fault('load_cell_3', 'stuck', START, end_s=0.3)])
+    end_k = int(round(0.3 / TS))
+    np.testing.assert_array_equal(faulty.measured_force[START_K:end_k, 2],
+                                  mr_healthy.measured_force[START_K - 1, 2])
+    np.testing.assert_array_equal(faulty.measured_force[end_k:, 2],
+                                  mr_healthy.measured_force[end_k:, 2])
+    np.testing.assert_array_equal(faulty.measured_force[:, :2], mr_healthy.measured_force[:, :2])
+
+
+def test_load_cells_read_the_force_really_applied(mr_healthy):
+    """The paper's additive force fault with MR dampers: the applied force is the damper's
+    plus the magnitude, and the load cell (in series) reads it."""
+    faulty = _mr_run([Fault('actuator_2', 'additive', START, 2e3)])
+    np.testing.assert_array_equal(faulty.applied_force[:START_K],
+                                  mr_healthy.applied_force[:START_K])
+    assert faulty.applied_force[START_K, 1] == mr_healthy.applied_force[START_K, 1] + 2e3
+    noise = mr_healthy.measured_force - mr_healthy.applied_force
+    np.testing.assert_allclose(faulty.measured_force - faulty.applied_force, noise, atol=1e-9)
+
+
+def test_mr_fault_truth_names_the_load_cells(mr_healthy):
+    assert sorted(mr_healthy.fault_active) == sorted(
+        ['actuator_1', 'actuator_2', 'actuator_3', 'sensor_1', 'sensor_2', 'sensor_3',
+         'load_cell_1', 'load_cell_2', 'load_cell_3', 'ground_motion'])
+    assert 'load_cell_1' not in _open_loop([]).fault_active
+
+
+def test_new_fault_kinds_parse_and_bad_ones_name_line_and_problem():
+    scenario = parse_scenario(
+        'duration_s: 5\nsensor_noise: {std_m_s: 1e-4, load_cell_std_N: 30, seed: 2}\n'
+        'faults:\n'
+        '  - {component: actuator_1, kind: mr_degradation, start_s: 1, magnitude: 0.5}\n'
+        '  - {component: actuator_2, kind: driver_failure, start_s: 1}\n'
+        '  - {component: actuator_3, kind: stuck_voltage, start_s: 1, magnitude: 2.25}\n'
+        '  - {component: load_cell_2, kind: bias, start_s: 2, magnitude: 600}\n')
+    assert scenario.sensor_noise.load_cell_std_N == 30.0
+    assert [(f.component, f.target, f.index, f.kind) for f in scenario.faults] == [
+        ('actuator_1', 'actuator', 0, 'mr_degradation'),
+        ('actuator_2', 'actuator', 1, 'driver_failure'),
+        ('actuator_3', 'actuator', 2, 'stuck_voltage'),
+        ('load_cell_2', 'load_cell', 1, 'bias')]
+    for text, line, fragment in [
+        ('  - {component: actuator_1, kind: mr_degradation, start_s: 1, magnitude: 1.5}\n', 3,
+         'fraction in [0, 1]'),
+        ('  - {component: actuator_1, kind: stuck_voltage, start_s: 1}\n', 3,
+         "missing 'magnitude'"),
+        ('  - {component: actuator_1, kind: stuck_voltage, start_s: 1, magnitude: -1}\n', 3,
+         'must not be negative'),
+        ('  - {component: load_cell_4, kind: bias, start_s: 1, magnitude: 1}\n', 3,
+         "unknown 'load_cell_4'"),
+        ('  - {component: load_cell_1, kind: additive, start_s: 1, magnitude: 1}\n', 3,
+         "unknown 'additive'"),
+        ('  - {component: sensor_1, kind: driver_failure, start_s: 1}\n', 3,
+         "unknown 'driver_failure'"),
+    ]:
+        with pytest.raises(ScenarioError) as error:
+            parse_scenario('duration_s: 5\nfaults:\n' + text, 'bad.yaml')
+        assert str(error.value).startswith(f'bad.yaml:{line}:'), str(error.value)
+        assert fragment in str(error.value)

@@ -5,10 +5,13 @@ A scenario is a YAML file (see ``building_sim/scenarios/*.yaml`` for the shipped
     description: sensor 1 bias of 4 m/s at 13.33 s (paper, scenario 1)
     duration_s: 20.0
     ground_motion: {kind: elcentro, peak_m_s2: 1.0}
-    sensor_noise: {std_m_s: 1.0e-4, seed: 1}
+    sensor_noise: {std_m_s: 1.0e-4, seed: 1}      # load_cell_std_N: 50.0 with MR dampers
     model_mismatch: {stiffness_scale: 1.0, damping_scale: 1.0}
     faults:
       - {component: sensor_1, kind: bias, start_s: 13.33, magnitude: 4.0}
+
+Fault components are ``sensor_j``, ``actuator_i`` (damper i) and ``load_cell_i`` (the load
+cell of damper i, MR dampers only); their kinds are listed in ``building_sim.faults``.
 
 A malformed file fails at load time with ``ScenarioError`` naming the file, the line and
 the problem (unknown key, unknown component, negative time, wrong type).
@@ -24,7 +27,7 @@ from typing import Any
 
 import yaml
 
-from building_sim.faults import ACTUATOR_KINDS, SENSOR_KINDS, Fault
+from building_sim.faults import KINDS, NO_MAGNITUDE_KINDS, Fault
 from building_sim.ground_motion import GroundMotion
 
 
@@ -36,6 +39,7 @@ class ScenarioError(ValueError):
 class SensorNoise:
     std_m_s: float = 0.0           # white Gaussian noise on every velocity sensor (m/s)
     seed: int = 0
+    load_cell_std_N: float = 0.0   # white Gaussian noise on every load cell (N), MR only
 
 
 @dataclass(frozen=True)
@@ -134,11 +138,14 @@ def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
 
     noise = SensorNoise()
     if 'sensor_noise' in top:
-        sn = reader.mapping(top['sensor_noise'], 'sensor_noise', optional=('std_m_s', 'seed'))
+        sn = reader.mapping(top['sensor_noise'], 'sensor_noise',
+                            optional=('std_m_s', 'seed', 'load_cell_std_N'))
         noise = SensorNoise(
             std_m_s=reader.number(sn['std_m_s'], 'sensor_noise.std_m_s', non_negative=True)
             if 'std_m_s' in sn else 0.0,
-            seed=reader.integer(sn['seed'], 'sensor_noise.seed') if 'seed' in sn else 0)
+            seed=reader.integer(sn['seed'], 'sensor_noise.seed') if 'seed' in sn else 0,
+            load_cell_std_N=reader.number(sn['load_cell_std_N'], 'sensor_noise.load_cell_std_N',
+                                          non_negative=True) if 'load_cell_std_N' in sn else 0.0)
 
     mismatch = ModelMismatch()
     if 'model_mismatch' in top:
@@ -153,13 +160,14 @@ def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
         if not isinstance(node, yaml.SequenceNode):
             raise reader.error(node, 'faults must be a list')
         components = ([f'sensor_{j}' for j in range(1, n_stories + 1)]
-                      + [f'actuator_{i}' for i in range(1, n_dampers + 1)])
+                      + [f'actuator_{i}' for i in range(1, n_dampers + 1)]
+                      + [f'load_cell_{i}' for i in range(1, n_dampers + 1)])
         for number, item in enumerate(node.value, start=1):
             where = f'faults[{number}]'
             entry = reader.mapping(item, where, required=('component', 'kind', 'start_s'),
                                    optional=('magnitude', 'end_s', 'period_s', 'duty'))
             component = reader.choice(entry['component'], f'{where}.component', components)
-            kinds = SENSOR_KINDS if component.startswith('sensor') else ACTUATOR_KINDS
+            kinds = KINDS[component.rsplit('_', 1)[0]]
             kind = reader.choice(entry['kind'], f'{where}.kind', kinds)
             values = {key: reader.number(entry[key], f'{where}.{key}',
                                          non_negative=key != 'magnitude')
@@ -172,12 +180,16 @@ def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
             if kind == 'intermittent' and not 0 < values.get('duty', 0.5) <= 1:
                 raise reader.error(entry['duty'], f'{where}.duty is the fraction of each period '
                                    'the fault is on: in (0, 1]')
-            if kind != 'stuck' and 'magnitude' not in values:
+            if kind not in NO_MAGNITUDE_KINDS and 'magnitude' not in values:
                 # a default would inject nothing (bias 0) or zero the sensor (gain 0)
                 raise reader.error(item, f'{where} ({kind}) is missing \'magnitude\'')
-            if kind == 'loss_of_effectiveness' and not 0 <= values.get('magnitude', 0) <= 1:
+            if kind in ('loss_of_effectiveness', 'mr_degradation') and \
+                    not 0 <= values.get('magnitude', 0) <= 1:
+                raise reader.error(entry['magnitude'], f'{where}.magnitude of a '
+                                   f'{kind.replace("_", " ")} is a fraction in [0, 1]')
+            if kind == 'stuck_voltage' and values['magnitude'] < 0:
                 raise reader.error(entry['magnitude'],
-                                   f'{where}.magnitude of a loss of effectiveness is in [0, 1]')
+                                   f'{where}.magnitude of a stuck voltage (V) must not be negative')
             if values['start_s'] >= duration:
                 raise reader.error(entry['start_s'],
                                    f'{where}.start_s is not before duration_s = {duration}')

@@ -19,7 +19,12 @@
       damper_location: [-1.0, 1.0, 0.0,                 # L_u (eq. 3), n x m
                         0.0, -1.0, 1.0,
                         0.0, 0.0, -1.0]
+      actuator: ideal               # ideal: the command is the force (N), applied exactly (the
+                                    # paper); mr: an MR damper per location (damper section), the
+                                    # command is its voltage (V) and a load cell measures its force
     controller:
+      kind: lqr                      # lqr: forces (ideal actuator); clipped_optimal, passive_off
+                                     # (0 V), passive_on (V_max): voltages (building.actuator: mr)
       state_weight: 1.0e+3           # Q = state_weight * I (paper, section IV)
       input_weight: 1.0e-3           # R = input_weight * I (paper, section IV)
       force_limit_N: 0.0             # |u_i| <= limit; 0 means no limit
@@ -27,6 +32,14 @@
       estimator_ground_acceleration_std_m_s2: 1.0   # process noise: ground motion as white noise
       estimator_drift_std_m: 1.0e-5                 # process noise on each drift per sample
       estimator_measurement_std_m_s: 1.0e-4         # sensor noise std assumed by the filter
+      clipped_optimal:               # Dyke et al. 1996: v_i = V_max H((f_c,i - f_i) f_i), f_c of
+        state_weight: 3.0e+10        # an LQR (same estimator) with these weights, Q = q I, R = r I
+        input_weight: 1.0            # (docs/mr_damper.md: chosen so that f_c is the damper's size)
+    damper:                          # MR dampers (building.actuator: mr), docs/mr_damper.md
+      model: spencer1997             # building_sim/data/mr_damper_<model>.yaml (published values)
+      force_scale: 10.0              # multiplies every force parameter of the published device:
+                                     # 12.6 kN at V_max and 0.1 m/s, 2.9 kN at 0 V (docs)
+      substeps: 2                    # backward Euler sub-steps of the damper model per sample
     simulator:
       scenario: elcentro_sensor_fault   # shipped scenario name or path to a scenario YAML
       mode: lockstep                    # lockstep | realtime
