@@ -90,13 +90,20 @@ class LqrController:
         self.state_estimate = np.zeros(self.model.n_states)
         self._predicted = np.zeros(self.model.n_states)
 
-    def step(self, measurement: np.ndarray) -> np.ndarray:
-        """The damper command (N) answering the measured inter-story velocities (m/s)."""
+    def step(self, measurement: np.ndarray, applied_force: np.ndarray | None = None
+             ) -> np.ndarray:
+        """The damper command (N) answering the measured inter-story velocities (m/s).
+
+        The estimator predicts sample k+1 with the command, or with ``applied_force`` (N)
+        when the force acting over [t_k, t_k+1) is measured and differs from the command
+        (semi-active dampers: lqr_controller.clipped_optimal).
+        """
         model, design = self.model, self.design
         innovation = measurement - model.C @ self._predicted
         self.state_estimate = self._predicted + design.L @ innovation
         command = -design.K @ self.state_estimate
         if design.force_limit_N > 0:
             command = np.clip(command, -design.force_limit_N, design.force_limit_N)
-        self._predicted = model.A @ self.state_estimate + model.B @ command
+        force = command if applied_force is None else applied_force
+        self._predicted = model.A @ self.state_estimate + model.B @ force
         return command
