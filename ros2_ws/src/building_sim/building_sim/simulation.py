@@ -29,6 +29,7 @@ there), so the plant uses x0 = 0.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -157,9 +158,9 @@ class BuildingSimulator:
         measured_force = np.zeros(0)
         if self.mr:         # the force over [t_k, t_k+1) is known now: the damper's at t_k
             x, xdot = self.damper_motion(self.state)
-            force = -mr_damper.damper_force(
-                self.damper_parameters, self.damper_state, x, xdot,
-                self.faults.field_scale(time_s, self.model.n_dampers))
+            self._field_scale = self.faults.field_scale(time_s, self.model.n_dampers)
+            force = -mr_damper.damper_force(self.damper_parameters, self.damper_state, x, xdot,
+                                            self._field_scale)
             self.applied_force = self.faults.actuate(time_s, force)
             measured_force = self.faults.measure_force(
                 time_s, self.applied_force + self.load_cell_noise[k])
@@ -187,12 +188,13 @@ class BuildingSimulator:
             x_end, xdot_end = self.damper_motion(self.state)
             self.damper_state = mr_damper.advance(
                 p, self.damper_state, x_start, x_end, xdot_start, xdot_end, voltage,
-                self.sample_time_s, self.damper.substeps,
-                self.faults.field_scale(time_s, self.model.n_dampers))
+                self.sample_time_s, self.damper.substeps, self._field_scale)
         self.index += 1
         self._measured = False
-        if not (np.all(np.isfinite(self.state)) and np.all(np.isfinite(self.damper_state.z_m))
-                and np.all(np.isfinite(self.damper_state.y_m))):
+        # a NaN or inf in the damper state makes the dot products non-finite
+        if not (np.all(np.isfinite(self.state)) and (not self.mr or math.isfinite(
+                self.damper_state.z_m @ self.damper_state.z_m
+                + self.damper_state.y_m @ self.damper_state.y_m))):
             raise PlantDivergedError(
                 f'the plant state is not finite after t = {self.time_s(k):.3f} s (applied '
                 f'forces {self.applied_force} N): a fault magnitude or a command too large '
