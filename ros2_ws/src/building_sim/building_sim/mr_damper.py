@@ -28,6 +28,7 @@ Accuracy and cost against solve_ivp (Radau): tests/test_mr_damper.py, docs/mr_da
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -161,9 +162,9 @@ def advance(p: MrDamperParameters, state: MrDamperState, x_start_m: np.ndarray,
     """The state after ``duration_s`` with x and x' linear from their start to their end
     values and the command voltage held; ``substeps`` backward Euler steps."""
     h = duration_s / substeps
-    ends = np.arange(1, substeps + 1)[:, None]                  # sub-step ends, (N, 1)
-    x = x_start_m + (ends / substeps) * (x_end_m - x_start_m)    # (N, m)
-    xdot = xdot_start_m_s + (ends / substeps) * (xdot_end_m_s - xdot_start_m_s)
+    ends, fractions = _substep_ends(substeps)                   # (N, 1)
+    x = x_start_m + fractions * (x_end_m - x_start_m)            # (N, m)
+    xdot = xdot_start_m_s + fractions * (xdot_end_m_s - xdot_start_m_s)
     u = voltage_V + (state.u_V - voltage_V) * np.exp(-p.eta * h * ends)   # exact, v held
     alpha, c0, c1 = field_coefficients(p, u, field_scale)
     # implicit y: y1' = (alpha z1 + c0 x1' + k0 (x1 - y0)) / (c0 + c1 + h k0), so the
@@ -196,6 +197,13 @@ def advance(p: MrDamperParameters, state: MrDamperState, x_start_m: np.ndarray,
             z = np.minimum(np.maximum(z - residual / slope, -z_max), z_max)
         y = y + h * (qj * z + known)
     return MrDamperState(z, y, u[-1])
+
+
+@functools.cache
+def _substep_ends(substeps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-step ends 1..N and their fractions of the period, as (N, 1) columns."""
+    ends = np.arange(1, substeps + 1, dtype=float)[:, None]
+    return ends, ends / substeps
 
 
 @dataclass(frozen=True)

@@ -135,6 +135,7 @@ class BuildingSimulator:
                                     self.model.n_dampers)
         self.applied_force = np.zeros(self.plant.n_inputs)
         self.damper_state = mr_damper.rest_state(self.model.n_dampers if self.mr else 0)
+        self._motion = self.damper_motion(self.state) if self.mr else None   # at t_k
         self._measured = False
 
     def damper_motion(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -157,7 +158,7 @@ class BuildingSimulator:
         measurement = self.faults.measure(time_s, clean)
         measured_force = np.zeros(0)
         if self.mr:         # the force over [t_k, t_k+1) is known now: the damper's at t_k
-            x, xdot = self.damper_motion(self.state)
+            x, xdot = self._motion
             self._field_scale = self.faults.field_scale(time_s, self.model.n_dampers)
             force = -mr_damper.damper_force(self.damper_parameters, self.damper_state, x, xdot,
                                             self._field_scale)
@@ -177,15 +178,14 @@ class BuildingSimulator:
         time_s = self.time_s(k)
         if not self.mr:
             self.applied_force = self.faults.actuate(time_s, np.asarray(command, float))
-        previous = self.state
         self.state = (self.plant.A @ self.state + self.plant.B @ self.applied_force
                       + self.plant.B_d[:, 0] * self.ground_acceleration[k])
         if self.mr:
             p = self.damper_parameters
             voltage = self.faults.drive(time_s, np.clip(np.asarray(command, float), 0.0,
                                                         p.voltage_max_V))
-            x_start, xdot_start = self.damper_motion(previous)
-            x_end, xdot_end = self.damper_motion(self.state)
+            x_start, xdot_start = self._motion
+            self._motion = x_end, xdot_end = self.damper_motion(self.state)
             self.damper_state = mr_damper.advance(
                 p, self.damper_state, x_start, x_end, xdot_start, xdot_end, voltage,
                 self.sample_time_s, self.damper.substeps, self._field_scale)
