@@ -19,10 +19,11 @@ Integration (:func:`advance`): z' is stiff (its Jacobian reaches ~2e4 1/s at 0.2
 z-y coupling ~1.6e3 1/s at 2.25 V), so each sample period is split into a fixed number of
 backward (implicit) Euler sub-steps, L-stable at any step; u is integrated exactly (v is
 held over the period); y enters linearly and is eliminated, leaving one scalar equation
-in z per damper, solved by a fixed number of Newton iterations from the previous z (the
-equation is monotone in z while |z| <= (A / (beta + gamma))^(1/n), so the root is
-unique). The displacement and velocity are interpolated linearly over the period.
-Accuracy and cost against solve_ivp (Radau): tests/test_mr_damper.py, docs/mr_damper.md.
+in z per damper, solved by NEWTON_ITERATIONS Newton steps from the previous z (one: the
+linearly implicit Euler). For gamma >= beta the root lies in |z| <= z_max =
+(A / (beta + gamma))^(1/n), where the equation is monotone; each step is clipped there.
+The displacement and velocity are interpolated linearly over the period. Accuracy and
+cost against solve_ivp (Radau): tests/test_mr_damper.py, docs/mr_damper.md.
 """
 
 from __future__ import annotations
@@ -160,7 +161,7 @@ def advance(p: MrDamperParameters, state: MrDamperState, x_start_m: np.ndarray,
             voltage_V: np.ndarray, duration_s: float, substeps: int,
             field_scale: Any = 1.0) -> MrDamperState:
     """The state after ``duration_s`` with x and x' linear from their start to their end
-    values and the command voltage held; ``substeps`` backward Euler steps."""
+    values and the command voltage held; ``substeps`` backward Euler sub-steps."""
     h = duration_s / substeps
     ends, fractions = _substep_ends(substeps)                   # (N, 1)
     x = x_start_m + fractions * (x_end_m - x_start_m)            # (N, m)
