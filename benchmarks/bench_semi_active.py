@@ -213,7 +213,12 @@ def main() -> None:
         params['damper.force_scale'] = args.force_scale
     if args.state_weight is not None:
         params['controller.clipped_optimal.state_weight'] = args.state_weight
-    settings = mr_damper.DamperSettings.from_parameters(params)
+    try:
+        settings = mr_damper.DamperSettings.from_parameters(params)
+        if not params['controller.clipped_optimal.state_weight'] > 0:
+            raise ValueError('--state-weight must be positive')
+    except ValueError as error:
+        parser.error(str(error))
     print(f'damper: {settings.model} x {settings.force_scale:g}, {settings.substeps} sub-steps;'
           f' clipped-optimal Q = {params["controller.clipped_optimal.state_weight"]:g} I, '
           f'R = {params["controller.clipped_optimal.input_weight"]:g} I; load cells '
