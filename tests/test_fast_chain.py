@@ -256,9 +256,13 @@ def test_records_with_bad_samples_go_through_supervise(robust):
 
 
 def test_a_diverging_plant_raises_the_plant_error(params):
+    # beyond the scenario schema's bounds (a gain of at most 100): made in code, as a
+    # caller of the cores may
     scenario = parse_scenario(
         'duration_s: 0.5\nsensor_noise: {std_m_s: 1.0e-4, seed: 1}\nfaults:\n'
-        '  - {component: sensor_1, kind: gain, start_s: 0.0, magnitude: 1.0e+300}\n')
+        '  - {component: sensor_1, kind: gain, start_s: 0.0, magnitude: 2.0}\n')
+    scenario = scenario.replace(faults=(dataclasses.replace(scenario.faults[0],
+                                                            magnitude=1.0e300),))
     with np.errstate(all='ignore'), pytest.raises(PlantDivergedError, match='not finite'):
         fast_chain.simulate(params, scenario)
 

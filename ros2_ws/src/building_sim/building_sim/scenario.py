@@ -5,10 +5,13 @@ A scenario is a YAML file (see ``building_sim/scenarios/*.yaml`` for the shipped
     description: sensor 1 bias of 4 m/s at 13.33 s (paper, scenario 1)
     duration_s: 20.0
     ground_motion: {kind: elcentro, peak_m_s2: 1.0}
-    sensor_noise: {std_m_s: 1.0e-4, seed: 1}
+    sensor_noise: {std_m_s: 1.0e-4, seed: 1}      # load_cell_std_N: 50.0 with MR dampers
     model_mismatch: {stiffness_scale: 1.0, damping_scale: 1.0}
     faults:
       - {component: sensor_1, kind: bias, start_s: 13.33, magnitude: 4.0}
+
+Fault components are ``sensor_j``, ``actuator_i`` (damper i) and ``load_cell_i`` (the load
+cell of damper i, MR dampers only); their kinds are listed in ``building_sim.faults``.
 
 A malformed file fails at load time with ``ScenarioError`` naming the file, the line and
 the problem (unknown key, unknown component, negative time, wrong type, a value beyond its
@@ -25,7 +28,7 @@ from typing import Any
 
 import yaml
 
-from building_sim.faults import ACTUATOR_KINDS, SENSOR_KINDS, Fault
+from building_sim.faults import KINDS, NO_MAGNITUDE_KINDS, Fault
 from building_sim.ground_motion import GroundMotion, read_record_csv
 
 
@@ -47,6 +50,8 @@ LIMITS = {
     'velocity_rate_m_s2': (100.0, 'm/s per s', 'sensor drift rate'),
     'gain': (100.0, '', 'sensor gain'),
     'force_N': (1.0e8, 'N', '100 MN, 200 times the largest damper fault of the paper'),
+    'force_rate_N_s': (1.0e8, 'N per s', 'load-cell drift rate'),
+    'voltage_V': (100.0, 'V', 'damper command voltage'),
     'scale': (100.0, '', 'model mismatch scale'),
     'seed': (2**32 - 1, '', 'the largest seed numpy takes'),
 }
@@ -56,13 +61,18 @@ _KEY_LIMITS = {'duration_s': 'duration_s', 'start_s': 'time_s', 'end_s': 'time_s
                'peak_m_s2': 'ground_acceleration_m_s2', 'std_m_s': 'velocity_m_s',
                'stiffness_scale': 'scale', 'damping_scale': 'scale'}
 _MAGNITUDE_LIMITS = {'bias': 'velocity_m_s', 'intermittent': 'velocity_m_s',
-                     'drift': 'velocity_rate_m_s2', 'gain': 'gain', 'additive': 'force_N'}
+                     'drift': 'velocity_rate_m_s2', 'gain': 'gain', 'additive': 'force_N',
+                     'stuck_voltage': 'voltage_V'}
+# a load cell takes the sensor kinds, in newtons
+_LOAD_CELL_LIMITS = {'bias': 'force_N', 'intermittent': 'force_N', 'drift': 'force_rate_N_s',
+                     'gain': 'gain'}
 
 
 @dataclass(frozen=True)
 class SensorNoise:
     std_m_s: float = 0.0           # white Gaussian noise on every velocity sensor (m/s)
     seed: int = 0
+    load_cell_std_N: float = 0.0   # white Gaussian noise on every load cell (N), MR only
 
 
 @dataclass(frozen=True)
@@ -144,12 +154,16 @@ def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
 
     noise = SensorNoise()
     if 'sensor_noise' in top:
-        sn = reader.mapping(top['sensor_noise'], 'sensor_noise', optional=('std_m_s', 'seed'))
+        sn = reader.mapping(top['sensor_noise'], 'sensor_noise',
+                            optional=('std_m_s', 'seed', 'load_cell_std_N'))
         noise = SensorNoise(
             std_m_s=reader.number(sn['std_m_s'], 'sensor_noise.std_m_s', non_negative=True,
                                   limit='velocity_m_s') if 'std_m_s' in sn else 0.0,
             seed=reader.integer(sn['seed'], 'sensor_noise.seed', limit='seed')
-            if 'seed' in sn else 0)
+            if 'seed' in sn else 0,
+            load_cell_std_N=reader.number(sn['load_cell_std_N'], 'sensor_noise.load_cell_std_N',
+                                          non_negative=True, limit='force_N')
+            if 'load_cell_std_N' in sn else 0.0)
 
     mismatch = ModelMismatch()
     if 'model_mismatch' in top:
@@ -165,7 +179,8 @@ def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
         if not isinstance(node, yaml.SequenceNode):
             raise reader.error(node, 'faults must be a list')
         components = ([f'sensor_{j}' for j in range(1, n_stories + 1)]
-                      + [f'actuator_{i}' for i in range(1, n_dampers + 1)])
+                      + [f'actuator_{i}' for i in range(1, n_dampers + 1)]
+                      + [f'load_cell_{i}' for i in range(1, n_dampers + 1)])
         for number, item in enumerate(node.value, start=1):
             faults.append(read_fault(reader, item, f'faults[{number}]', components, duration))
     return Scenario(duration_s=duration, ground_motion=ground, sensor_noise=noise,
@@ -222,9 +237,11 @@ def read_fault(reader: YamlReader, node: yaml.Node, where: str, components: list
     entry = reader.mapping(node, where, required=('component', 'kind', 'start_s'),
                            optional=('magnitude', 'end_s', 'period_s', 'duty'))
     component = reader.choice(entry['component'], f'{where}.component', components)
-    kinds = SENSOR_KINDS if component.startswith('sensor') else ACTUATOR_KINDS
+    kinds = KINDS[component.rsplit('_', 1)[0]]
     kind = reader.choice(entry['kind'], f'{where}.kind', kinds)
-    limits = {**_KEY_LIMITS, 'duty': None, 'magnitude': _MAGNITUDE_LIMITS.get(kind)}
+    magnitude_limit = (_LOAD_CELL_LIMITS.get(kind) if component.startswith('load_cell')
+                       else _MAGNITUDE_LIMITS.get(kind))
+    limits = {**_KEY_LIMITS, 'duty': None, 'magnitude': magnitude_limit}
     values = {key: reader.number(entry[key], f'{where}.{key}',
                                  non_negative=key != 'magnitude', limit=limits[key])
               for key in ('start_s', 'magnitude', 'end_s', 'period_s', 'duty')
@@ -236,12 +253,16 @@ def read_fault(reader: YamlReader, node: yaml.Node, where: str, components: list
     if kind == 'intermittent' and not 0 < values.get('duty', 0.5) <= 1:
         raise reader.error(entry['duty'], f'{where}.duty is the fraction of each period '
                            'the fault is on: in (0, 1]')
-    if kind != 'stuck' and 'magnitude' not in values:
+    if kind not in NO_MAGNITUDE_KINDS and 'magnitude' not in values:
         # a default would inject nothing (bias 0) or zero the sensor (gain 0)
         raise reader.error(node, f'{where} ({kind}) is missing \'magnitude\'')
-    if kind == 'loss_of_effectiveness' and not 0 <= values.get('magnitude', 0) <= 1:
+    if kind in ('loss_of_effectiveness', 'mr_degradation') and \
+            not 0 <= values.get('magnitude', 0) <= 1:
+        raise reader.error(entry['magnitude'], f'{where}.magnitude of a '
+                           f'{kind.replace("_", " ")} is a fraction in [0, 1]')
+    if kind == 'stuck_voltage' and values['magnitude'] < 0:
         raise reader.error(entry['magnitude'],
-                           f'{where}.magnitude of a loss of effectiveness is in [0, 1]')
+                           f'{where}.magnitude of a stuck voltage (V) must not be negative')
     if values['start_s'] >= duration_s:
         raise reader.error(entry['start_s'],
                            f'{where}.start_s is not before duration_s = {duration_s}')

@@ -199,7 +199,7 @@ def simulate(params: Mapping[str, Any], scenario: Scenario,
     return SimulationRecord(time_s=time_s, measurement=measurement, command=command,
                             applied_force=applied, state=state,
                             ground_acceleration=plant.ground_acceleration,
-                            fault_active=truth)
+                            fault_active=truth, measured_force=np.zeros((count, 0)))
 
 
 class FastChain:
@@ -214,6 +214,9 @@ class FastChain:
         """``bank``: the BankDesign (designed from ``params`` if None); ``supervisor``:
         its SupervisorConfig (``closed_loop.supervisor_config(params, bank)`` if None;
         pass one made otherwise, e.g. with the calibration of another directory)."""
+        if params.get('building.actuator', 'ideal') != 'ideal':
+            raise ValueError('the compiled chain models ideal actuators; run building.actuator: '
+                             f'{params["building.actuator"]} through fdi_evaluation.closed_loop')
         self.params = params
         self.bank = closed_loop.design(params) if bank is None else bank
         _, model = load_model(params)

@@ -14,8 +14,7 @@ from collections.abc import Mapping
 
 import foxglove
 
-from sil_bag.topics import DIAGNOSTIC_ARRAY
-from sil_bag.writer import jazzy_typestore
+from sil_bag.topics import DIAGNOSTIC_ARRAY, jazzy_typestore
 from sil_common import contract
 from sil_common.diagnostics import DIAGNOSTICS_TOPIC
 

@@ -30,8 +30,7 @@ from mcap.records import Channel, Chunk, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 
-from sil_bag.topics import ACCEL_STAMPED, JOINT_STATE, stamp_ns_of_cdr
-from sil_bag.writer import jazzy_typestore
+from sil_bag.topics import ACCEL_STAMPED, JOINT_STATE, jazzy_typestore, stamp_ns_of_cdr
 from sil_common import cdr
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'

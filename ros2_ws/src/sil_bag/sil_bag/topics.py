@@ -83,6 +83,12 @@ CONTRACT_TYPES = {JOINT_STATE: 'sensor_msgs.msg', DIAGNOSTIC_ARRAY: 'diagnostic_
                   ACCEL_STAMPED: 'geometry_msgs.msg', CLOCK_TYPE: 'rosgraph_msgs.msg'}
 
 
+def jazzy_typestore():
+    """rosbags' message types of ROS 2 Jazzy (schemas, type hashes, CDR)."""
+    from rosbags.typesys import Stores, get_typestore
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
 def message_class(msgtype: str):
     """The rclpy message class of a contract type ``pkg/msg/Name``; a ValueError for any
     other type."""

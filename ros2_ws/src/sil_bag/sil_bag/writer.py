@@ -31,6 +31,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
+from mcap.records import Chunk, Message
+from mcap.stream_reader import breakup_chunk
 from rosbags.interfaces import (
     Qos,
     QosDurability,
@@ -40,8 +42,9 @@ from rosbags.interfaces import (
     QosTime,
 )
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
 
+from sil_bag.reader import walk_records
+from sil_bag.topics import jazzy_typestore
 from sil_common.contract import SAMPLE_QOS_DEPTH, SAMPLE_QOS_DURABILITY
 from sil_common.diagnostics import (
     DIAGNOSTICS_QOS_DEPTH,
@@ -65,10 +68,6 @@ _BAG_ENTRY_SUFFIXES = ('.mcap', '.yaml', '.yaml.tmp')
 
 class BagWriteError(OSError):
     """The bag cannot be created or written; the message (one line) names the path."""
-
-
-def jazzy_typestore():
-    return get_typestore(Stores.ROS2_JAZZY)
 
 
 # RMW_DURATION_INFINITE as the RMW reports a default (unset) deadline, lifespan and lease
@@ -251,7 +250,6 @@ class BagWriter:
 
     def _salvage(self) -> str:
         """Cut the .mcap after its last complete record; what it holds, as text."""
-        from sil_bag.recovery import cut_to_complete_records
         try:
             self._writer.abort()
         except OSError:
@@ -409,3 +407,27 @@ class GapCounter:
                 line += f'; first gaps between {first}'
             lines.append(line)
         return lines
+
+
+def cut_to_complete_records(mcap_path: Path | str) -> tuple[int, int]:
+    """Truncate an MCAP file after its last complete record (a write that failed halfway
+    leaves a partial one; cutting it also gives the space back on a full disk).
+
+    Returns (messages the file still holds, last log time ns of them, 0 if none)."""
+    messages, last_ns, cut = 0, 0, None
+    with Path(mcap_path).open('r+b') as stream:
+        for _, record, end in walk_records(stream):
+            inner = [record]
+            if isinstance(record, Chunk):
+                try:
+                    inner = breakup_chunk(record, validate_crc=True)
+                except Exception:  # noqa: BLE001 - a bad chunk holds nothing readable
+                    inner = []
+            for item in inner:
+                if isinstance(item, Message):
+                    messages += 1
+                    last_ns = max(last_ns, item.log_time)
+            cut = end
+        if cut is not None:
+            stream.truncate(cut)
+    return messages, last_ns

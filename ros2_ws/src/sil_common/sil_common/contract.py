@@ -104,9 +104,15 @@ def sensor_names(n_sensors: int) -> list[str]:
     return [f'sensor_{j}' for j in range(1, n_sensors + 1)]
 
 
-def component_names(n_stories: int, n_dampers: int) -> list[str]:
-    """Names of the monitored components, as on /fdi/diagnosis and /building/fault_truth."""
-    return actuator_names(n_dampers) + sensor_names(n_stories)
+def load_cell_names(n_dampers: int) -> list[str]:
+    return [f'load_cell_{i}' for i in range(1, n_dampers + 1)]
+
+
+def component_names(n_stories: int, n_dampers: int, load_cells: bool = False) -> list[str]:
+    """Names of the monitored components, as on /fdi/diagnosis and /building/fault_truth
+    (``load_cells``: the MR building's damper force sensors too)."""
+    return (actuator_names(n_dampers) + sensor_names(n_stories)
+            + (load_cell_names(n_dampers) if load_cells else []))
 
 
 class Status(NamedTuple):

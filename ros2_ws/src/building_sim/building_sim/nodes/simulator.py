@@ -41,7 +41,7 @@ from building_sim.scenario import load_scenario
 from building_sim.simulation import BuildingSimulator, PlantDivergedError, Sample
 from sil_common import cdr, contract
 from sil_common import diagnostics as health
-from sil_common.parameters import get_str
+from sil_common.parameters import ParameterError, get_str
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 from sil_common.ros_diagnostics import node_updater
 
@@ -57,6 +57,11 @@ class SimulatorNode(Node):
         params = node_parameters(self)
         scenario = load_scenario(get_str(params, 'simulator.scenario'))
         self.sim = BuildingSimulator(params, scenario)
+        if self.sim.mr:
+            # the controller and bank nodes do not handle voltages and load cells yet: a
+            # voltage read as a force would be a silent wrong answer
+            raise ParameterError('building.actuator: mr runs offline only in this version '
+                                 '(fdi_evaluation.closed_loop); the graph runs ideal actuators')
         self.pacing = pacing = PacingSettings.from_parameters(params)
         n, m = self.sim.model.n_stories, self.sim.model.n_dampers
         # one of the two pacers, by mode (building_sim.pacing)
