@@ -135,6 +135,10 @@ def main() -> int:
                         help="default: the parameter file's simulator.mode (lockstep)")
     parser.add_argument('--bank', choices=('one', 'eight'), default='one',
                         help='one uio_bank node, or eight uio_observer processes')
+    parser.add_argument('--rt-priority', type=int, default=RT_PRIORITY, metavar='P',
+                        help='realtime mode: run simulator and controller with SCHED_FIFO '
+                             f'priority P (chrt; default {RT_PRIORITY}, 0: off; skipped with a '
+                             'note where the system does not allow it)')
     parser.add_argument('--params', type=Path, default=None, help='parameter file')
     parser.add_argument('--bag', type=Path, default=None,
                         help='bag directory to write (default bags/<scenario>_<time>)')
@@ -240,8 +244,10 @@ def main() -> int:
     signal.signal(signal.SIGTERM, lambda *_: interrupted.append(True))
     exit_code = 0
     cpu: dict[str, float] = {}
+    priority = realtime_prefix(args.rt_priority) if args.mode == 'realtime' else []
     try:
-        graph.start('controller', executable('lqr_controller', 'controller') + ros_args)
+        graph.start('controller', priority + executable('lqr_controller', 'controller')
+                    + ros_args)
         if bank_nodes == 1:
             graph.start('uio_bank', executable('uio_bank', 'uio_bank') + ros_args)
         else:
@@ -255,7 +261,7 @@ def main() -> int:
             start_recorder(graph, bag, ros_args, recorded)
         if args.foxglove is not None:
             start_foxglove(graph, ros_args, args.foxglove)
-        graph.start('simulator', executable('building_sim', 'simulator') + ros_args
+        graph.start('simulator', priority + executable('building_sim', 'simulator') + ros_args
                     + [arg for item in sim_overrides for arg in ('-p', item)], echo=True)
         simulator = graph.processes['simulator']
         while simulator.poll() is None and not interrupted:
@@ -302,6 +308,8 @@ def main() -> int:
     return exit_code
 
 
+RT_PRIORITY = 50
+
 DONE = re.compile(r'done: (\d+) samples, ([\d.]+) s simulated in ([\d.]+) s wall .*'
                   r'late commands (\d+), overruns (\d+)')
 
@@ -315,6 +323,24 @@ def write_stats(path: Path, figures: dict, watcher, exit_code: int) -> None:
     if figures.get('wall_s'):
         figures['real_time_factor'] = figures['simulated_s'] / figures['wall_s']
     path.write_text(json.dumps(figures, indent=2))
+
+
+def realtime_prefix(priority: int) -> list[str]:
+    """``chrt -f P`` where SCHED_FIFO is allowed (root, or CAP_SYS_NICE), else [].
+
+    Realtime mode needs the answer to y_k within one period: under load the scheduler
+    otherwise lets the plant and the controller wait behind the monitor and the recorder
+    (measured: most commands late). Only the plant-controller loop gets the priority; the
+    bank, supervisor and recorder stay ordinary processes, so they cannot be starved of the
+    CPU the loop leaves (it needs about a third of one core)."""
+    if priority <= 0 or shutil.which('chrt') is None:
+        return []
+    allowed = subprocess.run(['chrt', '-f', str(priority), 'true'], capture_output=True)
+    if allowed.returncode != 0:
+        print(f'[run] note: SCHED_FIFO not allowed here ({allowed.stderr.decode().strip()}); '
+              'realtime nodes run at normal priority')
+        return []
+    return ['chrt', '-f', str(priority)]
 
 
 def bank_size(params_file: Path) -> int:
