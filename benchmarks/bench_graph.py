@@ -83,7 +83,7 @@ def main() -> None:
                         'ground_motion: {kind: elcentro, peak_m_s2: 1.0}\n'
                         'sensor_noise: {std_m_s: 1.0e-4, seed: 1}\n')
     configurations = [('realtime, 1-node bank', ['--mode', 'realtime']),
-                      ('realtime, no SCHED_FIFO', ['--mode', 'realtime', '--rt-priority', '0']),
+                      ('realtime, SCHED_FIFO loop', ['--mode', 'realtime', '--rt-priority', '50']),
                       ('lockstep, 1-node bank', ['--mode', 'lockstep']),
                       ('lockstep, one process', ['--mode', 'lockstep', '--single-process']),
                       ('lockstep, 1 proc + rec. in it', ['--mode', 'lockstep', '--single-process',

@@ -137,7 +137,7 @@ def main() -> int:
                         help='one uio_bank node, or eight uio_observer processes')
     parser.add_argument('--rt-priority', type=int, default=RT_PRIORITY, metavar='P',
                         help='realtime mode: run simulator and controller with SCHED_FIFO '
-                             f'priority P (chrt; default {RT_PRIORITY}, 0: off; skipped with a '
+                             f'priority P (chrt; default {RT_PRIORITY}: off; skipped with a '
                              'note where the system does not allow it)')
     parser.add_argument('--params', type=Path, default=None, help='parameter file')
     parser.add_argument('--bag', type=Path, default=None,
@@ -308,7 +308,9 @@ def main() -> int:
     return exit_code
 
 
-RT_PRIORITY = 50
+# off by default: with the loop at FIFO priority the bank starved and lost residual samples
+# on this 2-core machine under load (docs/performance.md); late commands are only counted
+RT_PRIORITY = 0
 
 DONE = re.compile(r'done: (\d+) samples, ([\d.]+) s simulated in ([\d.]+) s wall .*'
                   r'late commands (\d+), overruns (\d+)')
