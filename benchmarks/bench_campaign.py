@@ -33,7 +33,7 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 import psutil  # noqa: E402
 
 from fdi_evaluation.campaign.command import execute, local_cluster  # noqa: E402
-from fdi_evaluation.campaign.engine import bank_for, run_one  # noqa: E402
+from fdi_evaluation.campaign.engine import chain_for, run_one  # noqa: E402
 from fdi_evaluation.campaign.spec import parse_spec  # noqa: E402
 
 CAMPAIGN_RUNS = 10_000
@@ -52,7 +52,7 @@ def plan(runs: int, seconds: float) -> list[dict]:
 
 
 def warm(key: tuple[str, str, str]) -> int:
-    bank_for(*key)
+    chain_for(*key)
     return os.getpid()
 
 
