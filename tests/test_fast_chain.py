@@ -86,6 +86,26 @@ def test_every_shipped_scenario_matches_the_python_chain(robust, name):
     assert len(diagnosis.changes) >= 2       # warm-up, then decisions: something compared
 
 
+@pytest.mark.parametrize(('stiffness_scale', 'damping_scale', 'fault'), [
+    (0.8, 1.0, None), (1.25, 2.0, None),
+    (0.9, 1.0, Fault('sensor_3', 'bias', start_s=3.0, magnitude=0.02)),
+    (1.0, 1.0, Fault('actuator_2', 'additive', start_s=3.0, magnitude=2.0e4))])
+def test_model_mismatch_episodes_match_the_python_chain(robust, stiffness_scale,
+                                                        damping_scale, fault):
+    """The model_mismatch hypothesis (judged at an episode's first alarm) decided by the
+    compiled chain as by the supervisor at every sample."""
+    base = load_scenario('elcentro')
+    scenario = dataclasses.replace(
+        base, duration_s=5.0, faults=() if fault is None else (fault,),
+        model_mismatch=dataclasses.replace(base.model_mismatch,
+                                           stiffness_scale=stiffness_scale,
+                                           damping_scale=damping_scale))
+    diagnosis = compare_runs(robust, scenario)
+    column = diagnosis.status_names.index('model_mismatch')
+    if fault is None or fault.kind == 'bias':
+        assert (diagnosis.levels[:, column] == 1).any()     # the hypothesis was exercised
+
+
 @pytest.mark.parametrize('name', ['elcentro_sensor_fault', 'paper_sensor_fault'])
 def test_paper_bank_matches_the_python_chain(paper, name):
     # the paper bank is not decoupled from the ground motion: on El Centro it stays in

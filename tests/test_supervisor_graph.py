@@ -2,7 +2,10 @@
 
 The paper's sensor and actuator faults (their magnitudes, onset moved to 1 s to keep the
 runs short) and one fault during El Centro's strong motion: the diagnosis names the
-right component with its onset, and equals the offline batch chain sample by sample.
+right component with its onset - in the strong motion the sensor fault's pattern lies
+within the damper directions, which a model mismatch explains as well: the diagnosis is
+the ``model_mismatch`` WARN with the onset, no component named - and equals the offline
+batch chain sample by sample.
 """
 
 import numpy as np
@@ -14,7 +17,7 @@ from building_sim.nodes.simulator import SimulatorNode
 from building_sim.scenario import load_scenario
 from fdi_evaluation import closed_loop as offline
 from fdi_supervisor.nodes.supervisor import SupervisorNode
-from fdi_supervisor.supervisor import ERROR, supervise
+from fdi_supervisor.supervisor import ERROR, WARN, supervise
 from lqr_controller.nodes.controller import ControllerNode
 from sil_common import contract
 from sil_common.parameters import load_parameters
@@ -44,7 +47,7 @@ ground_motion: {kind: elcentro, peak_m_s2: 1.0}
 sensor_noise: {std_m_s: 1.0e-4, seed: 23}
 faults:
   - {component: sensor_3, kind: bias, start_s: 3.0, magnitude: 0.05}
-""", 'sensor_3', 3.0),
+""", contract.MODEL_MISMATCH, 3.0),
 }
 ONSET_TOLERANCE_S = 0.02
 
@@ -79,8 +82,12 @@ def test_graph_diagnosis_names_the_fault_and_equals_batch(name, tmp_path):
         for node in nodes:
             node.destroy_node()
     final = {s.name: s for s in received[-1].status}
-    assert final[component].level[0] == ERROR, final['fdi'].message
-    assert final['fdi'].message.startswith(f'fault isolated: {component}')
+    if component == contract.MODEL_MISMATCH:
+        assert final[component].level[0] == WARN, final['fdi'].message
+        assert final['fdi'].message.startswith('model mismatch explains the alarms')
+    else:
+        assert final[component].level[0] == ERROR, final['fdi'].message
+        assert final['fdi'].message.startswith(f'fault isolated: {component}')
     onset_time = float({kv.key: kv.value for kv in final[component].values}['onset_time'])
     assert onset - 1e-9 <= onset_time <= onset + ONSET_TOLERANCE_S
     others = [c for c in final if c.startswith(('actuator', 'sensor')) and c != component]

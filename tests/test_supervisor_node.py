@@ -34,6 +34,7 @@ from sil_common.ros import SAMPLE_QOS, make_executor  # noqa: E402
 
 WALL_DEADLINE_S = 120.0
 NAN_SAMPLE, FAULT_START_S = 700, 1.0
+NO_MISMATCH = (('supervisor.mismatch_level_m_s', 1.0e9),)
 
 
 @pytest.fixture(scope='module')
@@ -45,7 +46,10 @@ def record():
     run = offline.run(params, bank, scenario)
     residuals = run.residuals.copy()
     residuals[NAN_SAMPLE, 2, 0] = np.nan   # one bad sample: STALE, then warm-up again
-    config = offline.supervisor_config(params, bank)
+    # the fault moves the building before the first warmed-up sample: the model-mismatch
+    # hypothesis would explain it (tests/test_supervisor_mismatch.py); off here, in the
+    # node too (NO_MISMATCH), to test the latch across a restart
+    config = offline.supervisor_config(dict(params, **dict(NO_MISMATCH)), bank)
     sim = run.simulation
     batch = supervise(config, run.time_ns, residuals, sim.measurement, sim.command)
     return run, residuals, batch
@@ -62,7 +66,8 @@ def test_node_publishes_the_batch_decisions(record, ros):
     run, residuals, batch = record
     sim = run.simulation
     node = SupervisorNode(parameter_overrides=[
-        Parameter('supervisor.stale_timeout_s', value=0.3)])
+        Parameter('supervisor.stale_timeout_s', value=0.3)]
+        + [Parameter(key, value=value) for key, value in NO_MISMATCH])
     source = rclpy.create_node('supervisor_test_source')
     received = []
     source.create_subscription(DiagnosticArray, DIAGNOSIS, received.append, SAMPLE_QOS)

@@ -8,13 +8,16 @@ decision (``Supervisor._decide``, the node's code path) runs only at the samples
 its answer, or a state it carries forward, can change:
 
 * the first sample and the first warmed-up one;
-* every change of "the building is shaking" (e_y(k-1) above its level);
+* every change of "the building is shaking" (e_y(k-1) above its level) and of "the
+  building moves" (above the mismatch level: the model-mismatch hypothesis; it counts
+  only at an episode's first alarm, always decided, so this errs on the safe side);
 * with no episode open: every alarm while no fault is latched (a latched fault stays,
   release time 0), or every sample while a latch may be released (release time > 0);
 * in an open episode, whose threshold is held (a running minimum of the excitation
   from its first alarm, computed as an array): the first sample of each new alarm
-  pattern and the last of the one before (the isolator's pattern and last alarm), and
-  the instants its confirm time and its timeout expire.
+  pattern and the last of the one before (the isolator's pattern and last alarm), the
+  first sample of every stretch of alarms above the mismatch bound (refuting a model
+  mismatch), and the instants its confirm time and its timeout expire.
 
 Between those samples the decision is the previous one. Deciding a sample more than
 needed never changes a result (the supervisor's state is set as after the sample
@@ -113,9 +116,13 @@ class _Episode:
         self.threshold = evaluation_threshold(c, self.held_y, self.held_u)
         self.mask = _alarm_masks(c, self._evaluation[s:end], self.threshold)
         changed = s + 1 + np.flatnonzero(self.mask[1:] != self.mask[:-1])
+        # alarms too large for a model mismatch (the first refutes the hypothesis)
+        large = (self._evaluation[s:end] > self.config.mismatch_bound
+                 * self.threshold).any(axis=1)
+        rising = s + np.flatnonzero(large & ~np.concatenate([[False], large[:-1]]))
         # the first sample of a new alarm pattern and the last of the one before (its
-        # last alarm starts the episode timeout)
-        self.changes = np.union1d(changed - 1, changed)
+        # last alarm starts the episode timeout), and the first of each large stretch
+        self.changes = np.union1d(np.union1d(changed - 1, changed), rising)
         self.end = end
 
     def cover(self, index):
@@ -157,11 +164,13 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
     previous_y = np.concatenate([[0.0], e_y[:-1]])
     previous_u = np.concatenate([[0.0], e_u[:-1]])
     shaking = previous_y > config.ground_motion_level_m_s
+    moving = previous_y > config.mismatch_level_m_s
     warm = min(config.warmup_samples, n - 1)    # first warmed-up sample
     # samples where the decision may change whatever the supervisor's state: the first,
-    # the first warmed-up one, a change of shaking after the warm-up (STALE before it)
+    # the first warmed-up one, a change of shaking or of moving (the mismatch hypothesis)
+    # after the warm-up (STALE before it)
     candidates = np.union1d([0, warm], warm + 1 + np.flatnonzero(
-        shaking[warm + 1:] != shaking[warm:-1]))
+        (shaking[warm + 1:] != shaking[warm:-1]) | (moving[warm + 1:] != moving[warm:-1])))
     unheld_alarms = np.flatnonzero(unheld.alarm_mask)
     unheld_alarms = unheld_alarms[unheld_alarms >= warm]
 

@@ -26,8 +26,9 @@ analyzers:                      # the aggregator node's name
       timeout: 5.0
     diagnosis:
       type: diagnostic_aggregator/GenericAnalyzer
-      path: Fault diagnosis     # summary (fdi), ground motion, J_i against Th_i
-      startswith: ['supervisor: fdi', 'supervisor: ground_motion', 'supervisor: evaluation']
+      path: Fault diagnosis     # summary (fdi), ground motion, model mismatch, J_i against Th_i
+      startswith: ['supervisor: fdi', 'supervisor: ground_motion', 'supervisor: model_mismatch',
+                   'supervisor: evaluation']
       timeout: 5.0
     monitor:
       type: diagnostic_aggregator/GenericAnalyzer

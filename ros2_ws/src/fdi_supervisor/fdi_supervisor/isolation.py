@@ -13,8 +13,9 @@ The logic knows no observer or component by name; everything follows from
   union of all alarms since then (alarms of a transient signature need not overlap in
   time). It ends, when nothing is isolated, after ``episode_timeout`` with no alarm.
 * Single-fault assumption: at most one fault at a time; the ground motion is not a
-  fault and the adaptive thresholds keep it (and model mismatch) below the thresholds,
-  so an alarm pattern is read as the fault's alone.
+  fault and the adaptive thresholds keep it (and a model mismatch within the calibrated
+  band) below the thresholds, so an alarm pattern is read as the fault's alone, unless a
+  larger mismatch explains it (below).
   If the building is shaking and P lies within G the alarms are explained by the
   ground motion: excitation, not a fault. Otherwise f is *consistent* if P is a subset
   of S_f (no observer decoupled from f has alarmed: the exact part of the design) and
@@ -29,6 +30,17 @@ The logic knows no observer or component by name; everything follows from
   with 0 (default) it stays until restart, because a fault whose signature is transient
   (a constant damper force has zero DC gain to a velocity residual) leaves silent
   residuals while still present.
+* Model mismatch (a stiffness or damping error of the nominal model): in drift
+  coordinates it acts as forces proportional to the drifts and their rates, i.e. through
+  the damper directions, and grows with the motion. Its signature M is the union of the
+  damper faults' signatures (``mismatch_signature``). Whether mismatch can explain an
+  episode is judged at its first alarm (``mismatch_possible``: the supervisor's test of
+  the motion before the onset and of the alarms' size), and the supervisor refutes it
+  (``refute_mismatch``) at the first sample whose alarms are too large for a mismatch;
+  while it can and the pattern P
+  lies within M, the episode is reported as ``model_mismatch`` (the consistent faults as
+  candidates) and no component is named: the alarms of a mismatch spread over M as the
+  motion goes on, and a pattern caught before it has spread must not name a fault.
 """
 
 from __future__ import annotations
@@ -40,6 +52,7 @@ import numpy as np
 GROUND_MOTION = 'ground_motion'
 
 QUIET, EXCITATION, DETECTED, ISOLATED = 'quiet', 'excitation', 'detected', 'isolated'
+MISMATCH = 'model_mismatch'
 
 
 def _mask(bits) -> int:
@@ -49,7 +62,8 @@ def _mask(bits) -> int:
 
 @dataclass(frozen=True)
 class IsolationState:
-    """Decision at one sample: ``state`` one of quiet/excitation/detected/isolated."""
+    """Decision at one sample: ``state`` one of quiet/excitation/detected/isolated/
+    model_mismatch."""
 
     state: str
     fault: str | None = None
@@ -67,7 +81,7 @@ class Isolator:
 
     def __init__(self, structure: np.ndarray, fault_names, usable, *, sample_time_ns: int,
                  confirm_time_ns: int, episode_timeout_ns: int, release_time_ns: int = 0,
-                 required: np.ndarray | None = None):
+                 required: np.ndarray | None = None, mismatch_signature=None):
         structure = np.asarray(structure, dtype=bool)
         names = list(fault_names)
         usable = np.asarray(usable, dtype=bool)
@@ -83,6 +97,10 @@ class Isolator:
         # (name, S_f, R_f) per fault; an observer that is not usable never counts.
         self.faults = [(name, _mask(sensitive[:, j]), _mask(required[:, j] & usable))
                        for j, name in enumerate(names) if name != GROUND_MOTION]
+        # M: observers a model mismatch reaches (none: the hypothesis is off)
+        self.mismatch_signature = (0 if mismatch_signature is None else
+                                   _mask(np.asarray(mismatch_signature, bool) & usable))
+        self._mismatch = False
         self.confirm_time_ns = confirm_time_ns
         self.episode_timeout_ns = episode_timeout_ns
         self.release_time_ns = release_time_ns
@@ -100,6 +118,7 @@ class Isolator:
         self._last_alarm_ns = None
         self._pattern_since_ns = None
         self._isolated: str | None = None
+        self._mismatch = False
         self._state = IsolationState(QUIET)
 
     @property
@@ -108,16 +127,28 @@ class Isolator:
         return self._onset_ns is not None and self._isolated is None
 
     @property
+    def mismatch_explains(self) -> bool:
+        """The open episode is (so far) explained by model mismatch."""
+        return self._mismatch and self.episode_open
+
+    def refute_mismatch(self) -> None:
+        """The open episode's alarms are larger than a mismatch produces: a fault."""
+        self._mismatch = False
+
+    @property
     def latched_fault(self) -> str | None:
         return self._isolated
 
-    def step(self, time_ns: int, alarms, ground_motion_present: bool) -> IsolationState:
-        """The decision after this sample's ``alarms`` (bool per observer)."""
+    def step(self, time_ns: int, alarms, ground_motion_present: bool,
+             mismatch_possible: bool = False) -> IsolationState:
+        """The decision after this sample's ``alarms`` (bool per observer);
+        ``mismatch_possible`` counts at an episode's first alarm."""
         alarms = np.asarray(alarms, dtype=bool)
         alarm = _mask(alarms) & self.usable_mask if alarms.any() else 0
         if alarm:
             if self._onset_ns is None:
                 self._onset_ns = time_ns
+                self._mismatch = bool(mismatch_possible)
             self._last_alarm_ns = time_ns
             if alarm | self._pattern != self._pattern:
                 self._pattern |= alarm
@@ -138,6 +169,7 @@ class Isolator:
     def _end_episode(self) -> None:
         self._pattern = 0
         self._onset_ns = self._last_alarm_ns = self._pattern_since_ns = None
+        self._mismatch = False
 
     def _decide(self, time_ns: int, ground_motion_present: bool) -> IsolationState:
         pattern = self._pattern
@@ -148,6 +180,9 @@ class Isolator:
             return IsolationState(EXCITATION, pattern=observers)
         consistent = [(name, required) for name, sig, required in self.faults
                       if pattern & ~sig == 0]
+        if self._mismatch and pattern & ~self.mismatch_signature == 0:
+            return IsolationState(MISMATCH, None, tuple(name for name, _ in consistent),
+                                  self._onset_ns, observers)
         complete = [name for name, required in consistent
                     if required and required & ~pattern == 0]
         stable = time_ns - self._pattern_since_ns >= self.confirm_time_ns

@@ -43,9 +43,11 @@ from fdi_supervisor.isolation import (
     EXCITATION,
     GROUND_MOTION,
     ISOLATED,
+    MISMATCH,
     IsolationState,
     Isolator,
 )
+from sil_common.contract import MODEL_MISMATCH
 from sil_common.parameters import ParameterError, get_float, get_str
 
 # diagnostic_msgs/DiagnosticStatus levels (bytes in the message), without importing ROS.
@@ -111,6 +113,9 @@ class SupervisorConfig:
     episode_timeout_ns: int
     release_time_ns: int
     ground_motion_level_m_s: float   # e_y above this: the building is shaking
+    mismatch_signature: np.ndarray | None = None   # n_obs bool, M; None: no hypothesis
+    mismatch_level_m_s: float = math.inf   # e_y above this: the building moves (mismatch on)
+    mismatch_bound: float = math.inf   # J_i above this x Th_i: more than a mismatch explains
 
     @property
     def components(self) -> list[str]:
@@ -118,7 +123,7 @@ class SupervisorConfig:
 
     @property
     def status_names(self) -> list[str]:
-        return self.components + [GROUND_MOTION, SUMMARY]
+        return self.components + [GROUND_MOTION, MODEL_MISMATCH, SUMMARY]
 
     @classmethod
     def from_parameters(cls, params: Mapping[str, Any], bank,
@@ -160,7 +165,7 @@ class SupervisorConfig:
 # supervisor.* settings that make_supervisor_config takes (the adapter reads each once)
 SETTINGS = ('window_s', 'excitation_time_constant_s', 'warmup_s', 'max_gap_samples',
             'confirm_time_s', 'episode_timeout_s', 'release_time_s', 'required_gain_ratio',
-            'ground_motion_level_m_s')
+            'ground_motion_level_m_s', 'mismatch_level_m_s', 'mismatch_bound')
 # arguments of make_supervisor_config that come from the calibration file
 CALIBRATED = ('residual_covariance_m2_s2', 'noise_threshold', 'output_gain_s_per_m',
               'input_gain_per_N')
@@ -181,7 +186,9 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
                            max_gap_samples: int, confirm_time_s: float,
                            episode_timeout_s: float, release_time_s: float,
                            ground_motion_level_m_s: float, usable=None, peak_gain=None,
-                           required_gain_ratio: float = 0.0) -> SupervisorConfig:
+                           required_gain_ratio: float = 0.0,
+                           mismatch_level_m_s: float | None = None,
+                           mismatch_bound: float = math.inf) -> SupervisorConfig:
     """A supervisor configuration from arrays and scalars (no parameter keys).
 
     Calibrated constants per observer i (n_obs of them, p outputs):
@@ -190,7 +197,9 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
     (n_obs, n_faults) bool with columns ``fault_names`` (``ground_motion`` among them),
     ``usable`` observers (default: those sensitive to something), ``peak_gain`` (n_obs,
     n_faults) for ``required_gain_ratio`` (R_f: observers with gain >= ratio x the best;
-    0: every sensitive one). Times in seconds, rounded to samples of ``sample_time_s``.
+    0: every sensitive one). ``mismatch_level_m_s``: e_y above which an alarm pattern
+    within the damper directions is read as model mismatch (None: never).
+    Times in seconds, rounded to samples of ``sample_time_s``.
     Raises :class:`SupervisorConfigError` (a ValueError) naming the argument.
     """
     structure = np.asarray(structure, dtype=bool)
@@ -234,6 +243,11 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
         whitening = tuple(whitening_matrix(c) for c in covariance)
     except ValueError as error:
         raise SupervisorConfigError('residual_covariance_m2_s2', str(error)) from None
+    if mismatch_level_m_s is not None and not mismatch_level_m_s >= 0:
+        raise SupervisorConfigError('mismatch_level_m_s', f'must be >= 0, got '
+                                    f'{mismatch_level_m_s}')
+    if not mismatch_bound >= 1:
+        raise SupervisorConfigError('mismatch_bound', f'must be >= 1, got {mismatch_bound}')
     if required_gain_ratio and peak_gain is None:
         raise SupervisorConfigError('peak_gain', 'needed for a required_gain_ratio > 0')
     required = (structure if peak_gain is None
@@ -252,7 +266,18 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
         confirm_time_ns=samples('confirm_time_s', confirm_time_s) * ts_ns,
         episode_timeout_ns=samples('episode_timeout_s', episode_timeout_s) * ts_ns,
         release_time_ns=samples('release_time_s', release_time_s) * ts_ns,
-        ground_motion_level_m_s=float(ground_motion_level_m_s))
+        ground_motion_level_m_s=float(ground_motion_level_m_s),
+        mismatch_signature=(None if mismatch_level_m_s is None
+                            else mismatch_signature(structure, names)),
+        mismatch_level_m_s=math.inf if mismatch_level_m_s is None else float(mismatch_level_m_s),
+        mismatch_bound=float(mismatch_bound))
+
+
+def mismatch_signature(structure: np.ndarray, fault_names: Sequence[str]) -> np.ndarray:
+    """M: the observers sensitive to a damper direction (union of the damper faults'
+    columns). A stiffness or damping error acts as forces through those directions."""
+    dampers = [j for j, name in enumerate(fault_names) if name.startswith('actuator_')]
+    return np.asarray(structure, dtype=bool)[:, dampers].any(axis=1)
 
 
 def required_observers(structure: np.ndarray, peak_gain: np.ndarray, ratio: float) -> np.ndarray:
@@ -351,7 +376,8 @@ class Supervisor:
                                  confirm_time_ns=c.confirm_time_ns,
                                  episode_timeout_ns=c.episode_timeout_ns,
                                  release_time_ns=c.release_time_ns,
-                                 required=c.required)
+                                 required=c.required,
+                                 mismatch_signature=c.mismatch_signature)
         n_outputs = c.evaluation.whitening[0].shape[1] if c.evaluation.whitening else 0
         self.intake = SampleIntake(c.evaluation.n_observers, n_outputs, c.sample_time_ns,
                                    c.max_gap_samples)
@@ -413,8 +439,20 @@ class Supervisor:
         # Shaking is judged on e_y up to the previous sample as well: a sensor fault that
         # jumps y must not make its own first alarm look like ground motion.
         shaking = previous_y > c.ground_motion_level_m_s
-        # alarms J_i > Th_i (the isolator ignores observers that are not usable)
-        state = self.isolator.step(time_ns, evaluation > threshold, shaking)
+        # Mismatch can explain the alarms: at an episode's first alarm the building
+        # moved before it (e_y up to k-1 above the mismatch level), and no J_i exceeds
+        # mismatch_bound x Th_i (more than a +-30 % model error produces) at that alarm
+        # or at any later sample of the episode (the first such sample refutes it).
+        alarms = evaluation > threshold
+        open_ = self.isolator.episode_open
+        mismatch = False
+        if (self.isolator.mismatch_explains if open_ else
+                e_y > c.mismatch_level_m_s and alarms.any()):
+            mismatch = not (evaluation > c.mismatch_bound * threshold).any()
+            if open_ and not mismatch:
+                self.isolator.refute_mismatch()   # larger than a mismatch: a fault
+        # (the isolator ignores observers that are not usable)
+        state = self.isolator.step(time_ns, alarms, shaking, mismatch)
         return self._cached((state, shaking), self._statuses, state, shaking), threshold
 
     def _cached(self, key, make, *args) -> tuple[ComponentStatus, ...]:
@@ -453,6 +491,12 @@ class Supervisor:
                                       f'fault detected, not isolated (candidates: {candidates};'
                                       f' {onset_text})',
                                       tuple(onset + [('alarm_observers', observers)]))
+        elif state.state == MISMATCH:
+            candidates = ', '.join(state.candidates) or 'none'
+            summary = ComponentStatus(SUMMARY, WARN,
+                                      f'model mismatch explains the alarms, no component named '
+                                      f'(candidates: {candidates}; {onset_text})',
+                                      tuple(onset + [('alarm_observers', observers)]))
         elif state.state == EXCITATION or shaking:
             summary = ComponentStatus(SUMMARY, OK, 'no fault (ground motion is excitation)')
         else:
@@ -473,6 +517,14 @@ class Supervisor:
                                        'ground motion present (excitation, not a fault)'))
         else:
             out.append(ComponentStatus(GROUND_MOTION, OK, 'no ground motion'))
+        if state.state == MISMATCH:
+            out.append(ComponentStatus(MODEL_MISMATCH, WARN,
+                                       f'residuals explained by a stiffness/damping error of '
+                                       f'the model: alarms of observers {observers} within the '
+                                       f'damper directions during ground motion ({onset_text})',
+                                       tuple(onset + [('alarm_observers', observers)])))
+        else:
+            out.append(ComponentStatus(MODEL_MISMATCH, OK, 'residuals explained by the model'))
         out.append(summary)
         return tuple(out)
 

@@ -77,6 +77,7 @@ def residual_shape(names: Sequence[str]) -> tuple[int, int]:
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 LEVEL_NAMES = {OK: 'OK', WARN: 'WARN', ERROR: 'ERROR', STALE: 'STALE'}
 GROUND_MOTION = 'ground_motion'
+MODEL_MISMATCH = 'model_mismatch'   # the supervisor's mismatch hypothesis (a WARN)
 SUMMARY = 'fdi'
 # the simulator publishes /building/fault_truth on every change and at least every
 # TRUTH_PERIOD_SAMPLES samples; the supervisor /fdi/diagnosis on every change of decision

@@ -70,6 +70,8 @@
       episode_timeout_s: 1.0         # no alarm this long ends an unisolated episode
       release_time_s: 0.0            # no alarm this long releases an isolated fault; 0 latches
       ground_motion_level_m_s: 5.0e-3   # e_y above this: shaking, reported as excitation
+      mismatch_level_m_s: 5.0e-4     # e_y above this: alarms within the damper directions may be model mismatch
+      mismatch_bound: 200.0          # ... unless a J_i > this x Th_i in the episode (+-30 % gives <= 74)
       stale_timeout_s: 0.5           # node: no complete sample this long (wall clock) -> STALE
       residual_input: merged         # node: /uio/residuals (merged) or /uio/residual_1..N (split)
       # constants of `calibrate` per uio.bank, each in a file of its own with the settings
