@@ -90,10 +90,12 @@ def test_every_shipped_scenario_matches_the_python_chain(robust, name):
     (0.8, 1.0, None), (1.25, 2.0, None),
     (0.9, 1.0, Fault('sensor_3', 'bias', start_s=3.0, magnitude=0.02)),
     (1.0, 1.0, Fault('actuator_2', 'additive', start_s=3.0, magnitude=2.0e4))])
-def test_model_mismatch_episodes_match_the_python_chain(robust, stiffness_scale,
+def test_model_mismatch_episodes_match_the_python_chain(params, stiffness_scale,
                                                         damping_scale, fault):
     """The model_mismatch hypothesis (judged at an episode's first alarm) decided by the
     compiled chain as by the supervisor at every sample."""
+    on = dict(params, **{'supervisor.mismatch_hypothesis': True})
+    robust = fast_chain.FastChain(on, closed_loop.design(on))
     base = load_scenario('elcentro')
     scenario = dataclasses.replace(
         base, duration_s=5.0, faults=() if fault is None else (fault,),

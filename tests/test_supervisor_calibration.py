@@ -178,7 +178,8 @@ def test_config_from_arrays_equals_the_parameter_adapter(shipped):
         window_s=0.01, excitation_time_constant_s=0.2, warmup_s=0.5, max_gap_samples=10,
         confirm_time_s=0.05, episode_timeout_s=1.0, release_time_s=0.0,
         ground_motion_level_m_s=5e-3, mismatch_level_m_s=5e-4, mismatch_bound=200.0)
-    adapted = offline.supervisor_config(params, bank)
+    adapted = offline.supervisor_config(dict(params, **{'supervisor.mismatch_hypothesis': True}),
+                                        bank)
     config_fields_equal(by_hand, adapted)
     rng = np.random.default_rng(8)
     n = 800

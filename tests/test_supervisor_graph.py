@@ -2,10 +2,9 @@
 
 The paper's sensor and actuator faults (their magnitudes, onset moved to 1 s to keep the
 runs short) and one fault during El Centro's strong motion: the diagnosis names the
-right component with its onset - in the strong motion the sensor fault's pattern lies
-within the damper directions, which a model mismatch explains as well: the diagnosis is
-the ``model_mismatch`` WARN with the onset, no component named - and equals the offline
-batch chain sample by sample.
+right component with its onset (with the model_mismatch hypothesis off, the default: with
+it on the strong-motion case is the ``model_mismatch`` WARN, tests/test_supervisor_mismatch
+.py) and equals the offline batch chain sample by sample.
 """
 
 import numpy as np
@@ -47,7 +46,7 @@ ground_motion: {kind: elcentro, peak_m_s2: 1.0}
 sensor_noise: {std_m_s: 1.0e-4, seed: 23}
 faults:
   - {component: sensor_3, kind: bias, start_s: 3.0, magnitude: 0.05}
-""", contract.MODEL_MISMATCH, 3.0),
+""", 'sensor_3', 3.0),
 }
 ONSET_TOLERANCE_S = 0.02
 

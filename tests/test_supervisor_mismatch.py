@@ -28,7 +28,8 @@ GRID = [(0.70, 0.5), (0.70, 2.0), (0.85, 1.0), (1.15, 1.0), (1.30, 0.5), (1.30, 
 
 @pytest.fixture(scope='module')
 def chain():
-    params = load_parameters()
+    # the hypothesis is off by default (docs/supervisor.md says why): on here
+    params = load_parameters(overrides={'supervisor.mismatch_hypothesis': True})
     return fast_chain.FastChain(params, closed_loop.design(params))
 
 

@@ -147,6 +147,8 @@ class SupervisorConfig:
         settings = {key: get_float(params, 'supervisor.' + key)
                     for key in dict.fromkeys(CALIBRATION_SETTINGS + SETTINGS)}
         check_calibration(calibration, bank, settings, source=str(path))
+        if not params.get('supervisor.mismatch_hypothesis', False):
+            settings['mismatch_level_m_s'] = None     # the hypothesis off: decided as before
         try:
             return make_supervisor_config(
                 residual_covariance_m2_s2=calibration.covariance,

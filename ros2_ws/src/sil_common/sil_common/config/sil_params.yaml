@@ -70,6 +70,11 @@
       episode_timeout_s: 1.0         # no alarm this long ends an unisolated episode
       release_time_s: 0.0            # no alarm this long releases an isolated fault; 0 latches
       ground_motion_level_m_s: 5.0e-3   # e_y above this: shaking, reported as excitation
+      # the model_mismatch hypothesis (docs/supervisor.md): off by default in this version -
+      # with it on no component is ever named wrongly over stiffness 0.70-1.30 x damping
+      # 0.5-2, but faults starting in the strong motion are reported as mismatch (and a
+      # 20 kN damper fault ends as "no fault" when its episode times out)
+      mismatch_hypothesis: false
       mismatch_level_m_s: 5.0e-4     # e_y above this: alarms within the damper directions may be model mismatch
       mismatch_bound: 200.0          # ... unless a J_i > this x Th_i in the episode (+-30 % gives <= 74)
       stale_timeout_s: 0.5           # node: no complete sample this long (wall clock) -> STALE
