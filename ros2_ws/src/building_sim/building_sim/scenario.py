@@ -129,15 +129,22 @@ def load_scenario(name_or_path: str | Path, n_stories: int = 3, n_dampers: int =
     return parse_scenario(text, str(path), n_stories, n_dampers, name=path.stem)
 
 
+def compose_yaml(text: str, source: str,
+                 error: type[Exception] | None = None) -> yaml.Node | None:
+    """The YAML node tree of ``text`` (line numbers kept for messages); invalid YAML is
+    ``error`` (default ScenarioError) saying ``source:line: not valid YAML: ...``."""
+    try:
+        return yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as problem_:
+        mark = getattr(problem_, 'problem_mark', None)
+        where = f':{mark.line + 1}' if mark is not None else ''
+        problem = getattr(problem_, 'problem', None) or str(problem_)
+        raise (error or ScenarioError)(f'{source}{where}: not valid YAML: {problem}') from None
+
+
 def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,
                    n_dampers: int = 3, name: str = '') -> Scenario:
-    try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
-    except yaml.YAMLError as error:
-        mark = getattr(error, 'problem_mark', None)
-        where = f':{mark.line + 1}' if mark is not None else ''
-        problem = getattr(error, 'problem', None) or str(error)
-        raise ScenarioError(f'{source}{where}: not valid YAML: {problem}') from None
+    root = compose_yaml(text, source)
     reader = YamlReader(source)
     if root is None:
         raise ScenarioError(f'{source}: empty scenario file')

@@ -46,6 +46,7 @@ from building_sim.scenario import (
     ScenarioError,
     SensorNoise,
     YamlReader,
+    compose_yaml,
     load_scenario,
     read_fault,
     read_ground_motion,
@@ -161,13 +162,7 @@ def load_spec(path: str | Path) -> Campaign:
 
 def parse_spec(text: str, source: str = '<spec>', base_dir: Path | None = None) -> Campaign:
     """Validate and expand a spec's text; relative files are relative to ``base_dir``."""
-    try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
-    except yaml.YAMLError as error:
-        mark = getattr(error, 'problem_mark', None)
-        where = f':{mark.line + 1}' if mark is not None else ''
-        problem = getattr(error, 'problem', None) or str(error)
-        raise SpecError(f'{source}{where}: not valid YAML: {problem}') from None
+    root = compose_yaml(text, source, SpecError)
     if root is None:
         raise SpecError(f'{source}: empty campaign spec')
     try:
