@@ -9,7 +9,8 @@ import sys
 import pytest
 
 # Set before rclpy is imported anywhere: each pytest run talks only to itself, and each
-# pytest-xdist worker (gw0, gw1, ...) of a run gets a domain of its own next to the run's.
+# pytest-xdist worker (gw0, gw1, gw2) of a run gets a domain of its own next to the run's
+# (three workers on two cores: the graph tests spend much of their time waiting).
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 100)))
 _worker = os.environ.get('PYTEST_XDIST_WORKER', '')

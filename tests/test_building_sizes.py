@@ -100,7 +100,8 @@ def test_graph_streams_equal_the_offline_chain(building):
 
 def test_graph_diagnoses_equal_the_offline_chain(building):
     n, m, bag, _, diagnosis = building
-    names = contract.component_names(n, m) + [contract.GROUND_MOTION, contract.SUMMARY]
+    names = contract.component_names(n, m) + [contract.GROUND_MOTION, contract.MODEL_MISMATCH,
+                                               contract.SUMMARY]
     assert diagnosis.status_names == names
     index = {int(t): k for k, t in enumerate(diagnosis.time_ns)}
     compared = 0
