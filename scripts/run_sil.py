@@ -245,6 +245,10 @@ def main() -> int:
     exit_code = 0
     cpu: dict[str, float] = {}
     priority = realtime_prefix(args.rt_priority) if args.mode == 'realtime' else []
+    # what children reaped before the graph used (run.sh's set-up runs in this process
+    # before it execs this script): not the simulator's
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    children_before = before.ru_utime + before.ru_stime
     try:
         graph.start('controller', priority + executable('lqr_controller', 'controller')
                     + ros_args)
@@ -287,7 +291,7 @@ def main() -> int:
             # the simulator has exited and been reaped (the only child so far): its CPU
             # is what the reaped children used
             usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-            cpu['simulator'] = usage.ru_utime + usage.ru_stime
+            cpu['simulator'] = usage.ru_utime + usage.ru_stime - children_before
     finally:
         graph.stop()
         executor.shutdown(timeout_sec=1.0)
