@@ -175,7 +175,9 @@ def test_injected_write_error_is_one_line_and_the_bag_prefix_is_readable(tmp_pat
     assert 'No space left on device' in text and 'messages up to t =' in text, text
     bag = read_bag(tmp_path / 'bag')
     states = read_joint_states(bag.raw(MEASUREMENT))
-    assert 0 < len(states.stamp_ns) < accepted
+    # a prefix, nothing more than was accepted (all of it when the failing write was a
+    # flush of chunks already complete: seen once)
+    assert 0 < len(states.stamp_ns) <= accepted
     assert np.array_equal(states.stamp_ns, np.arange(len(states.stamp_ns)) * SAMPLE_TIME_NS)
     for k in (0, len(states.stamp_ns) - 1):
         np.testing.assert_array_equal(states.velocity[k], values_of(MEASUREMENT, k, 3))
