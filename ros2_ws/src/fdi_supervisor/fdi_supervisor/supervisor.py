@@ -87,13 +87,6 @@ class Diagnosis:
                 return status
         raise KeyError(name)
 
-    def summary_values(self) -> list[tuple[str, str]]:
-        """KeyValues of the summary status: its own plus J_i and Th_i of every observer."""
-        values = list(self.status(SUMMARY).values)
-        for i, (j, th) in enumerate(zip(self.evaluation, self.threshold, strict=True), 1):
-            values += [(f'J_{i}', f'{j:.6g}'), (f'Th_{i}', f'{th:.6g}')]
-        return values
-
 
 # ---- configuration ----------------------------------------------------------------------
 
