@@ -440,3 +440,21 @@ def test_resume_refuses_a_folder_of_another_spec(tmp_path, capsys):
 
 if __name__ == '__main__':
     sys.exit(pytest.main([__file__, '-v']))
+
+
+def test_smallest_gain_fault_is_the_one_closest_to_one():
+    """A gain of 0.95 is a smaller fault than 0.5: the summary's smallest size isolated
+    follows |1 - gain|, not the magnitude's order (a sorted-by-value search would name 0.5)."""
+    def row(gain, isolated):
+        return {'group': 'g', 'bank': 'robust', 'scenario': 'elcentro', 'error': None,
+                'fault_component': 'sensor_2', 'fault_kind': 'gain', 'fault_magnitude': gain,
+                'detected': True, 'detection_delay_s': 0.01, 'isolated': isolated,
+                'isolation_delay_s': 0.05 if isolated else None, 'wrong_isolation': False,
+                'false_alarm': False}
+    rows = [row(0.5, True), row(0.8, True), row(0.95, True), row(0.98, False)]
+    metadata = {'metrics': {'isolation_deadline_s': 1.0, 'probability': 0.95,
+                            'delay_percentiles': [50, 95]}}
+    text, _ = summarise(rows, metadata)
+    line = next(t for t in text.splitlines() if t.startswith('| robust | sensor_2 | gain | ')
+                and 'largest' not in t and t.count('|') == 6)
+    assert line == '| robust | sensor_2 | gain | 0.95 x reading | 0.5 x reading |'

@@ -22,7 +22,14 @@ import numpy as np
 
 # what a fault's magnitude is, per kind (building_sim.faults)
 SIZE_UNITS = {'bias': 'm/s', 'drift': 'm/s per s', 'gain': 'x reading',
-              'intermittent': 'm/s', 'additive': 'N', 'loss_of_effectiveness': 'fraction'}
+              'intermittent': 'm/s', 'additive': 'N', 'loss_of_effectiveness': 'fraction',
+              'mr_degradation': 'fraction', 'stuck_voltage': 'V'}
+
+
+def severity(kind: str, size: float) -> float:
+    """How far a fault of this size is from no fault: ``size`` itself, but for a gain
+    ``|1 - gain|`` (a gain of 0.5 is a larger fault than 0.95, and 1.05 one as large)."""
+    return abs(1.0 - size) if kind == 'gain' else size
 
 
 def _component_order(name: str) -> tuple[str, int]:
@@ -133,12 +140,14 @@ def summarise(rows: list[Mapping[str, Any]], metadata: Mapping[str, Any]
                 sized = {s: c for s, c in group_cells[key].items() if not math.isnan(s)}
                 if not sized:
                     continue
-                found = next((s for s, c in sized.items()
-                              if c.probability(c.in_time) >= target - 1e-12), None)
+                by_severity = sorted(sized, key=lambda s, kind=key[2]: severity(kind, s))
+                found = next((s for s in by_severity
+                              if sized[s].probability(sized[s].in_time) >= target - 1e-12),
+                             None)
                 unit = SIZE_UNITS.get(key[2], '')
                 lines.append(f'| {key[0]} | {key[1]} | {key[2]} | '
                              f'{"not reached" if found is None else f"{found:g} {unit}"} | '
-                             f'{max(sized):g} {unit} |')
+                             f'{by_severity[-1]:g} {unit} |')
             lines.append('')
         if free:
             lines += ['Fault-free runs:', '', '| bank | scenario | runs | runs with a false '
@@ -164,9 +173,15 @@ def summarise(rows: list[Mapping[str, Any]], metadata: Mapping[str, Any]
     return '\n'.join(lines), cells
 
 
+def _size_label(kind: str) -> str:
+    return '|1 - gain|' if kind == 'gain' else SIZE_UNITS.get(kind, '')
+
+
 def plot_probabilities(cells: Mapping[str, dict], metadata: Mapping[str, Any],
                        folder: Path) -> list[Path]:
-    """One PNG per group with faults: a panel per component, probability against size."""
+    """One PNG per group with sized faults: a row of panels per fault kind, a panel per
+    component, the probability of detection and of isolation in time against the
+    fault's severity (``severity``), one line per bank."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -175,40 +190,47 @@ def plot_probabilities(cells: Mapping[str, dict], metadata: Mapping[str, Any],
     for group, group_cells in cells.items():
         sized = {key: {s: c for s, c in by_size.items() if not math.isnan(s)}
                  for key, by_size in group_cells.items()}
-        sized = {key: by_size for key, by_size in sized.items() if by_size}
+        sized = {key: by_size for key, by_size in sized.items() if len(by_size) > 1}
         if not sized:
             continue
-        components = sorted({key[1] for key in sized}, key=_component_order)
-        columns = min(3, len(components))
-        rows_n = math.ceil(len(components) / columns)
-        fig, axes = plt.subplots(rows_n, columns, figsize=(4.2 * columns, 3.2 * rows_n),
-                                 squeeze=False)
-        for ax, component in zip(axes.ravel(), components, strict=False):
-            for (bank, name, kind), by_size in sized.items():
-                if name != component:
+        kinds = sorted({key[2] for key in sized})
+        panels = {kind: sorted({key[1] for key in sized if key[2] == kind},
+                               key=_component_order) for kind in kinds}
+        columns = max(len(names) for names in panels.values())
+        fig, axes = plt.subplots(len(kinds), columns,
+                                 figsize=(3.6 * columns, 2.7 * len(kinds)), squeeze=False)
+        for row, kind in enumerate(kinds):
+            for column in range(columns):
+                ax = axes[row, column]
+                if column >= len(panels[kind]):
+                    ax.axis('off')
                     continue
-                sizes = np.array(list(by_size))
-                iso = [c.probability(c.in_time) for c in by_size.values()]
-                det = [c.probability(c.detected) for c in by_size.values()]
-                line, = ax.plot(sizes, iso, 'o-', ms=3, label=f'{bank} {kind}: isolated '
-                                f'<= {deadline:g} s')
-                ax.plot(sizes, det, 's--', ms=3, color=line.get_color(), alpha=0.6,
-                        label=f'{bank} {kind}: detected')
-                if sizes.min() > 0 and sizes.max() / sizes.min() > 10:
-                    ax.set_xscale('log')
-            unit = {SIZE_UNITS.get(k[2], '') for k in sized if k[1] == component}
-            ax.set_title(component)
-            ax.set_xlabel(f'fault size ({", ".join(sorted(u for u in unit if u))})')
-            ax.set_ylabel('probability')
-            ax.set_ylim(-0.05, 1.05)
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=6, loc='lower right')
-        for ax in axes.ravel()[len(components):]:
-            ax.axis('off')
+                component = panels[kind][column]
+                for (bank, name, fault_kind), by_size in sized.items():
+                    if name != component or fault_kind != kind:
+                        continue
+                    order = sorted(by_size, key=lambda s, kind=kind: severity(kind, s))
+                    sizes = np.array([severity(kind, s) for s in order])
+                    iso = [by_size[s].probability(by_size[s].in_time) for s in order]
+                    det = [by_size[s].probability(by_size[s].detected) for s in order]
+                    line, = ax.plot(sizes, iso, 'o-', ms=3,
+                                    label=f'{bank}: isolated <= {deadline:g} s')
+                    ax.plot(sizes, det, 's--', ms=3, color=line.get_color(), alpha=0.5,
+                            label=f'{bank}: detected')
+                    if sizes.min() > 0 and sizes.max() / sizes.min() > 10:
+                        ax.set_xscale('log')
+                ax.set_title(f'{component} {kind}', fontsize=9)
+                ax.set_xlabel(f'fault size ({_size_label(kind)})', fontsize=8)
+                ax.set_ylim(-0.05, 1.05)
+                ax.grid(alpha=0.3)
+                ax.tick_params(labelsize=7)
+                if column == 0:
+                    ax.set_ylabel('probability', fontsize=8)
+                    ax.legend(fontsize=6, loc='lower right')
         fig.suptitle(f'campaign {metadata.get("name", "")}, group {group}')
         fig.tight_layout()
         path = folder / f'probability_{group}.png'
-        fig.savefig(path, dpi=90)
+        fig.savefig(path, dpi=80)
         plt.close(fig)
         paths.append(path)
     return paths
