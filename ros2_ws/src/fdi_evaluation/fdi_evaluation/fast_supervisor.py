@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fdi_evaluation import fast_kernels
+from fdi_supervisor.evaluation import leakage_threshold
 from fdi_supervisor.evaluation import threshold as evaluation_threshold
 from fdi_supervisor.supervisor import DiagnosisRecord, Supervisor, SupervisorConfig, supervise
 
@@ -113,12 +114,13 @@ class _Episode:
         s, end = self.start, min(end, self._evaluation.shape[0])
         self.held_y = np.minimum.accumulate(self._previous[0][s:end])
         self.held_u = np.minimum.accumulate(self._previous[1][s:end])
-        self.threshold = evaluation_threshold(c, self.held_y, self.held_u)
+        base = evaluation_threshold(c, self.held_y, self.held_u)
+        self.threshold = leakage_threshold(base, self._evaluation[s:end], c.usable,
+                                           self.config.leakage_ratio)
         self.mask = _alarm_masks(c, self._evaluation[s:end], self.threshold)
         changed = s + 1 + np.flatnonzero(self.mask[1:] != self.mask[:-1])
         # alarms too large for a model mismatch (the first refutes the hypothesis)
-        large = (self._evaluation[s:end] > self.config.mismatch_bound
-                 * self.threshold).any(axis=1)
+        large = (self._evaluation[s:end] > self.config.mismatch_bound * base).any(axis=1)
         rising = s + np.flatnonzero(large & ~np.concatenate([[False], large[:-1]]))
         # the first sample of a new alarm pattern and the last of the one before (its
         # last alarm starts the episode timeout), and the first of each large stretch
@@ -160,6 +162,10 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
     unheld = evaluate(config, residuals, measurement, command)
     evaluation, e_y, e_u = unheld.evaluation, unheld.output_excitation, unheld.input_excitation
     threshold = unheld.threshold              # overwritten where an episode holds it
+    alarm_mask = unheld.alarm_mask
+    if config.leakage_ratio > 0:              # the alarms that count (Supervisor._decide)
+        threshold = leakage_threshold(threshold, evaluation, c.usable, config.leakage_ratio)
+        alarm_mask = _alarm_masks(c, evaluation, threshold)
     # what the supervisor sees at k: the excitation up to k-1 (0 before the first sample)
     previous_y = np.concatenate([[0.0], e_y[:-1]])
     previous_u = np.concatenate([[0.0], e_u[:-1]])
@@ -171,7 +177,7 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
     # after the warm-up (STALE before it)
     candidates = np.union1d([0, warm], warm + 1 + np.flatnonzero(
         (shaking[warm + 1:] != shaking[warm:-1]) | (moving[warm + 1:] != moving[warm:-1])))
-    unheld_alarms = np.flatnonzero(unheld.alarm_mask)
+    unheld_alarms = np.flatnonzero(alarm_mask)
     unheld_alarms = unheld_alarms[unheld_alarms >= warm]
 
     supervisor = Supervisor(config)

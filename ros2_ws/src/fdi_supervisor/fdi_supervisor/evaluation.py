@@ -167,6 +167,25 @@ def threshold(constants: EvaluationConstants, output_excitation: np.ndarray,
     return constants.noise_threshold + constants.output_gain * e_y + constants.input_gain * e_u
 
 
+def leakage_threshold(threshold: np.ndarray, evaluation: np.ndarray, usable: np.ndarray,
+                      leakage_ratio: float) -> np.ndarray:
+    """The threshold an alarm must cross given the sample's largest alarm:
+    Th'_i = Th_i max(1, lambda max_j J_j / Th_j) over the usable observers j, per sample
+    ((..., n_obs) arrays; ``leakage_ratio`` lambda, 0: Th itself).
+
+    Why: an observer decoupled from a fault is blind to it only for the nominal model. With
+    the building's stiffness a few percent off, a large fault leaks into it at a fixed small
+    fraction of what the sensitive observers see (a 100 kN damper fault at +5 % stiffness:
+    1.2 x Th in the decoupled observer while the others reach 600 x Th), and that one alarm
+    would exclude the true fault and name another. An alarm counts only when it is at least
+    lambda of the strongest one, so leakage never excludes a fault, while the strongest
+    alarm, and with it detection, is unchanged (J/Th' = J/Th for it while lambda < 1)."""
+    if not leakage_ratio > 0:
+        return threshold
+    exceedance = np.where(usable, evaluation / threshold, 0.0).max(axis=-1, keepdims=True)
+    return threshold * np.maximum(1.0, leakage_ratio * exceedance)
+
+
 class ResidualEvaluator:
     """Step-wise J_i(k), e_y(k), e_u(k): call :meth:`step` once per accepted sample.
 

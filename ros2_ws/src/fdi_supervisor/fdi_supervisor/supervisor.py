@@ -36,7 +36,12 @@ from fdi_supervisor.calibration import (
     find_calibration_file,
     read_calibration_file,
 )
-from fdi_supervisor.evaluation import EvaluationConstants, ResidualEvaluator, whitening_matrix
+from fdi_supervisor.evaluation import (
+    EvaluationConstants,
+    ResidualEvaluator,
+    leakage_threshold,
+    whitening_matrix,
+)
 from fdi_supervisor.evaluation import threshold as evaluation_threshold
 from fdi_supervisor.isolation import (
     DETECTED,
@@ -109,6 +114,7 @@ class SupervisorConfig:
     mismatch_signature: np.ndarray | None = None   # n_obs bool, M; None: no hypothesis
     mismatch_level_m_s: float = math.inf   # e_y above this: the building moves (mismatch on)
     mismatch_bound: float = math.inf   # J_i above this x Th_i: more than a mismatch explains
+    leakage_ratio: float = 0.0      # an alarm counts if J_i/Th_i >= this x the largest (0: all)
 
     @property
     def components(self) -> list[str]:
@@ -160,7 +166,8 @@ class SupervisorConfig:
 # supervisor.* settings that make_supervisor_config takes (the adapter reads each once)
 SETTINGS = ('window_s', 'excitation_time_constant_s', 'warmup_s', 'max_gap_samples',
             'confirm_time_s', 'episode_timeout_s', 'release_time_s', 'required_gain_ratio',
-            'ground_motion_level_m_s', 'mismatch_level_m_s', 'mismatch_bound')
+            'ground_motion_level_m_s', 'mismatch_level_m_s', 'mismatch_bound',
+            'sensitivity_ratio', 'leakage_ratio')
 # arguments of make_supervisor_config that come from the calibration file
 CALIBRATED = ('residual_covariance_m2_s2', 'noise_threshold', 'output_gain_s_per_m',
               'input_gain_per_N')
@@ -183,7 +190,9 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
                            ground_motion_level_m_s: float, usable=None, peak_gain=None,
                            required_gain_ratio: float = 0.0,
                            mismatch_level_m_s: float | None = None,
-                           mismatch_bound: float = math.inf) -> SupervisorConfig:
+                           mismatch_bound: float = math.inf,
+                           sensitivity_ratio: float = 0.0,
+                           leakage_ratio: float = 0.0) -> SupervisorConfig:
     """A supervisor configuration from arrays and scalars (no parameter keys).
 
     Calibrated constants per observer i (n_obs of them, p outputs):
@@ -194,6 +203,12 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
     n_faults) for ``required_gain_ratio`` (R_f: observers with gain >= ratio x the best;
     0: every sensitive one). ``mismatch_level_m_s``: e_y above which an alarm pattern
     within the damper directions is read as model mismatch (None: never).
+    ``sensitivity_ratio``: the structure the isolation uses keeps the sensitive observers
+    whose gain to a fault is >= this x the column maximum (``peak_gain``; 0: the design's
+    structure as it is): an observer that sees a fault at 1e-4 of the best one cannot
+    tell it from a fault it is decoupled from. ``required_gain_ratio`` applies after it.
+    ``leakage_ratio`` lambda in [0, 1): an observer's alarm counts only if J_i/Th_i is at
+    least lambda x the largest J_j/Th_j of the sample (``evaluation.leakage_threshold``).
     Times in seconds, rounded to samples of ``sample_time_s``.
     Raises :class:`SupervisorConfigError` (a ValueError) naming the argument.
     """
@@ -243,8 +258,16 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
                                     f'{mismatch_level_m_s}')
     if not mismatch_bound >= 1:
         raise SupervisorConfigError('mismatch_bound', f'must be >= 1, got {mismatch_bound}')
-    if required_gain_ratio and peak_gain is None:
-        raise SupervisorConfigError('peak_gain', 'needed for a required_gain_ratio > 0')
+    if not 0 <= leakage_ratio < 1:
+        raise SupervisorConfigError('leakage_ratio', f'must be in [0, 1), got {leakage_ratio}')
+    if (required_gain_ratio or sensitivity_ratio) and peak_gain is None:
+        raise SupervisorConfigError('peak_gain', 'needed for a required_gain_ratio or '
+                                    'sensitivity_ratio > 0')
+    if not 0 <= sensitivity_ratio < 1:
+        raise SupervisorConfigError('sensitivity_ratio', f'must be in [0, 1), got '
+                                    f'{sensitivity_ratio}')
+    if sensitivity_ratio:
+        structure = required_observers(structure, peak_gain, sensitivity_ratio)
     required = (structure if peak_gain is None
                 else required_observers(structure, peak_gain, required_gain_ratio))
     evaluation = EvaluationConstants(
@@ -265,7 +288,7 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
         mismatch_signature=(None if mismatch_level_m_s is None
                             else mismatch_signature(structure, names)),
         mismatch_level_m_s=math.inf if mismatch_level_m_s is None else float(mismatch_level_m_s),
-        mismatch_bound=float(mismatch_bound))
+        mismatch_bound=float(mismatch_bound), leakage_ratio=float(leakage_ratio))
 
 
 def mismatch_signature(structure: np.ndarray, fault_names: Sequence[str]) -> np.ndarray:
@@ -426,7 +449,9 @@ class Supervisor:
         e_y = min(previous_y, self._held[0])
         e_u = min(previous_u, self._held[1])
         self._held = (e_y, e_u)
-        threshold = evaluation_threshold(c.evaluation, e_y, e_u)
+        base_threshold = evaluation_threshold(c.evaluation, e_y, e_u)
+        threshold = leakage_threshold(base_threshold, evaluation, c.evaluation.usable,
+                                      c.leakage_ratio)
         if self.intake.accepted <= c.warmup_samples:
             detail = self.intake.problem
             return self._stale(f'warming up ({detail})' if detail else 'warming up'), threshold
@@ -443,7 +468,7 @@ class Supervisor:
         mismatch = False
         if (self.isolator.mismatch_explains if open_ else
                 e_y > c.mismatch_level_m_s and alarms.any()):
-            mismatch = not (evaluation > c.mismatch_bound * threshold).any()
+            mismatch = not (evaluation > c.mismatch_bound * base_threshold).any()
             if open_ and not mismatch:
                 self.isolator.refute_mismatch()   # larger than a mismatch: a fault
         # (the isolator ignores observers that are not usable)

@@ -66,6 +66,11 @@
       warmup_s: 0.5                  # STALE this long after start or a reset
       max_gap_samples: 10            # more missing samples than this reset the evaluation
       confirm_time_s: 0.05           # a stable pattern this long isolates a nested signature
+      # isolation uses the observers that see a fault at >= this x its best observer's gain:
+      # the robust bank's actuator-1 observer sees sensor_1 at 2.8e-4 and the sensor-1 one
+      # actuator_1 at 6.6e-4 (docs/uio.md), which told them apart on paper and named the wrong
+      # one in practice (docs/supervisor.md "Weak sensitivities and leakage"); 0: the design's
+      sensitivity_ratio: 0.01
       required_gain_ratio: 0.0       # R_f: sensitive observers with gain >= this x the best; 0: all
       episode_timeout_s: 1.0         # no alarm this long ends an unisolated episode
       release_time_s: 0.0            # no alarm this long releases an isolated fault; 0 latches
@@ -77,6 +82,10 @@
       mismatch_hypothesis: false
       mismatch_level_m_s: 5.0e-4     # e_y above this: alarms within the damper directions may be model mismatch
       mismatch_bound: 200.0          # ... unless a J_i > this x Th_i in the episode (+-30 % gives <= 74)
+      # an alarm counts only if its J_i/Th_i is at least this x the sample's largest: a large
+      # fault leaks into the observers decoupled from it when the model is a few percent off
+      # (docs/supervisor.md "Weak sensitivities and leakage"); 0 counts every alarm (the paper's)
+      leakage_ratio: 0.01
       stale_timeout_s: 0.5           # node: no complete sample this long (wall clock) -> STALE
       residual_input: merged         # node: /uio/residuals (merged) or /uio/residual_1..N (split)
       # constants of `calibrate` per uio.bank, each in a file of its own with the settings
