@@ -5,14 +5,18 @@ during an episode, warm-up, isolation, messages) in Python at every sample: most
 cost of an offline run. Here J_i, e_y, e_u, the threshold Th_i(k) outside episodes and
 its alarms come from one compiled loop (:func:`evaluate`), and the supervisor's own
 decision (``Supervisor._decide``, the node's code path) runs only at the samples where
-its answer, or a state it carries forward, can change:
+its answer, or a state it carries forward, can change (``Supervisor.decide_at``, the
+node's ``_decide`` with the state of the sample before given):
 
 * the first sample and the first warmed-up one;
 * every change of "the building is shaking" (e_y(k-1) above its level) and of "the
   building moves" (above the mismatch level: the model-mismatch hypothesis; it counts
   only at an episode's first alarm, always decided, so this errs on the safe side);
-* with no episode open: every alarm while no fault is latched (a latched fault stays,
-  release time 0), or every sample while a latch may be released (release time > 0);
+* with no episode open: every alarm while no fault is latched; while a fault whose
+  episode can end is isolated, the last sample of every stretch of alarms (the
+  isolator's last alarm) and the instant the hold time after it expires (the episode
+  ends: latched WARN); nothing while a fault that cannot end is isolated (release time
+  0), every sample while a latch may be released (release time > 0);
 * in an open episode, whose threshold is held (a running minimum of the excitation
   from its first alarm, computed as an array): the first sample of each new alarm
   pattern and the last of the one before (the isolator's pattern and last alarm), the
@@ -25,10 +29,9 @@ before), so the rule errs on that side. Exact for records of accepted samples on
 (finite, in order, no gap: what a simulated run is) of at most 63 observers; any other
 record goes through ``supervise``.
 
-Written against the current ``Supervisor`` (``_decide``, ``_previous_excitation``,
-``_held``, ``intake.accepted``; ``isolator.episode_open``, ``latched_fault``): the one
-module of fdi_evaluation that depends on them, checked against ``supervise`` by
-tests/test_fast_chain.py.
+Written against the public decision point ``Supervisor.decide_at`` and the isolator's
+``episode_open``, ``latched_fault``, ``isolation_can_end``, ``last_alarm_ns``; checked
+against ``supervise`` by tests/test_fast_chain.py.
 """
 
 from __future__ import annotations
@@ -173,6 +176,8 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
         (shaking[warm + 1:] != shaking[warm:-1]) | (moving[warm + 1:] != moving[warm:-1])))
     unheld_alarms = np.flatnonzero(unheld.alarm_mask)
     unheld_alarms = unheld_alarms[unheld_alarms >= warm]
+    # the last sample of each stretch of consecutive alarms
+    alarm_run_ends = unheld_alarms[np.diff(unheld_alarms, append=n + 1) != 1]
 
     supervisor = Supervisor(config)
     isolator = supervisor.isolator
@@ -180,12 +185,10 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
 
     def decide(k: int, held=None) -> None:
         """The supervisor's own decision at sample k, its state set as after k-1."""
-        supervisor._previous_excitation = (float(previous_y[k]), float(previous_u[k]))
-        if held is not None:
-            supervisor._held = held
-        supervisor.intake.accepted = k + 1
-        statuses, threshold[k] = supervisor._decide(int(times[k]), evaluation[k],
-                                                    float(e_y[k]), float(e_u[k]))
+        statuses, threshold[k] = supervisor.decide_at(
+            int(times[k]), evaluation[k], float(e_y[k]), float(e_u[k]),
+            previous_excitation=(float(previous_y[k]), float(previous_u[k])),
+            accepted=k + 1, held=held)
         if not changes or statuses != changes[-1][1]:
             changes.append((k, statuses))
 
@@ -197,9 +200,17 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
             decide(k)
             continue
         if episode is None:
-            # no episode: a change of shaking, or an alarm while nothing is latched
-            k = min(_next(candidates, k, n),
-                    n if isolator.latched_fault is not None else _next(unheld_alarms, k, n))
+            # no episode: a change of shaking, an alarm while nothing is latched, the end
+            # of a stretch of alarms or of the hold time after it while an isolated
+            # episode can end
+            if isolator.latched_fault is None:
+                following = _next(unheld_alarms, k, n)
+            elif isolator.isolation_can_end:
+                following = min(_next(alarm_run_ends, k, n), int(np.searchsorted(
+                    times, isolator.last_alarm_ns + config.episode_hold_ns)))
+            else:
+                following = n
+            k = min(_next(candidates, k, n), following)
             if k >= n:
                 break
             decide(k)

@@ -25,11 +25,16 @@ The logic knows no observer or component by name; everything follows from
   ``confirm_time`` (a fault of nested signature that reached all it must reach).
   Otherwise: "fault detected, not isolated" with the consistent faults as candidates
   (none: no single fault explains the pattern).
-* Latching: an isolated fault stays isolated (later alarms do not change it). Release
-  rule: with ``release_time`` > 0 it is released after that long with no alarm at all;
-  with 0 (default) it stays until restart, because a fault whose signature is transient
-  (a constant damper force has zero DC gain to a velocity residual) leaves silent
-  residuals while still present.
+* Latching: an isolated fault stays isolated (later alarms do not change it) while its
+  episode lasts. Episode end (``hold_time`` > 0, faults in ``ending_faults`` only): after
+  ``hold_time`` with no alarm at all the isolated episode ends and is kept as an
+  :class:`EndedEpisode` (fault, onset, last alarm) until :meth:`reset`; the next alarm
+  opens a new episode, isolated afresh. Only a fault whose signature persists while the
+  fault does (a DC gain to its residuals: a sensor bias) can end so: a fault with a
+  transient signature (a constant damper force has zero DC gain to a velocity residual)
+  leaves silent residuals while still present, so its isolation stays until reset.
+  Release rule: with ``release_time`` > 0 an isolation is forgotten after that long with
+  no alarm at all (nothing kept); with 0 (default) only the episode end or a reset ends it.
 * Model mismatch (a stiffness or damping error of the nominal model): in drift
   coordinates it acts as forces proportional to the drifts and their rates, i.e. through
   the damper directions, and grows with the motion. Its signature M is the union of the
@@ -61,18 +66,30 @@ def _mask(bits) -> int:
 
 
 @dataclass(frozen=True)
+class EndedEpisode:
+    """An isolated episode that ended: ``fault``, first alarm ``onset_ns`` and last alarm
+    ``end_ns`` (stamps, ns)."""
+
+    fault: str
+    onset_ns: int
+    end_ns: int
+
+
+@dataclass(frozen=True)
 class IsolationState:
     """Decision at one sample: ``state`` one of quiet/excitation/detected/isolated/
-    model_mismatch."""
+    model_mismatch; ``ended``: the episodes that ended since the last reset, oldest first."""
 
     state: str
     fault: str | None = None
     candidates: tuple[str, ...] = ()
     onset_ns: int | None = None
     pattern: tuple[int, ...] = ()   # observers (numbered from 1) in the episode pattern
+    ended: tuple[EndedEpisode, ...] = ()
 
 
-# the states without an episode (one object each: the supervisor looks decisions up by state)
+# the states without an episode and nothing ended (one object each: the supervisor looks
+# decisions up by state)
 _NO_EPISODE = {False: IsolationState(QUIET), True: IsolationState(EXCITATION)}
 
 
@@ -81,7 +98,8 @@ class Isolator:
 
     def __init__(self, structure: np.ndarray, fault_names, usable, *, sample_time_ns: int,
                  confirm_time_ns: int, episode_timeout_ns: int, release_time_ns: int = 0,
-                 required: np.ndarray | None = None, mismatch_signature=None):
+                 required: np.ndarray | None = None, mismatch_signature=None,
+                 hold_time_ns: int = 0, ending_faults=None):
         structure = np.asarray(structure, dtype=bool)
         names = list(fault_names)
         usable = np.asarray(usable, dtype=bool)
@@ -105,6 +123,10 @@ class Isolator:
         self.episode_timeout_ns = episode_timeout_ns
         self.release_time_ns = release_time_ns
         self.sample_time_ns = sample_time_ns
+        # faults whose isolated episode ends after hold_time without alarm (0: none ends)
+        self.hold_time_ns = hold_time_ns
+        self.ending_faults = frozenset(self.fault_names if ending_faults is None
+                                       else ending_faults) if hold_time_ns > 0 else frozenset()
         self.reset()
 
     @property
@@ -112,14 +134,25 @@ class Isolator:
         return [name for name, _, _ in self.faults]
 
     def reset(self) -> None:
-        """Forget everything, the latched fault included (restart)."""
-        self._pattern = 0
-        self._onset_ns = None
-        self._last_alarm_ns = None
-        self._pattern_since_ns = None
+        """Forget everything: the isolated fault, the open episode and the ended ones."""
+        self._ended: tuple[EndedEpisode, ...] = ()
+        self._no_episode = _NO_EPISODE
+        self._forget_isolation()
+
+    def _forget_isolation(self) -> None:
+        self._end_episode()
         self._isolated: str | None = None
-        self._mismatch = False
-        self._state = IsolationState(QUIET)
+        self._state = self._no_episode[False]
+
+    @property
+    def ended_episodes(self) -> tuple[EndedEpisode, ...]:
+        """The isolated episodes that ended since the last reset, oldest first."""
+        return self._ended
+
+    @property
+    def isolation_can_end(self) -> bool:
+        """A fault is isolated whose episode ends after ``hold_time`` without alarm."""
+        return self._isolated in self.ending_faults
 
     @property
     def episode_open(self) -> bool:
@@ -139,6 +172,11 @@ class Isolator:
     def latched_fault(self) -> str | None:
         return self._isolated
 
+    @property
+    def last_alarm_ns(self) -> int | None:
+        """Stamp of the last alarm of the current episode (None: no episode)."""
+        return self._last_alarm_ns
+
     def step(self, time_ns: int, alarms, ground_motion_present: bool,
              mismatch_possible: bool = False) -> IsolationState:
         """The decision after this sample's ``alarms`` (bool per observer);
@@ -156,9 +194,17 @@ class Isolator:
         quiet_for = (None if self._last_alarm_ns is None
                      else time_ns - self._last_alarm_ns)
         if self._isolated is not None:
-            if (self.release_time_ns > 0 and quiet_for is not None
+            if quiet_for is not None and self._isolated in self.ending_faults \
+                    and quiet_for >= self.hold_time_ns:
+                self._ended += (EndedEpisode(self._isolated, self._onset_ns,
+                                             self._last_alarm_ns),)
+                self._no_episode = {shaking: IsolationState(state, ended=self._ended)
+                                    for shaking, state in ((False, QUIET),
+                                                           (True, EXCITATION))}
+                self._forget_isolation()
+            elif (self.release_time_ns > 0 and quiet_for is not None
                     and quiet_for >= self.release_time_ns):
-                self.reset()
+                self._forget_isolation()
             else:
                 return self._state
         elif quiet_for is not None and quiet_for >= self.episode_timeout_ns:
@@ -174,21 +220,22 @@ class Isolator:
     def _decide(self, time_ns: int, ground_motion_present: bool) -> IsolationState:
         pattern = self._pattern
         if not pattern:
-            return _NO_EPISODE[bool(ground_motion_present)]
+            return self._no_episode[bool(ground_motion_present)]
         observers = tuple(i + 1 for i in range(self.n_observers) if pattern >> i & 1)
+        ended = self._ended
         if ground_motion_present and pattern & ~self.ground_signature == 0:
-            return IsolationState(EXCITATION, pattern=observers)
+            return IsolationState(EXCITATION, pattern=observers, ended=ended)
         consistent = [(name, required) for name, sig, required in self.faults
                       if pattern & ~sig == 0]
         if self._mismatch and pattern & ~self.mismatch_signature == 0:
             return IsolationState(MISMATCH, None, tuple(name for name, _ in consistent),
-                                  self._onset_ns, observers)
+                                  self._onset_ns, observers, ended)
         complete = [name for name, required in consistent
                     if required and required & ~pattern == 0]
         stable = time_ns - self._pattern_since_ns >= self.confirm_time_ns
         if len(consistent) == 1 or (len(complete) == 1 and stable):
             fault = consistent[0][0] if len(consistent) == 1 else complete[0]
             self._isolated = fault
-            return IsolationState(ISOLATED, fault, (fault,), self._onset_ns, observers)
+            return IsolationState(ISOLATED, fault, (fault,), self._onset_ns, observers, ended)
         return IsolationState(DETECTED, None, tuple(name for name, _ in consistent),
-                              self._onset_ns, observers)
+                              self._onset_ns, observers, ended)

@@ -15,6 +15,11 @@ Data rules (a sample k is the residuals of all observers, y_k and u_k stamped t_
   and excitation filters still filling, observers converging). A latched fault is kept
   across resets; new isolations are made only on warmed-up samples.
 
+Episodes: an isolated fault is ERROR while its episode lasts; a fault whose signature
+persists (``ending_faults``) ends its episode after ``episode_hold_ns`` without alarm and
+is then a latched WARN "occurred at t, for d" until :meth:`Supervisor.reset`; the next
+alarm opens a new episode (ERROR again, the episode count up).
+
 Configuration: :func:`make_supervisor_config` takes arrays and scalars (no parameter
 keys); :meth:`SupervisorConfig.from_parameters` is the one adapter from the flat parameter
 mapping and the calibration file it names.
@@ -44,6 +49,7 @@ from fdi_supervisor.isolation import (
     GROUND_MOTION,
     ISOLATED,
     MISMATCH,
+    EndedEpisode,
     IsolationState,
     Isolator,
 )
@@ -109,6 +115,8 @@ class SupervisorConfig:
     mismatch_signature: np.ndarray | None = None   # n_obs bool, M; None: no hypothesis
     mismatch_level_m_s: float = math.inf   # e_y above this: the building moves (mismatch on)
     mismatch_bound: float = math.inf   # J_i above this x Th_i: more than a mismatch explains
+    episode_hold_ns: int = 0         # no alarm this long ends an isolated episode; 0: never
+    ending_faults: tuple[str, ...] | None = None   # faults whose episodes end; None: all
 
     @property
     def components(self) -> list[str]:
@@ -149,7 +157,8 @@ class SupervisorConfig:
                 output_gain_s_per_m=calibration.output_gain,
                 input_gain_per_N=calibration.input_gain,
                 structure=bank.structure, fault_names=bank.fault_names, usable=bank.usable,
-                peak_gain=bank.peak_gain, sample_time_s=get_float(params, 'sample_time_s'),
+                peak_gain=bank.peak_gain, dc_gain=bank.dc_gain,
+                sample_time_s=get_float(params, 'sample_time_s'),
                 **{key: settings[key] for key in SETTINGS})
         except SupervisorConfigError as error:
             where = (f'{path}: {error.argument}' if error.argument in CALIBRATED
@@ -160,7 +169,7 @@ class SupervisorConfig:
 # supervisor.* settings that make_supervisor_config takes (the adapter reads each once)
 SETTINGS = ('window_s', 'excitation_time_constant_s', 'warmup_s', 'max_gap_samples',
             'confirm_time_s', 'episode_timeout_s', 'release_time_s', 'required_gain_ratio',
-            'ground_motion_level_m_s', 'mismatch_level_m_s', 'mismatch_bound')
+            'ground_motion_level_m_s', 'mismatch_level_m_s', 'mismatch_bound', 'episode_hold_s')
 # arguments of make_supervisor_config that come from the calibration file
 CALIBRATED = ('residual_covariance_m2_s2', 'noise_threshold', 'output_gain_s_per_m',
               'input_gain_per_N')
@@ -183,7 +192,8 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
                            ground_motion_level_m_s: float, usable=None, peak_gain=None,
                            required_gain_ratio: float = 0.0,
                            mismatch_level_m_s: float | None = None,
-                           mismatch_bound: float = math.inf) -> SupervisorConfig:
+                           mismatch_bound: float = math.inf, episode_hold_s: float = 0.0,
+                           dc_gain=None) -> SupervisorConfig:
     """A supervisor configuration from arrays and scalars (no parameter keys).
 
     Calibrated constants per observer i (n_obs of them, p outputs):
@@ -194,6 +204,10 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
     n_faults) for ``required_gain_ratio`` (R_f: observers with gain >= ratio x the best;
     0: every sensitive one). ``mismatch_level_m_s``: e_y above which an alarm pattern
     within the damper directions is read as model mismatch (None: never).
+    ``episode_hold_s``: no alarm this long ends an isolated episode (0: it never ends); only
+    a fault with a persistent signature ends so: ``dc_gain`` (n_obs, n_faults, with
+    ``peak_gain``) >= ``PERSISTENT_GAIN_RATIO`` x peak gain on some usable sensitive
+    observer (None: every fault).
     Times in seconds, rounded to samples of ``sample_time_s``.
     Raises :class:`SupervisorConfigError` (a ValueError) naming the argument.
     """
@@ -245,6 +259,9 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
         raise SupervisorConfigError('mismatch_bound', f'must be >= 1, got {mismatch_bound}')
     if required_gain_ratio and peak_gain is None:
         raise SupervisorConfigError('peak_gain', 'needed for a required_gain_ratio > 0')
+    if dc_gain is not None and (peak_gain is None or np.shape(dc_gain) != structure.shape):
+        raise SupervisorConfigError('dc_gain', f'expected {structure.shape} values with a '
+                                    f'peak_gain, got shape {np.shape(dc_gain)}')
     required = (structure if peak_gain is None
                 else required_observers(structure, peak_gain, required_gain_ratio))
     evaluation = EvaluationConstants(
@@ -265,7 +282,26 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
         mismatch_signature=(None if mismatch_level_m_s is None
                             else mismatch_signature(structure, names)),
         mismatch_level_m_s=math.inf if mismatch_level_m_s is None else float(mismatch_level_m_s),
-        mismatch_bound=float(mismatch_bound))
+        mismatch_bound=float(mismatch_bound),
+        episode_hold_ns=samples('episode_hold_s', episode_hold_s) * ts_ns,
+        ending_faults=(None if dc_gain is None else persistent_faults(
+            structure & per_observer['usable'][:, None], names, dc_gain, peak_gain)))
+
+
+# a signature persists when the DC gain is at least this part of the band's peak gain
+# (measured: damper faults 1e-15, sensor faults 0.4-0.8 on their best observer)
+PERSISTENT_GAIN_RATIO = 1e-3
+
+
+def persistent_faults(sensitive: np.ndarray, fault_names: Sequence[str], dc_gain,
+                      peak_gain) -> tuple[str, ...]:
+    """The faults whose residual stays while they do: DC gain >= PERSISTENT_GAIN_RATIO x
+    peak gain on some ``sensitive`` (usable) observer. The others (a constant damper force:
+    zero DC gain to a velocity residual) leave silent residuals while still present."""
+    dc, peak = np.asarray(dc_gain, dtype=float), np.asarray(peak_gain, dtype=float)
+    persists = sensitive & (dc >= PERSISTENT_GAIN_RATIO * peak) & (peak > 0)
+    return tuple(name for j, name in enumerate(fault_names)
+                 if name != GROUND_MOTION and persists[:, j].any())
 
 
 def mismatch_signature(structure: np.ndarray, fault_names: Sequence[str]) -> np.ndarray:
@@ -372,7 +408,9 @@ class Supervisor:
                                  episode_timeout_ns=c.episode_timeout_ns,
                                  release_time_ns=c.release_time_ns,
                                  required=c.required,
-                                 mismatch_signature=c.mismatch_signature)
+                                 mismatch_signature=c.mismatch_signature,
+                                 hold_time_ns=c.episode_hold_ns,
+                                 ending_faults=c.ending_faults)
         n_outputs = c.evaluation.whitening[0].shape[1] if c.evaluation.whitening else 0
         self.intake = SampleIntake(c.evaluation.n_observers, n_outputs, c.sample_time_ns,
                                    c.max_gap_samples)
@@ -402,6 +440,26 @@ class Supervisor:
         evaluation, e_y, e_u = self.evaluator.step(*sample)
         statuses, threshold = self._decide(time_ns, evaluation, e_y, e_u)
         return self._emit(time_ns, statuses, evaluation, threshold)
+
+    def reset(self) -> None:
+        """The operator's reset: forget the isolated fault, the open episode and the ended
+        episodes (their latched WARN). Evaluation, thresholds and data rules go on (no
+        warm-up); a fault still present is isolated afresh at its next alarm."""
+        self.isolator.reset()
+
+    def decide_at(self, time_ns: int, evaluation, output_excitation: float,
+                  input_excitation: float, *, previous_excitation: tuple[float, float],
+                  accepted: int, held: tuple[float, float] | None = None):
+        """(statuses, Th) of :meth:`step`'s decision for an accepted sample, with the state
+        a caller that skips samples knows: e_y, e_u up to the sample before
+        (``previous_excitation``), ``accepted`` samples since the last restart (this one
+        included) and, in an open episode, the ``held`` excitation (the isolator's state is
+        the supervisor's own). The compiled chain's decision points."""
+        self._previous_excitation = previous_excitation
+        if held is not None:
+            self._held = held
+        self.intake.accepted = accepted
+        return self._decide(time_ns, evaluation, output_excitation, input_excitation)
 
     def stale(self, time_ns: int, reason: str) -> Diagnosis:
         """A STALE diagnosis for the node's wall-clock watchdog (data stopped)."""
@@ -460,12 +518,15 @@ class Supervisor:
         return statuses
 
     def _stale(self, reason: str) -> tuple[ComponentStatus, ...]:
-        return self._cached((reason, self.isolator.latched_fault), self._stale_statuses,
-                            reason)
+        return self._cached((reason, self.isolator.latched_fault,
+                             self.isolator.ended_episodes), self._stale_statuses, reason)
 
     def _stale_statuses(self, reason: str) -> tuple[ComponentStatus, ...]:
         latched = self.isolator.latched_fault
         note = f' (latched fault: {latched})' if latched else ''
+        ended = sorted({episode.fault for episode in self.isolator.ended_episodes})
+        if ended:
+            note += f' (ended fault episodes: {", ".join(ended)})'
         return tuple(ComponentStatus(name, STALE, reason + note)
                      for name in self.config.status_names)
 
@@ -474,37 +535,64 @@ class Supervisor:
         onset = [] if state.onset_ns is None else [('onset_time', f'{state.onset_ns / NS:.3f}')]
         onset_text = '' if state.onset_ns is None else f'onset {state.onset_ns / NS:.3f} s'
         observers = ','.join(map(str, state.pattern))
+        # once an episode has ended (until reset): episode counts, ended episodes latched
+        ended = {episode.fault: episode for episode in state.ended}     # the last of each
+        counts = {name: 0 for name in ended}
+        for episode in state.ended:
+            counts[episode.fault] += 1
+        current = 1 if state.state == ISOLATED else 0
+        total = [('episodes', str(len(state.ended) + current))] if state.ended else []
         out = []
         if state.state == ISOLATED:
+            number = f'; episode {len(state.ended) + 1}' if state.ended else ''
             summary = ComponentStatus(SUMMARY, ERROR,
-                                      f'fault isolated: {state.fault} ({onset_text})',
+                                      f'fault isolated: {state.fault} ({onset_text}{number})',
                                       tuple(onset + [('fault', state.fault),
-                                                     ('alarm_observers', observers)]))
+                                                     ('alarm_observers', observers)] + total))
         elif state.state == DETECTED:
             candidates = ', '.join(state.candidates) or 'none matches the structure'
             summary = ComponentStatus(SUMMARY, WARN,
                                       f'fault detected, not isolated (candidates: {candidates};'
                                       f' {onset_text})',
-                                      tuple(onset + [('alarm_observers', observers)]))
+                                      tuple(onset + [('alarm_observers', observers)] + total))
         elif state.state == MISMATCH:
             candidates = ', '.join(state.candidates) or 'none'
             summary = ComponentStatus(SUMMARY, WARN,
                                       f'model mismatch explains the alarms, no component named '
                                       f'(candidates: {candidates}; {onset_text})',
-                                      tuple(onset + [('alarm_observers', observers)]))
+                                      tuple(onset + [('alarm_observers', observers)] + total))
+        elif state.ended:
+            last = state.ended[-1]
+            summary = ComponentStatus(SUMMARY, WARN,
+                                      f'fault episode ended: {last.fault} '
+                                      f'{_occurred(last)} ({len(state.ended)} episode'
+                                      f'{"s" if len(state.ended) > 1 else ""} since reset)',
+                                      (('fault', last.fault),) + _episode_values(last)
+                                      + tuple(total))
         elif state.state == EXCITATION or shaking:
             summary = ComponentStatus(SUMMARY, OK, 'no fault (ground motion is excitation)')
         else:
             summary = ComponentStatus(SUMMARY, OK, 'no fault')
         for name in c.components:
             if state.state == ISOLATED and name == state.fault:
+                number = (f'; episode {counts.get(name, 0) + 1}' if state.ended else '')
                 out.append(ComponentStatus(name, ERROR,
-                                           f'fault isolated: {name} ({onset_text})',
-                                           tuple(onset)))
+                                           f'fault isolated: {name} ({onset_text}{number})',
+                                           tuple(onset) + ((('episodes', str(
+                                               counts.get(name, 0) + 1)),)
+                                               if state.ended else ())))
             elif state.state == DETECTED and (name in state.candidates or not state.candidates):
                 out.append(ComponentStatus(name, WARN,
                                            f'fault detected, not isolated ({onset_text})',
                                            tuple(onset)))
+            elif name in ended:
+                n = counts[name]
+                out.append(ComponentStatus(name, WARN,
+                                           f'fault ended: {_occurred(ended[name])} ({n} '
+                                           f'episode{"s" if n > 1 else ""}; latched until '
+                                           f'reset)',
+                                           _episode_values(ended[name])
+                                           + (('episodes', str(n)),)))
             else:
                 out.append(ComponentStatus(name, OK, 'no fault'))
         if state.state == EXCITATION or shaking:
@@ -527,6 +615,18 @@ class Supervisor:
         changed = statuses != self._previous
         self._previous = statuses
         return Diagnosis(time_ns, statuses, evaluation, threshold, changed)
+
+
+def _occurred(episode: EndedEpisode) -> str:
+    return (f'occurred at {episode.onset_ns / NS:.3f} s, for '
+            f'{(episode.end_ns - episode.onset_ns) / NS:.3f} s')
+
+
+def _episode_values(episode: EndedEpisode) -> tuple[tuple[str, str], ...]:
+    """onset_time, end_time (the last alarm) and duration of an ended episode, s."""
+    return (('onset_time', f'{episode.onset_ns / NS:.3f}'),
+            ('end_time', f'{episode.end_ns / NS:.3f}'),
+            ('duration', f'{(episode.end_ns - episode.onset_ns) / NS:.3f}'))
 
 
 # ---- a whole record -------------------------------------------------------------------------
@@ -562,11 +662,14 @@ class DiagnosisRecord:
 
 
 def supervise(config: SupervisorConfig, time_ns: Sequence[int], residuals: np.ndarray,
-              measurement: np.ndarray, command: np.ndarray) -> DiagnosisRecord:
+              measurement: np.ndarray, command: np.ndarray,
+              reset_at_ns: Sequence[int] = ()) -> DiagnosisRecord:
     """:meth:`Supervisor.step` over a record, on a fresh supervisor.
 
     residuals (N, n_obs, p) (or a list of n_obs (N, p) arrays as run_bank returns),
     measurement (N, p), command (N, m); ``alarms`` = usable & (J > Th) per sample.
+    ``reset_at_ns``: :meth:`Supervisor.reset` before the first sample stamped at or after
+    each of these times (the operator's reset, as the node's ``/fdi/reset``).
     """
     supervisor = Supervisor(config)
     times = [int(t) for t in time_ns]
@@ -578,7 +681,11 @@ def supervise(config: SupervisorConfig, time_ns: Sequence[int], residuals: np.nd
     n_obs, names = config.evaluation.n_observers, config.status_names
     levels, evaluation, threshold, changes = [], [], [], []
     row = None
+    resets = sorted(int(t) for t in reset_at_ns)
     for k, t in enumerate(times):
+        if resets and t >= resets[0]:
+            supervisor.reset()
+            resets = [r for r in resets if r > t]
         diagnosis = supervisor.step(t, residuals[k], measurement[k], command[k])
         evaluation.append(diagnosis.evaluation)
         threshold.append(diagnosis.threshold)

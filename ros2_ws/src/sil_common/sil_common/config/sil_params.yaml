@@ -69,6 +69,7 @@
       required_gain_ratio: 0.0       # R_f: sensitive observers with gain >= this x the best; 0: all
       episode_timeout_s: 1.0         # no alarm this long ends an unisolated episode
       release_time_s: 0.0            # no alarm this long releases an isolated fault; 0 latches
+      episode_hold_s: 1.0            # no alarm this long ends an isolated episode (a fault with a persistent signature): ERROR -> latched WARN until /fdi/reset; 0: never
       ground_motion_level_m_s: 5.0e-3   # e_y above this: shaking, reported as excitation
       # the model_mismatch hypothesis (docs/supervisor.md): off by default in this version -
       # with it on no component is ever named wrongly over stiffness 0.70-1.30 x damping
