@@ -108,6 +108,19 @@ def test_model_mismatch_episodes_match_the_python_chain(params, stiffness_scale,
         assert (diagnosis.levels[:, column] == 1).any()     # the hypothesis was exercised
 
 
+@pytest.mark.parametrize('fault', [
+    Fault('sensor_2', 'intermittent', 1.0, 0.015, 5.5, period_s=1.5, duty=0.4),
+    Fault('sensor_1', 'bias', 1.0, 0.02, 2.0),
+    Fault('actuator_3', 'additive', 1.0, 2.0e4, 2.0)])
+def test_episodes_that_end_match_the_python_chain(robust, fault):
+    """Isolated episodes that end (ERROR, then the latched WARN) and start again."""
+    scenario = load_scenario('fault_free').replace(duration_s=6.0, faults=(fault,))
+    diagnosis = compare_runs(robust, scenario)
+    column = diagnosis.status_names.index(fault.component)
+    ended = (diagnosis.levels[:, column] == 1).any()
+    assert ended == fault.component.startswith('sensor')    # a damper's stays ERROR
+
+
 @pytest.mark.parametrize('name', ['elcentro_sensor_fault', 'paper_sensor_fault'])
 def test_paper_bank_matches_the_python_chain(paper, name):
     # the paper bank is not decoupled from the ground motion: on El Centro it stays in
@@ -247,10 +260,11 @@ def test_supervisor_decisions_on_synthetic_records(robust):
         if trial % 3 == 1:     # a latched fault is released after a quiet stretch
             config = dataclasses.replace(config, release_time_ns=int(
                 rng.integers(1, 500)) * 1_000_000)
-        elif trial % 3 == 2:   # short episodes, nested signatures confirmed
+        elif trial % 3 == 2:   # short episodes, nested signatures confirmed, short holds
             config = dataclasses.replace(
                 config, episode_timeout_ns=int(rng.integers(5, 300)) * 1_000_000,
-                confirm_time_ns=int(rng.integers(0, 100)) * 1_000_000)
+                confirm_time_ns=int(rng.integers(0, 100)) * 1_000_000,
+                episode_hold_ns=int(rng.integers(1, 300)) * 1_000_000)
         record = synthetic_record(rng, robust.supervisor)
         expected = supervise(config, *record)
         assert_same_diagnosis(supervise_fast(config, *record), expected)
@@ -261,7 +275,8 @@ def test_supervisor_decisions_on_synthetic_records(robust):
                                                  command), expected)
         seen |= {s.message.split(' (')[0].split(':')[0]
                  for _, statuses in expected.changes for s in statuses if s.name == 'fdi'}
-    assert {'fault isolated', 'fault detected, not isolated', 'no fault'} <= seen
+    assert {'fault isolated', 'fault detected, not isolated', 'no fault',
+            'fault episode ended'} <= seen
 
 
 def test_records_with_bad_samples_go_through_supervise(robust):

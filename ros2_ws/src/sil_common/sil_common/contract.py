@@ -21,6 +21,7 @@ STATE = '/building/state'
 FAULT_TRUTH = '/building/fault_truth'
 COMMAND = '/control/command'
 DIAGNOSIS = '/fdi/diagnosis'
+RESET = '/fdi/reset'                # service (std_srvs/srv/Trigger): clear the supervisor's latches
 RESIDUALS = '/uio/residuals'       # one message per sample: every observer's residual
 # how the supervisor's wall-clock watchdog STALE messages on /fdi/diagnosis begin, so that
 # tools can tell them from decisions on data

@@ -9,6 +9,12 @@ instead. Publishes at once on every change of decision, every
 from a wall-clock watchdog, STALE when data stops. Everything is CDR bytes made and read
 by ``sil_common.cdr`` with the content of ``sil_common.contract`` (no rclpy conversion),
 and the streams are paired by stamp (``sil_common.pairing``).
+
+Reset (``Supervisor.reset``: the isolated fault, the open episode, the ended episodes'
+latched WARN): the service ``/fdi/reset`` (std_srvs/srv/Trigger) at once, or the
+parameter ``supervisor.reset_at_s`` (sim time, s; negative: none) before the first sample
+stamped at or after it (``ros2 param set /supervisor supervisor.reset_at_s 0.0``: the
+next sample).
 """
 
 from __future__ import annotations
@@ -18,9 +24,11 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from fdi_supervisor.calibration import params_file_dirs
 from fdi_supervisor.health import diagnosis_tasks
@@ -32,16 +40,18 @@ from sil_common.contract import (
     DIAGNOSIS,
     MEASUREMENT,
     NO_COMPLETE_SAMPLE,
+    RESET,
     WAITING_FOR_DATA,
 )
 from sil_common.pairing import StampPairer
-from sil_common.parameters import get_float, get_str
+from sil_common.parameters import ParameterError, get_float, get_str
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 from sil_common.ros_diagnostics import node_updater
 from uio_bank.bank import bank_from_parameters
 
 WATCHDOG_PERIOD_S = 0.1       # wall clock
 RESIDUAL_INPUTS = ('merged', 'split')
+RESET_AT = 'supervisor.reset_at_s'
 
 
 def to_bytes(diagnosis: Diagnosis) -> bytes:
@@ -80,6 +90,18 @@ class SupervisorNode(Node):
         self.last_time_ns = 0
         self.create_timer(WATCHDOG_PERIOD_S, self.watchdog,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # the operator's reset: a service at once, or a parameter at a sim time
+        self.create_service(Trigger, RESET, self.on_reset)
+        self.reset_at_ns: int | None = None
+        self.add_on_set_parameters_callback(self.on_parameters)
+        if not self.has_parameter(RESET_AT):
+            self.declare_parameter(RESET_AT, -1.0, ParameterDescriptor(
+                description='reset the latches before the first sample stamped at or after '
+                            'this sim time (s); negative: none', dynamic_typing=True))
+        else:       # given at start (parameter file or -p): checked like a later set
+            result = self.on_parameters([self.get_parameter(RESET_AT)])
+            if not result.successful:
+                raise ParameterError(f'parameter {result.reason}')
         # /diagnostics: the decision per component (as on /fdi/diagnosis), J_i and Th_i,
         # and the node's own intake
         self.last_diagnosis: Diagnosis | None = None
@@ -112,6 +134,9 @@ class SupervisorNode(Node):
             self.last_time_ns = 0
             self.get_logger().warning(f'{self.pairer.last_problem}; supervisor reset')
         for time_ns, parts in released:
+            if self.reset_at_ns is not None and time_ns >= self.reset_at_ns:
+                self.reset_at_ns = None
+                self.get_logger().info(f'{self.reset()} ({RESET_AT})')
             residuals = self.residual_array([parts[t] for t in self.topics[:-2]])
             diagnosis = self.last_diagnosis = self.supervisor.step(
                 time_ns, residuals, parts[MEASUREMENT], parts[COMMAND])
@@ -125,6 +150,36 @@ class SupervisorNode(Node):
             self.get_logger().warning(
                 f'{self.pairer.last_problem}; skipped so far: {counters.unpaired} unpaired, '
                 f'{counters.out_of_order} out of order', throttle_duration_sec=1.0)
+
+    def reset(self) -> str:
+        """Clear the supervisor's latches; what was cleared, in words."""
+        isolator = self.supervisor.isolator
+        cleared = [f'isolated {isolator.latched_fault}'] if isolator.latched_fault else []
+        if isolator.ended_episodes:
+            cleared.append(f'{len(isolator.ended_episodes)} ended episode(s) of '
+                           f'{", ".join(sorted({e.fault for e in isolator.ended_episodes}))}')
+        if isolator.episode_open:
+            cleared.append('the open episode')
+        self.supervisor.reset()
+        return 'reset: ' + ('; '.join(cleared) if cleared else 'nothing was latched')
+
+    def on_reset(self, request, response):
+        response.message = self.reset()
+        response.success = True
+        self.get_logger().info(f'{response.message} ({RESET})')
+        return response
+
+    def on_parameters(self, parameters) -> SetParametersResult:
+        for parameter in parameters:
+            if parameter.name != RESET_AT:
+                continue
+            value = parameter.value
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not np.isfinite(value):
+                return SetParametersResult(successful=False, reason=f'{RESET_AT}: expected a '
+                                           f'time in s (negative: none), got {value!r}')
+            self.reset_at_ns = None if value < 0 else round(value * 1e9)
+        return SetParametersResult(successful=True)
 
     def residual_array(self, parts: list[np.ndarray]) -> np.ndarray:
         """(n_obs, p) residuals of one sample; of another size: NaN, so the core says STALE."""
