@@ -49,7 +49,7 @@ def config_fields_equal(a, b):
     for name in ('structure', 'required', 'fault_names', 'sample_time_ns', 'warmup_samples',
                  'max_gap_samples', 'confirm_time_ns', 'episode_timeout_ns', 'release_time_ns',
                  'ground_motion_level_m_s', 'mismatch_signature', 'mismatch_level_m_s',
-                 'mismatch_bound'):
+                 'mismatch_bound', 'episode_hold_ns', 'ending_faults'):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     for name in ('noise_threshold', 'output_gain', 'input_gain', 'usable', 'window_samples',
                  'excitation_time_constant_s', 'sample_time_s'):
@@ -177,7 +177,9 @@ def test_config_from_arrays_equals_the_parameter_adapter(shipped):
         structure=bank.structure, fault_names=bank.fault_names, sample_time_s=1e-3,
         window_s=0.01, excitation_time_constant_s=0.2, warmup_s=0.5, max_gap_samples=10,
         confirm_time_s=0.05, episode_timeout_s=1.0, release_time_s=0.0,
-        ground_motion_level_m_s=5e-3, mismatch_level_m_s=5e-4, mismatch_bound=200.0)
+        ground_motion_level_m_s=5e-3, mismatch_level_m_s=5e-4, mismatch_bound=200.0,
+        episode_hold_s=1.0, peak_gain=bank.peak_gain, dc_gain=bank.dc_gain)
+    assert by_hand.ending_faults == ('sensor_1', 'sensor_2', 'sensor_3')
     adapted = offline.supervisor_config(dict(params, **{'supervisor.mismatch_hypothesis': True}),
                                         bank)
     config_fields_equal(by_hand, adapted)
@@ -197,6 +199,7 @@ def test_config_from_arrays_equals_the_parameter_adapter(shipped):
     ('warmup_s', -1.0, 'must be >= 0'),
     ('max_gap_samples', 2.5, 'must be a whole number'),
     ('excitation_time_constant_s', 0.0, 'must be > 0'),
+    ('episode_hold_s', -1.0, 'must be >= 0'),
 ])
 def test_a_bad_setting_is_named(shipped, argument, value, problem):
     params, bank = shipped
