@@ -102,11 +102,11 @@ def rest_state(n_dampers: int) -> MrDamperState:
 
 
 def published_parameters(model: str | Path = 'spencer1997') -> MrDamperParameters:
-    """Parameters (SI) of ``building_sim/data/mr_damper_<model>.yaml``, or of a file of
+    """Parameters (SI) of ``sil_common/data/mr_damper_<model>.yaml``, or of a file of
     that format (values in N, cm, s, V as published)."""
     path = Path(model)
     if path.suffix not in ('.yaml', '.yml'):
-        path = Path(str(resources.files('building_sim') / 'data' / f'mr_damper_{model}.yaml'))
+        path = Path(str(resources.files('sil_common') / 'data' / f'mr_damper_{model}.yaml'))
     try:
         document = yaml.safe_load(path.read_text())
     except OSError as error:
