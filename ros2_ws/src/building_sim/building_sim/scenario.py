@@ -28,7 +28,7 @@ from typing import Any
 
 import yaml
 
-from building_sim.faults import KINDS, NO_MAGNITUDE_KINDS, Fault
+from building_sim.faults import KINDS, MR_KINDS, NO_MAGNITUDE_KINDS, Fault
 from building_sim.ground_motion import GroundMotion, read_record_csv
 
 
@@ -92,6 +92,11 @@ class Scenario:
     faults: tuple[Fault, ...] = ()
     description: str = ''
     name: str = ''
+
+    @property
+    def needs_mr_dampers(self) -> bool:
+        """Whether a fault exists only with MR dampers (``building.actuator: mr``)."""
+        return any(f.target == 'load_cell' or f.kind in MR_KINDS for f in self.faults)
 
     def replace(self, **changes: Any) -> Scenario:
         """A copy with some fields changed (e.g. ``faults=(...)``, ``duration_s=5``)."""

@@ -41,9 +41,8 @@ from building_sim.scenario import Scenario
 from sil_common import mr_damper
 from sil_common.contract import component_names, sample_time_ns
 from sil_common.model import BuildingModel, discretise, load_model
+from sil_common.mr_damper import ACTUATORS
 from sil_common.parameters import get_str
-
-ACTUATORS = ('ideal', 'mr')
 
 
 @dataclass(frozen=True)
@@ -226,14 +225,24 @@ class SimulationRecord:
     ground_acceleration: np.ndarray    # (N,) m/s^2
     fault_active: dict[str, np.ndarray]  # component -> (N,) bool
     measured_force: np.ndarray         # (N, m) load-cell readings, N; (N, 0) ideal actuators
+    desired_force: np.ndarray | None = None   # (N, m) MR dampers: the controller's force for
+                                              # the record (N; clipped-optimal: f_c); None: ideal
+
+    @property
+    def command_force(self) -> np.ndarray:
+        """(N, m) the force of ``/control/command`` ``effort`` (N): the commanded force
+        with ideal actuators, the desired force with MR dampers."""
+        return self.command if self.desired_force is None else self.desired_force
 
 
 def simulate(params: Mapping[str, Any], scenario: Scenario,
-             command: Callable[..., np.ndarray], force_feedback: bool = False
-             ) -> SimulationRecord:
+             command: Callable[..., Any], force_feedback: bool = False,
+             desired_force: bool = False) -> SimulationRecord:
     """Run a scenario offline with ``command`` (a function y_k -> u_k, e.g. a controller's
     ``step``, or zero for the uncontrolled building) closing the loop; with
-    ``force_feedback`` it is called as command(y_k, measured damper forces at k).
+    ``force_feedback`` it is called as command(y_k, measured damper forces at k); with
+    ``desired_force`` it returns (u_k, the force for the record in N), kept in
+    ``SimulationRecord.desired_force``.
 
     The plant package knows no controller: ``fdi_evaluation.closed_loop.simulate`` closes
     the loop with the controller of the parameter file.
@@ -246,6 +255,7 @@ def simulate(params: Mapping[str, Any], scenario: Scenario,
     applied = np.empty((count, m))
     states = np.empty((count, 2 * n))
     measured_force = np.empty((count, m if simulator.mr else 0))
+    desired = np.empty((count, m)) if desired_force else None
     truth = {name: np.zeros(count, bool) for name in simulator.fault_truth(0)}
     while not simulator.done:
         sample = simulator.sample()
@@ -255,10 +265,15 @@ def simulate(params: Mapping[str, Any], scenario: Scenario,
         measurement[k] = sample.measurement
         states[k] = sample.state
         measured_force[k] = sample.measured_force
-        commands[k] = (command(sample.measurement, sample.measured_force) if force_feedback
-                       else command(sample.measurement))
+        answer = (command(sample.measurement, sample.measured_force) if force_feedback
+                  else command(sample.measurement))
+        if desired_force:
+            commands[k], desired[k] = answer
+        else:
+            commands[k] = answer
         applied[k] = simulator.advance(commands[k])
     return SimulationRecord(time_s=np.arange(count) * simulator.sample_time_s,
                             measurement=measurement, command=commands, applied_force=applied,
                             state=states, ground_acceleration=simulator.ground_acceleration,
-                            fault_active=truth, measured_force=measured_force)
+                            fault_active=truth, measured_force=measured_force,
+                            desired_force=desired)

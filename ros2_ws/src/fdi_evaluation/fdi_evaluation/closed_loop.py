@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from building_sim.scenario import Scenario
-from building_sim.simulation import ACTUATORS, SimulationRecord
+from building_sim.simulation import SimulationRecord
 from building_sim.simulation import simulate as simulate_plant
 from fdi_supervisor.calibration import (
     CALIBRATION_SETTINGS,
@@ -26,44 +26,35 @@ from fdi_supervisor.calibration import (
     calibrate,
 )
 from fdi_supervisor.supervisor import DiagnosisRecord, SupervisorConfig, supervise
-from lqr_controller.clipped_optimal import ClippedOptimalController
-from lqr_controller.lqr import LqrController
+from lqr_controller.command_law import CommandLaw
 from sil_common.model import load_model
-from sil_common.mr_damper import DamperSettings
-from sil_common.parameters import ParameterError, get_float, get_str
+from sil_common.parameters import get_float, get_str
 from uio_bank.bank import BANK_KINDS, bank_from_parameters
 from uio_bank.runtime import run_bank
-
-CONTROLLER_KINDS = ('lqr', 'clipped_optimal', 'passive_off', 'passive_on')
 
 
 def simulate(params: Mapping[str, Any], scenario: Scenario,
              command: Callable[[np.ndarray], np.ndarray] | None = None) -> SimulationRecord:
     """Run a scenario in closed loop offline: the controller of the parameters
-    (``controller.kind``), or ``command`` (a function y -> u, e.g. zero for the
-    uncontrolled building).
+    (``controller.kind``, lqr_controller.command_law: the controller node's law), or
+    ``command`` (a function y -> u, e.g. zero for the uncontrolled building).
 
     ``lqr`` commands forces to ideal actuators (``building.actuator: ideal``); the others
     command MR dampers' voltages (``building.actuator: mr``): ``clipped_optimal`` (fed
-    the load cells' forces), ``passive_off`` (0 V) and ``passive_on`` (V_max).
+    the load cells' forces), ``passive_off`` (0 V) and ``passive_on`` (V_max); their
+    records keep the force for /control/command in ``desired_force``.
     """
     if command is not None:
         return simulate_plant(params, scenario, command)
-    kind = get_str(params, 'controller.kind', CONTROLLER_KINDS)
-    actuator = get_str(params, 'building.actuator', ACTUATORS)
-    if (actuator == 'mr') != (kind != 'lqr'):
-        raise ParameterError(f'controller.kind {kind} needs building.actuator: '
-                             f'{"ideal" if kind == "lqr" else "mr"} (it is {actuator}): the LQR '
-                             'commands forces, the others MR dampers\' voltages')
     _, model = load_model(params)
-    if kind == 'lqr':
-        return simulate_plant(params, scenario, LqrController.from_parameters(params, model).step)
-    v_max = DamperSettings.from_parameters(params).parameters.voltage_max_V
-    if kind == 'clipped_optimal':
-        controller = ClippedOptimalController.from_parameters(params, model, v_max)
-        return simulate_plant(params, scenario, controller.step, force_feedback=True)
-    voltage = np.full(model.n_inputs, v_max if kind == 'passive_on' else 0.0)
-    return simulate_plant(params, scenario, lambda y: voltage)
+    law = CommandLaw.from_parameters(params, model)
+    if not law.voltages:
+        return simulate_plant(params, scenario, law.lqr.step)
+
+    def answer(measurement, measured_force):
+        command = law.step(measurement, measured_force)
+        return command.voltage_V, command.force_N
+    return simulate_plant(params, scenario, answer, force_feedback=True, desired_force=True)
 
 
 def bank_kind(params: Mapping[str, Any]) -> str:
@@ -93,12 +84,14 @@ class Run:
         return np.round(self.simulation.time_s * 1e9).astype(np.int64)
 
     def record(self) -> Record:
-        return Record(self.residuals, self.simulation.measurement, self.simulation.command)
+        return Record(self.residuals, self.simulation.measurement,
+                      self.simulation.command_force)
 
 
 def run(params: Mapping[str, Any], bank, scenario) -> Run:
     simulation = simulate(params, scenario)
-    return Run(simulation, residual_array(bank, simulation.measurement, simulation.command))
+    return Run(simulation, residual_array(bank, simulation.measurement,
+                                          simulation.command_force))
 
 
 def calibrate_bank(params: Mapping[str, Any], bank, quiet: list[Run],
@@ -128,4 +121,4 @@ def diagnose(params: Mapping[str, Any], bank, run_: Run,
              parameter_dirs: Sequence[str | Path] = ()) -> DiagnosisRecord:
     sim = run_.simulation
     return supervise(supervisor_config(params, bank, parameter_dirs), run_.time_ns,
-                     run_.residuals, sim.measurement, sim.command)
+                     run_.residuals, sim.measurement, sim.command_force)

@@ -35,10 +35,14 @@ def write_simulated_bag(path: Path | str, params: Mapping[str, Any], scenario, *
     sim = closed_loop.simulation
     n, m = sim.measurement.shape[1], sim.command.shape[1]
     n_obs = len(bank.observers)
-    stories, dampers = contract.story_names(n), contract.damper_names(m)
-    measurement_bytes = cdr.JointStateEncoder(stories, n_velocity=n)
-    state_bytes = cdr.JointStateEncoder(stories, n_position=n, n_velocity=n, n_effort=m)
-    command_bytes = cdr.JointStateEncoder(dampers, n_effort=m)
+    stories = contract.story_names(n)
+    # MR dampers: load cells in the measurement's effort, voltages in the command's
+    # position, the desired force in its effort (docs/interfaces.md)
+    voltages = sim.desired_force is not None
+    measurement_bytes = contract.measurement_encoder(n, sim.measured_force.shape[1])
+    state_bytes = contract.state_encoder(n, m)
+    command_bytes = contract.command_encoder(m, voltages)
+    command_force = sim.command_force
     ground_bytes = cdr.AccelStampedEncoder()
     if residuals == 'merged':
         residual_writers = [(contract.RESIDUALS, cdr.JointStateEncoder(
@@ -59,7 +63,8 @@ def write_simulated_bag(path: Path | str, params: Mapping[str, Any], scenario, *
         for k, t in enumerate(time_ns):
             t = int(t)
             writer.write(contract.MEASUREMENT, t,
-                         measurement_bytes.encode(t, velocity=sim.measurement[k].tolist()))
+                         measurement_bytes.encode(t, velocity=sim.measurement[k].tolist(),
+                                                  effort=sim.measured_force[k].tolist()))
             writer.write(contract.GROUND_ACCELERATION, t, ground_bytes.encode(
                 t, (float(sim.ground_acceleration[k]), 0.0, 0.0)))
             state = sim.state[k].tolist()
@@ -71,7 +76,8 @@ def write_simulated_bag(path: Path | str, params: Mapping[str, Any], scenario, *
                     t, contract.fault_truth_statuses(truth)))
                 last_truth = truth
             writer.write(contract.COMMAND, t, command_bytes.encode(
-                t, effort=sim.command[k].tolist()))
+                t, position=sim.command[k].tolist() if voltages else (),
+                effort=command_force[k].tolist()))
             for topic, encoder, rows in residual_writers:
                 writer.write(topic, t, encoder.encode(
                     t, velocity=closed_loop.residuals[k, rows].ravel().tolist()))

@@ -326,18 +326,27 @@ def joint_state_values(data: bytes, field: str) -> tuple[int | None, np.ndarray,
     rejects an empty vector (wrong size) as it rejects NaN, so bad bytes take the same
     counted-warning / STALE path. The stamp is None when even the header is unreadable.
     """
-    if field not in JOINT_STATE_FIELDS:
-        raise KeyError(f'JointState has no float64 field {field!r}')
+    stamp_ns, (values,), problem = joint_state_arrays(data, (field,))
+    return stamp_ns, values, problem
+
+
+def joint_state_arrays(data: bytes, fields: Sequence[str]
+                       ) -> tuple[int | None, tuple[np.ndarray, ...], str | None]:
+    """:func:`joint_state_values` of several fields from one decoding (e.g. the MR
+    measurement's velocities and load-cell forces)."""
+    for field in fields:
+        if field not in JOINT_STATE_FIELDS:
+            raise KeyError(f'JointState has no float64 field {field!r}')
     try:
-        fields = decode_joint_state(data)
-        return fields.stamp_ns, getattr(fields, field), None
+        decoded = decode_joint_state(data)
+        return decoded.stamp_ns, tuple(getattr(decoded, f) for f in fields), None
     except ValueError as error:
         problem = str(error)
     try:
         stamp_ns = decode_stamp(data)
     except ValueError:
         stamp_ns = None
-    return stamp_ns, _EMPTY, problem
+    return stamp_ns, (_EMPTY,) * len(fields), problem
 
 
 class DiagnosticStatusFields(NamedTuple):

@@ -14,6 +14,8 @@ from typing import NamedTuple
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 
+from sil_common import cdr
+
 CLOCK = '/clock'
 MEASUREMENT = '/building/measurement'
 GROUND_ACCELERATION = '/building/ground_acceleration'
@@ -190,3 +192,43 @@ def joint_state(time_ns: int, names: Sequence[str], *, position: Sequence[float]
     message.velocity = [float(v) for v in velocity]
     message.effort = [float(v) for v in effort]
     return message
+
+
+# -- the per-sample JointState streams: names and field lengths ---------------------------
+def check_load_cells(n_stories: int, n_load_cells: int) -> None:
+    """ValueError (one line) unless /building/measurement can carry ``n_load_cells`` load
+    cells: none (ideal actuators) or one per story (MR dampers, m = n), since a JointState
+    has one value per name in every non-empty field and the names are the stories."""
+    if n_load_cells not in (0, n_stories):
+        raise ValueError(
+            f'MR dampers on the graph need one damper per story (m = n): '
+            f'/building/measurement carries the load-cell forces in effort, one per story '
+            f'name; this building has n = {n_stories} stories and m = {n_load_cells} dampers')
+
+
+def measurement_encoder(n_stories: int, n_load_cells: int = 0) -> cdr.JointStateEncoder:
+    """/building/measurement: ``name`` story_1..n, ``velocity`` the measured inter-story
+    velocities (m/s), ``effort`` the load-cell forces (N, damper i at index i) with MR
+    dampers, empty with ideal actuators (:func:`check_load_cells`)."""
+    check_load_cells(n_stories, n_load_cells)
+    return cdr.JointStateEncoder(story_names(n_stories), n_velocity=n_stories,
+                                 n_effort=n_load_cells)
+
+
+def state_encoder(n_stories: int, n_dampers: int) -> cdr.JointStateEncoder:
+    """/building/state: drifts (m), inter-story velocities (m/s), applied forces (N)."""
+    return cdr.JointStateEncoder(story_names(n_stories), n_position=n_stories,
+                                 n_velocity=n_stories, n_effort=n_dampers)
+
+
+def command_encoder(n_dampers: int, voltages: bool = False) -> cdr.JointStateEncoder:
+    """/control/command: ``name`` damper_1..m, ``effort`` the force (N: commanded, or with
+    MR dampers the controller's desired force), ``position`` the voltages (V) with MR
+    dampers only (``voltages``), empty with ideal actuators."""
+    return cdr.JointStateEncoder(damper_names(n_dampers),
+                                 n_position=n_dampers if voltages else 0, n_effort=n_dampers)
+
+
+# the /control/command field the simulator applies: volts to MR dampers, newtons otherwise
+COMMAND_VOLTAGE_FIELD = 'position'
+COMMAND_FORCE_FIELD = 'effort'

@@ -41,6 +41,7 @@ import numpy as np
 import yaml
 
 # parameters that carry a force: multiplied by the force scale (z, y and x0 are lengths)
+ACTUATORS = ('ideal', 'mr')   # building.actuator: ideal force sources, or MR dampers
 FORCE_PARAMETERS = ('c0a', 'c0b', 'k0', 'c1a', 'c1b', 'k1', 'alpha_a', 'alpha_b')
 NEWTON_ITERATIONS = 1      # per sub-step: the linearly implicit Euler (docs/mr_damper.md)
 

@@ -2,7 +2,9 @@
 
 Publishes /clock, /building/measurement, /building/ground_acceleration, /building/state
 (every sample) and /building/fault_truth (on change and every 100 samples); applies the
-commands of /control/command. Parameters (``simulator.*`` in the parameter file):
+commands of /control/command: its ``effort`` as forces (N) to ideal actuators, its
+``position`` as voltages (V) to MR dampers (``building.actuator: mr``, whose load cells it
+publishes in the measurement's ``effort``). Parameters (``simulator.*`` in the parameter file):
 
 - ``scenario``: shipped scenario name or YAML path.
 - ``mode``: ``lockstep`` (sample k+1 is computed only when every topic of
@@ -41,7 +43,7 @@ from building_sim.scenario import load_scenario
 from building_sim.simulation import BuildingSimulator, PlantDivergedError, Sample
 from sil_common import cdr, contract
 from sil_common import diagnostics as health
-from sil_common.parameters import ParameterError, get_str
+from sil_common.parameters import get_str
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 from sil_common.ros_diagnostics import node_updater
 
@@ -57,11 +59,6 @@ class SimulatorNode(Node):
         params = node_parameters(self)
         scenario = load_scenario(get_str(params, 'simulator.scenario'))
         self.sim = BuildingSimulator(params, scenario)
-        if self.sim.mr:
-            # the controller and bank nodes do not handle voltages and load cells yet: a
-            # voltage read as a force would be a silent wrong answer
-            raise ParameterError('building.actuator: mr runs offline only in this version '
-                                 '(fdi_evaluation.closed_loop); the graph runs ideal actuators')
         self.pacing = pacing = PacingSettings.from_parameters(params)
         n, m = self.sim.model.n_stories, self.sim.model.n_dampers
         # one of the two pacers, by mode (building_sim.pacing)
@@ -71,9 +68,12 @@ class SimulatorNode(Node):
                                      pacing.lockstep_max_lag, pacing.lockstep_timeout_s)
         else:
             self.realtime = RealtimeDeadlines(self.sim.sample_time_s, m)
-        stories = contract.story_names(n)
-        self.measurement_bytes = cdr.JointStateEncoder(stories, n_velocity=n)
-        self.state_bytes = cdr.JointStateEncoder(stories, n_position=n, n_velocity=n, n_effort=m)
+        # MR dampers: the load cells ride in the measurement's effort, the voltages in the
+        # command's position (docs/interfaces.md)
+        self.measurement_bytes = contract.measurement_encoder(n, m if self.sim.mr else 0)
+        self.command_field = (contract.COMMAND_VOLTAGE_FIELD if self.sim.mr
+                              else contract.COMMAND_FORCE_FIELD)
+        self.state_bytes = contract.state_encoder(n, m)
         self.ground_bytes = cdr.AccelStampedEncoder()
 
         self.clock_pub = self.create_publisher(Clock, contract.CLOCK, SAMPLE_QOS)
@@ -209,7 +209,7 @@ class SimulatorNode(Node):
 
     # -- messages in --------------------------------------------------------------------
     def on_command(self, data: bytes) -> None:
-        stamp, command, problem = cdr.joint_state_values(data, 'effort')
+        stamp, command, problem = cdr.joint_state_values(data, self.command_field)
         if stamp is None or command.shape != (self.sim.model.n_dampers,) or \
                 not np.all(np.isfinite(command)):
             self.undecodable += 1
@@ -281,8 +281,8 @@ class SimulatorNode(Node):
             self.gate.wait_for(sample.index)       # its answers count from now
         time_ns = sample.time_ns
         self.clock_pub.publish(cdr.encode_clock(time_ns))
-        self.measurement_pub.publish(
-            self.measurement_bytes.encode(time_ns, velocity=sample.measurement.tolist()))
+        self.measurement_pub.publish(self.measurement_bytes.encode(
+            time_ns, velocity=sample.measurement.tolist(), effort=sample.measured_force.tolist()))
         self.ground_pub.publish(
             self.ground_bytes.encode(time_ns, (float(sample.ground_acceleration), 0.0, 0.0)))
         n = self.sim.model.n_stories

@@ -1,10 +1,13 @@
 """Controller node: one damper command per measurement, stamped like the measurement.
 
-Subscribes /building/measurement, publishes /control/command; the LQR gain, the Kalman
-estimator and the force limit come from the ``controller.*`` parameters. Both streams are
-CDR bytes (``sil_common.cdr``): no rclpy message conversion on the 1 kHz path. Stamps pass
-a ``sil_common.stamps.StampGuard``: one stamped far ahead is refused (warned once), a time
-reset (a new run) restarts the estimator with a warning.
+Subscribes /building/measurement, publishes /control/command; the law is the
+``controller.kind`` of the parameter file (lqr_controller.command_law, the offline closed
+loop's): ``lqr`` forces in ``effort`` (N); with MR dampers (``clipped_optimal``,
+``passive_off``, ``passive_on``) voltages in ``position`` (V) and the desired force in
+``effort`` (N), the clipped-optimal law fed the load-cell forces of the measurement's
+``effort``. Both streams are CDR bytes (``sil_common.cdr``): no rclpy message conversion on
+the 1 kHz path. Stamps pass a ``sil_common.stamps.StampGuard``: one stamped far ahead is
+refused (warned once), a time reset (a new run) restarts the estimator with a warning.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from lqr_controller.lqr import LqrController
+from lqr_controller.command_law import CommandLaw
 from sil_common import cdr, contract
 from sil_common import diagnostics as health
 from sil_common.model import load_model
@@ -31,9 +34,13 @@ class ControllerNode(Node):
         super().__init__('controller', automatically_declare_parameters_from_overrides=True)
         params = node_parameters(self)
         _, model = load_model(params)
-        self.controller = LqrController.from_parameters(params, model)
-        self.command_bytes = cdr.JointStateEncoder(contract.damper_names(model.n_inputs),
-                                                   n_effort=model.n_inputs)
+        self.law = CommandLaw.from_parameters(params, model)
+        self.model = model
+        self.command_bytes = contract.command_encoder(model.n_inputs, self.law.voltages)
+        # the load cells (MR dampers) come in the measurement's effort
+        self.fields = ('velocity', 'effort') if self.law.voltages else ('velocity',)
+        if self.law.voltages:
+            contract.check_load_cells(model.n_outputs, model.n_inputs)
         self.stamps = StampGuard(contract.sample_time_ns(get_float(params, 'sample_time_s')))
         self.rejected = 0
         self.publisher = self.create_publisher(JointState, contract.COMMAND, SAMPLE_QOS)
@@ -49,7 +56,9 @@ class ControllerNode(Node):
 
     def on_measurement(self, data: bytes) -> None:
         self.received += 1
-        stamp, measurement, problem = cdr.joint_state_values(data, 'velocity')
+        stamp, arrays, problem = cdr.joint_state_arrays(data, self.fields)
+        measurement, *rest = arrays
+        load_cells = rest[0] if rest else measurement[:0]     # none with ideal actuators
         verdict = None
         if problem is not None:
             problem = f'does not decode ({problem})'
@@ -58,12 +67,15 @@ class ControllerNode(Node):
             if self.stamps.warrants_warning(verdict):
                 self.get_logger().warning(f'measurement: {self.stamps.last_problem}')
             if verdict == RESET:
-                self.controller.reset()     # the estimate belongs to the old timeline
+                self.law.reset()            # the estimate belongs to the old timeline
             elif verdict != ACCEPT:
                 problem = f'refused ({self.stamps.last_problem})'
-        if problem is None and measurement.shape != (self.controller.model.n_outputs,):
+        if problem is None and measurement.shape != (self.model.n_outputs,):
             problem = f'has {measurement.size} velocities'
-        elif problem is None and not np.all(np.isfinite(measurement)):
+        elif problem is None and self.law.voltages and load_cells.shape != (self.model.n_inputs,):
+            problem = f'has {load_cells.size} load-cell forces (effort), need {self.model.n_inputs}'
+        elif problem is None and not (np.all(np.isfinite(measurement))
+                                      and np.all(np.isfinite(load_cells))):
             problem = NOT_FINITE
         if problem is not None:
             # no command for a bad sample: the estimator is not corrupted, the plant holds
@@ -72,8 +84,10 @@ class ControllerNode(Node):
             self.get_logger().warning(f'measurement stamped {stamp} ns {problem}: no command '
                                       f'({self.rejected} rejected)', throttle_duration_sec=1.0)
             return
-        command = self.controller.step(measurement)
-        self.publisher.publish(self.command_bytes.encode(stamp, effort=command.tolist()))
+        command = self.law.step(measurement, load_cells)
+        self.publisher.publish(self.command_bytes.encode(
+            stamp, position=() if command.voltage_V is None else command.voltage_V.tolist(),
+            effort=command.force_N.tolist()))
 
 
 def main(args=None):
