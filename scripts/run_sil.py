@@ -183,7 +183,10 @@ def main() -> int:
         # the simulator's own checks (a run shorter than one sample, a fault on a damper
         # the building lacks...) here, before any node starts
         from building_sim.simulation import BuildingSimulator
-        BuildingSimulator(params, scenario)
+        from sil_common.contract import check_load_cells
+        simulator = BuildingSimulator(params, scenario)
+        if simulator.mr:     # the measurement carries one load cell per story name
+            check_load_cells(simulator.model.n_stories, simulator.model.n_dampers)
         args.mode = args.mode or params['simulator.mode']
         if args.mode not in ('lockstep', 'realtime'):
             raise ValueError(f'{params_file}: simulator.mode {args.mode!r} is not lockstep or '

@@ -40,7 +40,7 @@ class BagRecord:
     path: Path
     time_ns: np.ndarray                     # (N,) stamps k*Ts
     measurement: np.ndarray                 # (N, p) m/s
-    command: np.ndarray                     # (N, m) N
+    command: np.ndarray                     # (N, m) N (/control/command effort; MR: desired)
     residuals: np.ndarray                   # (N, n_obs, p) m/s as recorded, NaN if absent
     fault_truth: list                       # [(stamp ns, {name: Status})] on change
     diagnosis: list                         # [(stamp ns, {name: Status})] on change
@@ -49,6 +49,9 @@ class BagRecord:
     state_time_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     state_drift: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     dropped: int = 0                        # measurements without their command
+    # MR dampers (docs/interfaces.md); (N, 0) with ideal actuators
+    measured_force: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # load cells, N
+    voltage: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))   # commanded, V
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -158,7 +161,8 @@ def _build_record(parts: dict, response: bool) -> BagRecord:
     record = BagRecord(path, time_ns, measurement.velocity[i_y], command.effort[i_u],
                        residuals, read_diagnostics(parts[contract.FAULT_TRUTH]),
                        read_diagnostics(parts[contract.DIAGNOSIS]),
-                       dropped=len(measurement.stamp_ns) - len(time_ns), notes=parts['notes'])
+                       dropped=len(measurement.stamp_ns) - len(time_ns), notes=parts['notes'],
+                       measured_force=measurement.effort[i_y], voltage=command.position[i_u])
     if response:
         record.ground_time_ns, record.ground_acceleration = parts[contract.GROUND_ACCELERATION]
         state = parts[contract.STATE]

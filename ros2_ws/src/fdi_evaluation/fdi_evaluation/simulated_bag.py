@@ -19,6 +19,9 @@ import numpy as np
 from sil_bag.topics import contract_topics
 from sil_bag.writer import BagWriter
 from sil_common import cdr, contract
+from sil_common.model import load_model
+from sil_common.mr_damper import ACTUATORS
+from sil_common.parameters import get_str
 
 
 def write_simulated_bag(path: Path | str, params: Mapping[str, Any], scenario, *,
@@ -29,6 +32,9 @@ def write_simulated_bag(path: Path | str, params: Mapping[str, Any], scenario, *
     /uio/residual_1..N (the eight-node form)."""
     from fdi_evaluation.closed_loop import design, diagnose, run
 
+    _, model = load_model(params)
+    if get_str(params, 'building.actuator', ACTUATORS) == 'mr':   # before simulating
+        contract.check_load_cells(model.n_outputs, model.n_inputs)
     bank = design(params)
     closed_loop = run(params, bank, scenario)
     diagnosis = diagnose(params, bank, closed_loop)

@@ -106,6 +106,10 @@ class SimulatorNode(Node):
         self.finished = False
         self.exit_code = 0
         self.last_truth: dict[str, bool] = {}
+        # /building/state effort at t_k: the force applied over [t_k-1, t_k) (zero at k = 0);
+        # with MR dampers sim.applied_force is already the one over [t_k, t_k+1) once
+        # sample k is measured
+        self.applied_before = np.zeros(m)
         self.undecodable = 0
         self.last_command_ns: int | None = None
         self.last_report = time.monotonic()
@@ -256,7 +260,7 @@ class SimulatorNode(Node):
         if command is None:
             return
         try:
-            self.sim.advance(command)
+            self.applied_before = self.sim.advance(command).copy()
         except PlantDivergedError as error:
             self.get_logger().error(f'{error}; stopping')
             self.exit_code = 1
@@ -289,7 +293,7 @@ class SimulatorNode(Node):
         state = sample.state.tolist()
         self.state_pub.publish(self.state_bytes.encode(
             time_ns, position=state[:n], velocity=state[n:],
-            effort=self.sim.applied_force.tolist()))
+            effort=self.applied_before.tolist()))
         truth = self.sim.fault_truth(sample.index)
         if contract.truth_due(sample.index, truth != self.last_truth):
             self.truth_pub.publish(cdr.encode_diagnostic_array(

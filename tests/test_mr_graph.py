@@ -1,0 +1,291 @@
+"""The semi-active (MR) building on the graph: the contract's MR fields, the controller
+node's law, the refusal of a building the contract cannot carry, and a lockstep run of all
+five nodes + recorder (scripts/run_sil.py with the shipped MR parameter override) whose bag
+equals the offline chain's bag (fdi_evaluation.simulated_bag) sample by sample."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from building_variants import FIVE_STORY
+
+from building_sim.scenario import load_scenario
+from fdi_evaluation import closed_loop
+from fdi_evaluation.bag_analysis import load_record
+from fdi_evaluation.simulated_bag import write_simulated_bag
+from lqr_controller.clipped_optimal import ClippedOptimalController, clipped_optimal_voltage
+from sil_bag.reader import read_bag, read_joint_states
+from sil_common import cdr, contract, mr_damper
+from sil_common.model import load_model
+from sil_common.mr_damper import DamperSettings
+from sil_common.parameters import default_parameter_file, load_parameters
+
+ROOT = Path(__file__).resolve().parent.parent
+MR_FILE = default_parameter_file().parent / 'sil_params_mr.yaml'
+MR = load_parameters(MR_FILE)
+V_MAX = DamperSettings.from_parameters(MR).parameters.voltage_max_V
+BIAS_N = 500.0
+SCENARIO = f"""\
+description: MR dampers, El Centro, damper 2's driver fails at 1.2 s, load cell 3 biased
+  from 1.8 s (MR graph test)
+duration_s: 2.5
+ground_motion: {{kind: elcentro, peak_m_s2: 1.0}}
+sensor_noise: {{std_m_s: 1.0e-4, seed: 11, load_cell_std_N: 10.0}}
+faults:
+  - {{component: actuator_2, kind: driver_failure, start_s: 1.2}}
+  - {{component: load_cell_3, kind: bias, start_s: 1.8, magnitude: {BIAS_N}}}
+"""
+N_SAMPLES = 2500
+EXACT = [contract.MEASUREMENT, contract.COMMAND, contract.STATE,
+         contract.GROUND_ACCELERATION]
+
+
+# -- the contract's MR fields -----------------------------------------------------------------
+def test_the_shipped_override_selects_the_mr_building_and_its_scenario():
+    assert (MR['building.actuator'], MR['controller.kind']) == ('mr', 'clipped_optimal')
+    assert load_parameters()['building.actuator'] == 'ideal'       # the paper stays default
+    scenario = load_scenario(MR['simulator.scenario'])
+    assert scenario.needs_mr_dampers and not load_scenario('elcentro').needs_mr_dampers
+    assert [(f.component, f.kind) for f in scenario.faults] == [('actuator_2', 'driver_failure')]
+
+
+def test_ideal_actuator_messages_keep_their_bytes():
+    """No load cells, no voltages: the encoders make the bytes the graph made before."""
+    old_measurement = cdr.JointStateEncoder(contract.story_names(3), n_velocity=3)
+    old_command = cdr.JointStateEncoder(contract.damper_names(3), n_effort=3)
+    y, u = [1e-3, -2e-3, 3e-3], [10.0, -20.0, 5.0]
+    assert contract.measurement_encoder(3).encode(7, velocity=y) == old_measurement.encode(
+        7, velocity=y)
+    assert contract.command_encoder(3).encode(7, effort=u) == old_command.encode(7, effort=u)
+
+
+def test_mr_fields_decode_to_what_was_encoded():
+    y, f, v = [1e-3, -2e-3, 3e-3], [800.0, -60.0, 5e3], [2.25, 0.0, 2.25]
+    measurement = cdr.decode_joint_state(
+        contract.measurement_encoder(3, 3).encode(9, velocity=y, effort=f))
+    command = cdr.decode_joint_state(
+        contract.command_encoder(3, voltages=True).encode(9, position=v, effort=f))
+    assert measurement.names == tuple(contract.story_names(3))
+    assert list(measurement.velocity) == y and list(measurement.effort) == f
+    assert command.names == tuple(contract.damper_names(3))
+    assert list(command.position) == v and list(command.effort) == f
+
+
+@pytest.mark.parametrize('n_dampers', [1, 2, 4])
+def test_a_load_cell_count_other_than_one_per_story_is_a_one_line_error(n_dampers):
+    with pytest.raises(ValueError, match=r'one damper per story \(m = n\).*n = 3 stories and '
+                                         f'm = {n_dampers} dampers') as error:
+        contract.measurement_encoder(3, n_dampers)
+    assert '\n' not in str(error.value)
+
+
+def _nested(flat: dict) -> dict:
+    tree: dict = {}
+    for key, value in flat.items():
+        *path, leaf = key.split('.')
+        node = tree
+        for part in path:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return tree
+
+
+def test_mr_five_story_three_damper_building_is_refused_offline_and_by_run_sil(tmp_path):
+    overrides = {**FIVE_STORY, 'building.actuator': 'mr', 'controller.kind': 'clipped_optimal'}
+    params_file = tmp_path / 'five_mr.yaml'
+    params_file.write_text(yaml.safe_dump({'/**': {'ros__parameters': _nested(overrides)}}))
+    scenario = load_scenario('elcentro').replace(duration_s=0.1)
+    with pytest.raises(ValueError, match='one damper per story'):
+        write_simulated_bag(tmp_path / 'bag', load_parameters(params_file), scenario)
+    run = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_sil.py'), '--params',
+                          str(params_file), '--scenario', 'elcentro', '--no-record'],
+                         text=True, capture_output=True, timeout=120)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == [
+        'error: MR dampers on the graph need one damper per story (m = n): '
+        '/building/measurement carries the load-cell forces in effort, one per story name; '
+        'this building has n = 5 stories and m = 3 dampers']
+
+
+# -- the controller node in MR mode -------------------------------------------------------------
+class Published(list):
+    def publish(self, data):
+        self.append(data)
+
+
+@pytest.fixture
+def ros():
+    from ros_harness import ros_graph
+    with ros_graph('building.actuator:=mr', 'controller.kind:=clipped_optimal') as executor:
+        yield executor
+
+
+def test_controller_node_sends_voltages_and_desired_forces_of_the_clipped_optimal_law(ros):
+    """Load cells at half the desired force (dampers 1, 2: the force should grow, V_max)
+    and against it (damper 3: 0 V); the node's answers equal the core's, field by field."""
+    from lqr_controller.nodes.controller import ControllerNode
+    node = ControllerNode()
+    node.publisher = Published()
+    reference = ClippedOptimalController.from_parameters(MR, load_model(MR)[1], V_MAX)
+    ys = np.random.default_rng(5).standard_normal((4, 3)) * 1e-2
+    encoder = contract.measurement_encoder(3, 3)
+    expected = []
+    for k in range(3):
+        # f_c,k does not depend on f_k (it predicts sample k+1): peek at it on a copy
+        desired = copy.deepcopy(reference).lqr.step(ys[k], applied_force=np.zeros(3))
+        assert np.all(np.abs(desired) > 0)
+        load_cells = desired * [0.5, 0.5, -1.0]
+        node.on_measurement(encoder.encode(k * 10**6, velocity=ys[k], effort=load_cells))
+        expected.append((reference.step(ys[k], load_cells), reference.desired_force.copy()))
+        np.testing.assert_array_equal(expected[-1][0], [V_MAX, V_MAX, 0.0])
+    # a measurement without its load cells (an ideal-actuator simulator) is refused, and
+    # one with a NaN load cell
+    node.on_measurement(contract.measurement_encoder(3).encode(3 * 10**6, velocity=ys[3]))
+    node.on_measurement(encoder.encode(3 * 10**6, velocity=ys[3], effort=[np.nan, 0, 0]))
+    assert node.rejected == 2 and len(node.publisher) == 3
+    for data, (voltage, desired) in zip(node.publisher, expected, strict=True):
+        command = cdr.decode_joint_state(data)
+        np.testing.assert_array_equal(command.position, voltage)
+        np.testing.assert_array_equal(command.effort, desired)
+    node.destroy_node()
+
+
+# -- the lockstep graph against the offline chain ----------------------------------------------
+@pytest.fixture(scope='module')
+def runs(tmp_path_factory):
+    folder = tmp_path_factory.mktemp('mr_graph')
+    scenario = folder / 'mr.yaml'
+    scenario.write_text(SCENARIO)
+    graph = folder / 'graph'
+    run = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_sil.py'), '--params',
+                          str(MR_FILE), '--scenario', str(scenario), '--bag', str(graph)],
+                         env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'),
+                         text=True, capture_output=True, timeout=300)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    offline = write_simulated_bag(folder / 'offline', MR, load_scenario(scenario))
+    bank = closed_loop.design(MR)
+    chain = closed_loop.run(MR, bank, load_scenario(scenario))
+    return run.stdout, read_bag(graph), read_bag(offline), chain, graph
+
+
+def test_the_same_topics_and_nothing_lost(runs):
+    _, graph, offline, *_ = runs
+    assert graph.types == offline.types
+    for topic in EXACT + [contract.RESIDUALS]:
+        assert len(graph.raw(topic)) == len(offline.raw(topic)) == N_SAMPLES, topic
+
+
+@pytest.mark.parametrize('topic', EXACT)
+def test_per_sample_streams_are_byte_identical(runs, topic):
+    _, graph, offline, *_ = runs
+    assert list(graph.raw(topic).log_time_ns) == list(offline.raw(topic).log_time_ns)
+    assert graph.raw(topic).data == offline.raw(topic).data
+
+
+def test_the_bag_holds_the_offline_chain_s_mr_streams(runs):
+    """The graph's fields against the offline SimulationRecord, sample by sample."""
+    _, graph, _, chain, _ = runs
+    sim = chain.simulation
+    measurement = read_joint_states(graph.raw(contract.MEASUREMENT))
+    command = read_joint_states(graph.raw(contract.COMMAND))
+    state = read_joint_states(graph.raw(contract.STATE))
+    np.testing.assert_array_equal(measurement.velocity, sim.measurement)
+    np.testing.assert_array_equal(measurement.effort, sim.measured_force)
+    np.testing.assert_array_equal(command.position, sim.command)          # volts
+    np.testing.assert_array_equal(command.effort, sim.desired_force)      # newtons
+    np.testing.assert_array_equal(state.effort[1:], sim.applied_force[:-1])
+    # the voltages are the law on the bag's own desired and measured forces
+    np.testing.assert_array_equal(command.position, clipped_optimal_voltage(
+        command.effort, measurement.effort, V_MAX))
+    assert 0.05 < np.mean(command.position[:, 0] > 0) < 0.95
+
+
+def test_load_cells_read_the_applied_force_plus_their_fault(runs):
+    """The load cell at t_k reads the force applied over [t_k, t_k+1) (the state's effort
+    at k+1) + 10 N noise, and + 500 N on load cell 3 from 1.8 s."""
+    _, graph, *_ = runs
+    measured = read_joint_states(graph.raw(contract.MEASUREMENT)).effort[:-1]
+    applied = read_joint_states(graph.raw(contract.STATE)).effort[1:]
+    error = measured - applied
+    onset = 1800
+    assert np.abs(applied).max() > 5e3                     # the dampers work
+    assert np.all(np.abs(error[:, :2]) < 60) and np.all(np.abs(error[:onset, 2]) < 60)
+    assert np.std(error[:onset]) == pytest.approx(10.0, rel=0.1)
+    assert np.mean(error[onset:, 2]) == pytest.approx(BIAS_N, abs=2.0)
+
+
+def _replayed_forces(state: np.ndarray, voltage: np.ndarray) -> np.ndarray:
+    """The applied forces (N) rebuilt from the bag's truth (drifts, velocities) and the
+    voltages the dampers got: the documented plant timing (docs/mr_damper.md), G = I."""
+    settings = DamperSettings.from_parameters(MR)
+    p = dataclasses.replace(settings.parameters, x0=0.0)     # preload balanced at install
+    damper, n, forces = mr_damper.rest_state(3), 3, []
+    for k in range(len(state) - 1):
+        s0, s1 = state[k], state[k + 1]
+        forces.append(-mr_damper.damper_force(p, damper, s0[:n], s0[n:]))
+        damper = mr_damper.advance(p, damper, s0[:n], s1[:n], s0[n:], s1[n:], voltage[k],
+                                   1e-3, settings.substeps)
+    return np.array(forces)
+
+
+def test_the_failed_driver_leaves_damper_2_at_0_v_whatever_the_command(runs):
+    """The simulator node applies the command's position as volts, and damper 2's driver
+    outputs 0 V from 1.2 s: the bag's applied forces are the damper model fed the bag's
+    motion with those voltages, not with the commanded ones."""
+    _, graph, *_ = runs
+    command = read_joint_states(graph.raw(contract.COMMAND)).position
+    state = read_joint_states(graph.raw(contract.STATE))
+    truth = np.hstack([state.position, state.velocity])
+    applied = state.effort[1:]                      # over [t_k, t_k+1), k = 0..N-2
+    driven = command.copy()
+    driven[1200:, 1] = 0.0
+    np.testing.assert_allclose(_replayed_forces(truth, driven), applied, rtol=1e-9, atol=1e-6)
+    assert command[1200:, 1].max() == V_MAX          # the controller still asked for field
+    as_commanded = _replayed_forces(truth, command)
+    assert np.abs(as_commanded[1300:, 1] - applied[1300:, 1]).max() > 1e3
+
+
+def test_residuals_and_diagnoses_equal_the_offline_chain(runs):
+    """The bank and supervisor nodes got the command's force field (the desired force, as
+    the offline chain's bank): their residuals equal the offline chain's to rounding."""
+    _, graph, offline, chain, _ = runs
+    node = read_joint_states(graph.raw(contract.RESIDUALS))
+    scale = np.abs(chain.residuals).max(axis=(0, 2))
+    difference = np.abs(node.velocity.reshape(chain.residuals.shape) - chain.residuals)
+    assert np.all(difference.max(axis=(0, 2)) <= 1e-9 * scale + 1e-18)
+    def decisions(bag):     # not the wall-clock watchdog's STALE after the run
+        out = []
+        for data in bag.raw(contract.DIAGNOSIS).data:
+            stamp, statuses = cdr.decode_diagnostic_array(data)
+            if not statuses[-1].message.startswith(contract.WATCHDOG_MESSAGES):
+                out.append((stamp, [(s.name, s.level, s.message) for s in statuses]))
+        return out
+    expected = decisions(offline)
+    assert len(expected) > 20 and decisions(graph) == expected
+    truth = [cdr.decode_diagnostic_array(d) for d in graph.raw(contract.FAULT_TRUTH).data]
+    assert truth == [cdr.decode_diagnostic_array(d)
+                     for d in offline.raw(contract.FAULT_TRUTH).data]
+    levels = {stamp: {s.name: s.level for s in statuses} for stamp, statuses in truth}
+    assert levels[1_800_000_000]['load_cell_3'] == contract.ERROR
+    assert levels[1_200_000_000]['actuator_2'] == contract.ERROR
+
+
+def test_the_run_summary_shows_the_diagnosis_and_the_bag_reads_back(runs):
+    stdout, _, _, chain, path = runs
+    rows = {line.split()[0]: line for line in stdout.splitlines()
+            if line.startswith(('actuator_2 ', 'load_cell_3 '))}
+    assert rows['actuator_2'].split()[1] == '1.200'
+    assert rows['load_cell_3'].split()[1] == '1.800'
+    assert 'last decision (t = 2.499 s)' in stdout
+    record = load_record(path)
+    np.testing.assert_array_equal(record.measured_force, chain.simulation.measured_force)
+    np.testing.assert_array_equal(record.voltage, chain.simulation.command)
+    np.testing.assert_array_equal(record.command, chain.simulation.desired_force)
