@@ -254,6 +254,8 @@ def offline_rows(repeats: int) -> None:
     print(f'{"scenario":<26} {"s":>5} {"ms/run":>8} {"x real time":>12}')
     for name in shipped_scenarios():
         shipped = load_scenario(name)
+        if shipped.needs_mr_dampers:       # the fast chain runs the ideal-actuator building
+            continue
         timing = cpu_best(lambda shipped=shipped: chain.run(shipped), repeats)
         print(f'{name:<26} {shipped.duration_s:5.0f} {timing[0] * 1e3:8.1f} '
               f'{shipped.duration_s / timing[0]:12.0f}')

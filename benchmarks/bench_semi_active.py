@@ -4,6 +4,7 @@ sample, and the model paper's hysteresis loops.
 
     python benchmarks/bench_semi_active.py [--seconds 20] [--force-scale S]
         [--state-weight Q] [--load-cell-std 10] [--figure docs/figures/mr_damper_loops.png]
+        [--cost-only] [--graph SECONDS]
 
 Table (issue 11): El Centro at 1 m/s^2 and the paper's 2 Hz sinusoid; uncontrolled,
 passive-off (0 V), passive-on (V_max), clipped-optimal and the ideal active LQR (the
@@ -11,12 +12,21 @@ clipped-optimal's LQR driving ideal actuators); peak and RMS drift, inter-story 
 and absolute floor acceleration per story, peak damper force. Target: clipped-optimal at
 least 30 % below uncontrolled in peak drift on every story, and at least as good as
 passive-on on peak drift with less force. Cost: the damper step (model only, and the whole
-plant step with and without MR dampers) in CPU us per sample, measured side by side.
+plant step with and without MR dampers) in CPU us per sample, measured side by side; the
+per-sample work of the simulator and controller nodes without DDS (plant step + CDR bytes;
+decoding + law + CDR bytes), ideal against MR; with ``--graph`` the lockstep graph
+(scripts/run_sil.py, five nodes + recorder) of the same El Centro run with each building,
+CPU per node per sample. ``--cost-only`` skips the table and the loops (~20 s).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -25,9 +35,15 @@ import numpy as np
 from building_sim.scenario import SensorNoise, load_scenario
 from building_sim.simulation import BuildingSimulator, SimulationRecord
 from fdi_evaluation.closed_loop import simulate
-from sil_common import mr_damper
+from lqr_controller.command_law import CommandLaw
+from sil_common import cdr, contract, mr_damper
 from sil_common.model import BuildingModel, load_model
-from sil_common.parameters import load_parameters
+from sil_common.parameters import default_parameter_file, load_parameters
+
+ROOT = Path(__file__).resolve().parent.parent
+MR_FILE = default_parameter_file().parent / 'sil_params_mr.yaml'
+BUILDINGS = {'ideal': {'building.actuator': 'ideal', 'controller.kind': 'lqr'},
+             'mr': {'building.actuator': 'mr', 'controller.kind': 'clipped_optimal'}}
 
 STRATEGIES = ('uncontrolled', 'passive_off', 'passive_on', 'clipped_optimal', 'active_lqr')
 SCENARIOS = ('elcentro', 'paper_sinusoid')
@@ -152,6 +168,123 @@ def cpu_cost(params) -> None:
           f'of the 1 ms budget per sample)')
 
 
+def best_us(function, samples: int, repeats: int = 5) -> float:
+    """Least process time of ``repeats`` calls, per sample (us)."""
+    times = []
+    for _ in range(repeats):
+        start = time.process_time()
+        function()
+        times.append(time.process_time() - start)
+    return min(times) / samples * 1e6
+
+
+def simulator_node_work(params, scenario, commands: list[bytes], mr: bool) -> None:
+    """The simulator node's per-sample work without DDS: plant step, measurement (with the
+    load cells) and state bytes, the command decoded (volts or newtons)."""
+    simulator = BuildingSimulator(params, scenario)
+    n, m = simulator.model.n_stories, simulator.model.n_dampers
+    measurement_bytes = contract.measurement_encoder(n, m if mr else 0)
+    state_bytes = contract.state_encoder(n, m)
+    field = contract.COMMAND_VOLTAGE_FIELD if mr else contract.COMMAND_FORCE_FIELD
+    applied = np.zeros(m)
+    for data in commands:
+        sample = simulator.sample()
+        state = sample.state.tolist()
+        measurement_bytes.encode(sample.time_ns, velocity=sample.measurement.tolist(),
+                                 effort=sample.measured_force.tolist())
+        state_bytes.encode(sample.time_ns, position=state[:n], velocity=state[n:],
+                           effort=applied.tolist())
+        _, command, _ = cdr.joint_state_values(data, field)
+        applied = simulator.advance(command).copy()
+
+
+def controller_node_work(params, measurements: list[bytes], mr: bool) -> None:
+    """The controller node's per-sample work without DDS: decoding, law, command bytes."""
+    model = load_model(params)[1]
+    law = CommandLaw.from_parameters(params, model)
+    command_bytes = contract.command_encoder(model.n_inputs, voltages=mr)
+    fields = ('velocity', 'effort') if mr else ('velocity',)
+    for data in measurements:
+        stamp, arrays, _ = cdr.joint_state_arrays(data, fields)
+        y, *rest = arrays
+        command = law.step(y, rest[0] if rest else y[:0])
+        command_bytes.encode(stamp, position=() if command.voltage_V is None
+                             else command.voltage_V.tolist(), effort=command.force_N.tolist())
+
+
+def node_cost(params) -> None:
+    """The simulator's and the controller's per-sample work with each building (the
+    inputs are the messages of the offline closed loop of the same run)."""
+    scenario = load_scenario('elcentro').replace(duration_s=3.0)
+    figures = {}
+    for building, overrides in BUILDINGS.items():
+        p = {**params, **overrides}
+        mr = building == 'mr'
+        record = simulate(p, scenario)
+        n, m = record.measurement.shape[1], record.command.shape[1]
+        command_bytes = contract.command_encoder(m, voltages=mr)
+        measurement_bytes = contract.measurement_encoder(n, m if mr else 0)
+        commands = [command_bytes.encode(k, position=record.command[k] if mr else (),
+                                         effort=record.command_force[k])
+                    for k in range(record.time_s.size)]
+        measurements = [measurement_bytes.encode(k, velocity=record.measurement[k],
+                                                 effort=record.measured_force[k])
+                        for k in range(record.time_s.size)]
+        samples = record.time_s.size
+        figures[building] = (
+            best_us(lambda p=p, c=commands, mr=mr: simulator_node_work(p, scenario, c, mr),
+                    samples),
+            best_us(lambda p=p, y=measurements, mr=mr: controller_node_work(p, y, mr), samples))
+    (sim_ideal, ctl_ideal), (sim_mr, ctl_mr) = figures['ideal'], figures['mr']
+    print(f'\nPer-sample work of the nodes without DDS (best of 5 x {samples} samples):')
+    print(f'  simulator node (plant step + bytes): ideal {sim_ideal:6.1f} us, MR {sim_mr:6.1f} us '
+          f'(+{sim_mr - sim_ideal:.0f} us, {100 * (sim_mr - sim_ideal) / BUDGET_US:.0f} % of 1 ms)')
+    print(f'  controller node (decode + law + bytes): LQR {ctl_ideal:6.1f} us, clipped-optimal '
+          f'{ctl_mr:6.1f} us (+{ctl_mr - ctl_ideal:.0f} us)')
+
+
+def graph_cost(seconds: float) -> None:
+    """The lockstep graph (five nodes + recorder) on the same El Centro run with each
+    building: CPU per node per sample (us) and the real-time factor, side by side."""
+    scenario = load_scenario('elcentro').replace(duration_s=seconds)
+    rows = {}
+    with tempfile.TemporaryDirectory() as folder:
+        scenario_file = Path(folder) / 'elcentro.yaml'
+        scenario_file.write_text(
+            f'description: El Centro, {seconds:g} s (bench_semi_active --graph)\n'
+            f'duration_s: {seconds}\n'
+            'ground_motion: {kind: elcentro, peak_m_s2: 1.0}\n'
+            'sensor_noise: {std_m_s: 1.0e-4, seed: 7, load_cell_std_N: 10.0}\n')
+        for building in BUILDINGS:
+            stats = Path(folder) / f'{building}.json'
+            command = [sys.executable, str(ROOT / 'scripts' / 'run_sil.py'), '--scenario',
+                       str(scenario_file), '--bag', str(Path(folder) / building),
+                       '--stats', str(stats)]
+            if building == 'mr':
+                command += ['--params', str(MR_FILE)]
+            run = subprocess.run(command, text=True, capture_output=True, timeout=600,
+                                 env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'))
+            if run.returncode != 0:
+                print(f'  {building}: run_sil failed ({run.returncode}): '
+                      f'{run.stderr.strip().splitlines()[-1:]}')
+                return
+            rows[building] = json.loads(stats.read_text())
+    samples = round(scenario.duration_s * 1000)
+    print(f'\nLockstep graph, El Centro {seconds:g} s ({samples} samples), CPU per node per '
+          'sample (us):')
+    nodes = list(rows['ideal']['cpu_s'])
+    print(f'  {"node":<12} {"ideal":>8} {"MR":>8} {"MR - ideal":>11}')
+    for node in nodes:
+        ideal, mr = (1e6 * rows[b]['cpu_s'].get(node, float('nan')) / samples for b in rows)
+        print(f'  {node:<12} {ideal:8.0f} {mr:8.0f} {mr - ideal:+11.0f}')
+    total = {b: 1e6 * sum(rows[b]['cpu_s'].values()) / samples for b in rows}
+    print(f'  {"all":<12} {total["ideal"]:8.0f} {total["mr"]:8.0f} '
+          f'{total["mr"] - total["ideal"]:+11.0f}')
+    print(f'  real-time factor (lockstep, as fast as the graph goes): ideal '
+          f'{rows["ideal"].get("real_time_factor", float("nan")):.2f}, MR '
+          f'{rows["mr"].get("real_time_factor", float("nan")):.2f}')
+
+
 def loops(figure: Path | None) -> None:
     """The model paper's test: 2.5 Hz, 1.5 cm sine at 0, 0.75, 1.5, 2.25 V (prototype
     parameters as published, 4th cycle from rest), force against displacement and velocity."""
@@ -205,6 +338,10 @@ def main() -> None:
     parser.add_argument('--load-cell-std', type=float, default=10.0,
                         help='load-cell noise std (N) of the runs (default 10)')
     parser.add_argument('--figure', type=Path, help='write the loops figure here')
+    parser.add_argument('--cost-only', action='store_true',
+                        help='only the CPU figures (no table, no loops)')
+    parser.add_argument('--graph', type=float, metavar='SECONDS', default=None,
+                        help='also run the lockstep graph this long with each building')
     args = parser.parse_args()
     if not args.seconds > 0 or args.load_cell_std < 0:
         parser.error('--seconds must be positive and --load-cell-std not negative')
@@ -223,9 +360,16 @@ def main() -> None:
           f' clipped-optimal Q = {params["controller.clipped_optimal.state_weight"]:g} I, '
           f'R = {params["controller.clipped_optimal.input_weight"]:g} I; load cells '
           f'{args.load_cell_std:g} N\n')
-    table(params, args.seconds, args.load_cell_std)
+    if args.graph is not None and not args.graph > 0:
+        parser.error('--graph must be positive')
+    if not args.cost_only:
+        table(params, args.seconds, args.load_cell_std)
     cpu_cost(params)
-    loops(args.figure)
+    node_cost(params)
+    if args.graph:
+        graph_cost(args.graph)
+    if not args.cost_only:
+        loops(args.figure)
 
 
 if __name__ == '__main__':

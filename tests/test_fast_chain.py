@@ -80,7 +80,8 @@ def compare_runs(chain, scenario):
     return diagnosis
 
 
-@pytest.mark.parametrize('name', shipped_scenarios())
+@pytest.mark.parametrize('name', [name for name in shipped_scenarios()    # the ideal building's
+                                  if not load_scenario(name).needs_mr_dampers])
 def test_every_shipped_scenario_matches_the_python_chain(robust, name):
     diagnosis = compare_runs(robust, load_scenario(name))
     assert len(diagnosis.changes) >= 2       # warm-up, then decisions: something compared
