@@ -158,6 +158,37 @@ def test_controller_node_sends_voltages_and_desired_forces_of_the_clipped_optima
     node.destroy_node()
 
 
+def test_simulator_node_applies_the_command_s_position_as_volts(tmp_path):
+    """Volts from ``position`` drive the dampers (``effort`` is only the record); a
+    command without voltages (a controller for ideal actuators) is refused, not applied."""
+    from ros_harness import ros_graph
+
+    from building_sim.nodes.simulator import SimulatorNode
+    from building_sim.simulation import BuildingSimulator
+    scenario = tmp_path / 'short.yaml'
+    scenario.write_text('duration_s: 0.01\nground_motion: {kind: elcentro, peak_m_s2: 1.0}\n'
+                        'sensor_noise: {std_m_s: 1.0e-4, seed: 1, load_cell_std_N: 10.0}\n')
+    voltages = [[V_MAX, 0.0, 1.0], [0.0, V_MAX, 2.0]]
+    with ros_graph('building.actuator:=mr', 'controller.kind:=clipped_optimal',
+                   f'simulator.scenario:={scenario}'):
+        node = SimulatorNode()
+        node.start()
+        encoder = contract.command_encoder(3, voltages=True)
+        node.on_command(contract.command_encoder(3).encode(0, effort=[1e4, 1e4, 1e4]))
+        assert node.undecodable == 1 and node.sim.index == 0
+        for k, voltage in enumerate(voltages):
+            node.on_command(encoder.encode(k * 10**6, position=voltage, effort=[9e9] * 3))
+        assert node.sim.index == 2
+        reference = BuildingSimulator(MR, load_scenario(scenario))
+        for voltage in voltages:
+            reference.sample()
+            reference.advance(np.array(voltage))
+        np.testing.assert_array_equal(node.sim.state, reference.state)
+        np.testing.assert_array_equal(node.sim.damper_state.u_V, reference.damper_state.u_V)
+        assert np.all(reference.damper_state.u_V[[0, 1]] > 0)     # the volts did act
+        node.destroy_node()
+
+
 # -- the lockstep graph against the offline chain ----------------------------------------------
 @pytest.fixture(scope='module')
 def runs(tmp_path_factory):

@@ -217,6 +217,9 @@ class SimulatorNode(Node):
         if stamp is None or command.shape != (self.sim.model.n_dampers,) or \
                 not np.all(np.isfinite(command)):
             self.undecodable += 1
+            if problem is None and command.size == 0 and self.sim.mr:
+                problem = ('no voltages in position (a controller for ideal actuators? the '
+                           'graph runs building.actuator: mr)')
             self.get_logger().warning(f'ignoring malformed command stamped {stamp} ns'
                                       + (f': {problem}' if problem else ''),
                                       throttle_duration_sec=1.0)
