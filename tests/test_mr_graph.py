@@ -55,6 +55,9 @@ def test_the_shipped_override_selects_the_mr_building_and_its_scenario():
     scenario = load_scenario(MR['simulator.scenario'])
     assert scenario.needs_mr_dampers and not load_scenario('elcentro').needs_mr_dampers
     assert [(f.component, f.kind) for f in scenario.faults] == [('actuator_2', 'driver_failure')]
+    from building_sim.simulation import BuildingSimulator
+    with pytest.raises(ValueError, match='driver_failure needs MR dampers'):
+        BuildingSimulator(load_parameters(), scenario)       # the ideal building refuses it
 
 
 def test_ideal_actuator_messages_keep_their_bytes():
