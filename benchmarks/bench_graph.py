@@ -13,7 +13,10 @@ recorder on: RTF >= 0.99, 0 samples missing, late commands <= 0.5 %, latency p99
 20 ms; lockstep separate processes >= 1.5x, one process + recorder process >= 2.5x, one
 process without a bag >= 5x; eight-process bank lockstep >= 0.5x; node CPU <= 1.0 ms per
 sample. The eight-process bank (eight residual topics, the old contract's deliveries per
-sample for the bank's output) runs in the same run as the reference.
+sample for the bank's output) runs in the same run as the reference, and so do the main
+configurations with every node on rclpy's EventsExecutor (``[events]``: the loop before
+sil_common.ros.SampleLoop). Each row has the 1-minute load average of the shared machine
+(mean of start and end).
 ``--foxglove``: realtime (twice) and lockstep without and with the live bridge (run_sil
 --foxglove), alternated, so its cost is read side by side.
 """
@@ -30,6 +33,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+EVENTS = '[events]'          # marks a configuration run with SIL_EXECUTOR=events
+# rerun with the previous executor, side by side
+BEFORE = ('realtime, 1-node bank', 'lockstep, 1-node bank', 'lockstep, 1 proc, no bag')
 
 
 
@@ -49,19 +55,24 @@ def bag_complete(bag: Path, samples: int) -> str:
             else 'NO: ' + ', '.join(f'{t} -{n}' for t, n in lost.items()))
 
 
-def run(name: str, scenario: Path, workdir: Path, *options: str) -> dict:
+def run(name: str, scenario: Path, workdir: Path, *options: str, executor: str = '') -> dict:
     stats = workdir / f'{name}.json'
     bag = workdir / f'bag_{name}'
     env = dict(os.environ, ROS_DOMAIN_ID=str(160 + len(list(workdir.iterdir())) % 60))
+    if executor:
+        env['SIL_EXECUTOR'] = executor
     command = [sys.executable, str(ROOT / 'scripts' / 'run_sil.py'), '--scenario', str(scenario),
                '--bag', str(bag), '--stats', str(stats), *options]
-    print(f'[bench] {name}: {" ".join(options) or "defaults"}', flush=True)
+    load = os.getloadavg()[0]
+    print(f'[bench] {name}: {" ".join(options) or "defaults"}'
+          + (f' SIL_EXECUTOR={executor}' if executor else '') + f' (load {load:.1f})', flush=True)
     result = subprocess.run(command, capture_output=True, text=True, env=env, timeout=1800)
     if result.returncode != 0 or not stats.exists():
         print(result.stdout[-3000:], result.stderr[-3000:])
-        return {'name': name, 'failed': True}
+        return {'name': name, 'failed': True, 'load': load}
     figures = json.loads(stats.read_text())
     figures['name'] = name
+    figures['load'] = (load + os.getloadavg()[0]) / 2       # 1-min average, start and end
     figures['bag'] = (bag_complete(bag, int(figures['samples'])) if '--no-record' not in options
                       else '(not recorded)')
     return figures
@@ -90,6 +101,9 @@ def main() -> None:
                                                          '--recorder-in-process']),
                       ('lockstep, 1 proc, no bag', ['--mode', 'lockstep', '--single-process',
                                                     '--no-record'])]
+    # the previous loop (rclpy's EventsExecutor in every node) in the same run
+    configurations += [(f'{label} [events]', options + [EVENTS]) for label, options in
+                       configurations if label in BEFORE]
     if args.foxglove:
         port = str(20000 + os.getpid() % 20000)      # not 8765: other runs may hold it
         configurations = [(f'{mode}, {label} #{i}', ['--mode', mode, *extra])
@@ -101,22 +115,25 @@ def main() -> None:
                            ('lockstep, 8-process bank', ['--mode', 'lockstep', '--bank', 'eight'])]
     if args.only:
         configurations = [c for c in configurations if any(o in c[0] for o in args.only)]
-    rows = [run(f'run{i}', scenario, workdir, *options) | {'label': label}
+    rows = [run(f'run{i}', scenario, workdir, *[o for o in options if o != EVENTS],
+                executor='events' if EVENTS in options else '') | {'label': label}
             for i, (label, options) in enumerate(configurations)]
-    print(f'\nwhole graph + recorder, El Centro {args.seconds:g} s, {os.cpu_count()} cores')
-    print(f'{"configuration":<28} {"RTF":>6} {"late cmds":>10} {"overruns":>9} '
+    print(f'\nwhole graph + recorder, El Centro {args.seconds:g} s, {os.cpu_count()} cores; '
+          '[events]: every node on rclpy\'s EventsExecutor (SIL_EXECUTOR=events), the others '
+          'on sil_common.ros.SampleLoop')
+    print(f'{"configuration":<37} {"load":>4} {"RTF":>5} {"late cmds":>13} {"overruns":>8} '
           f'{"p50 ms":>7} {"p99 ms":>7} {"CPU ms/sample":>13}  every sample in bag')
     for row in rows:
         if row.get('failed'):
-            print(f'{row["label"]:<28} FAILED')
+            print(f'{row["label"]:<37} {row["load"]:4.1f} FAILED')
             continue
         p50, p99 = row['latency_p50_ms'], row['latency_p99_ms']
         cpu = row.get('cpu_s') or {}
         per_sample = sum(cpu.values()) / row['samples'] * 1e3 if cpu else float('nan')
         late = f'{row["late_commands"]:.0f} ({row["late_commands"] / row["samples"]:.1%})'
-        print(f'{row["label"]:<28} {row["real_time_factor"]:6.2f} {late:>10} '
-              f'{row["overruns"]:9.0f} {p50 or float("nan"):7.2f} {p99 or float("nan"):7.2f} '
-              f'{per_sample:13.2f}  {row["bag"]}')
+        print(f'{row["label"]:<37} {row["load"]:4.1f} {row["real_time_factor"]:5.2f} '
+              f'{late:>13} {row["overruns"]:8.0f} {p50 or float("nan"):7.2f} '
+              f'{p99 or float("nan"):7.2f} {per_sample:13.2f}  {row["bag"]}')
     print('\nCPU seconds per node process (user + system) in the multi-process runs:')
     for row in rows:
         if row.get('cpu_s'):

@@ -182,7 +182,9 @@ class BagWriter:
                                                offered_qos_profiles=[offered_qos(topic, qos_depth)])
             for topic, msgtype in topics.items()}
         self.max_queue = int(max_queue)
-        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()   # lists of messages
+        self._queued = 0                          # messages in the queue
+        self._count_lock = threading.Lock()
         self.dropped: Counter[str] = Counter()   # topic -> messages the full queue refused
         self.failure: str | None = None          # one line, set at the first write error
         self.written = 0
@@ -191,17 +193,28 @@ class BagWriter:
         self._thread.start()
 
     def write(self, topic: str, log_time_ns: int, data: bytes) -> bool:
-        if self.failure is not None:
-            return False
-        if self._queue.qsize() >= self.max_queue:
-            self.dropped[topic] += 1
-            return False
-        self._queue.put((topic, log_time_ns, data))
-        return True
+        return self.write_many([(topic, log_time_ns, data)]) == 1
+
+    def write_many(self, items: list[tuple[str, int, bytes]]) -> int:
+        """``write`` for a batch of ``(topic, log_time_ns, data)``, queued as one item (one
+        wake-up of the writing thread instead of one per message); the number queued, the
+        rest dropped and counted as ``write`` does."""
+        if self.failure is not None or not items:
+            return 0
+        room = self.max_queue - self._queued
+        if room < len(items):
+            for topic, _, _ in items[max(room, 0):]:
+                self.dropped[topic] += 1
+            items = items[:max(room, 0)]
+        if items:
+            with self._count_lock:
+                self._queued += len(items)
+            self._queue.put(items)
+        return len(items)
 
     def backlog(self) -> int:
         """Messages received but not yet handed to the file format (approximate)."""
-        return self._queue.qsize()
+        return self._queued
 
     def _run(self) -> None:
         connections = self._connections
@@ -215,10 +228,12 @@ class BagWriter:
                     item = ()
                 if item is None:  # close() sentinel: everything before it is written
                     break
-                if item:
-                    topic, log_time_ns, data = item
+                for topic, log_time_ns, data in item:
                     writer.write(connections[topic], log_time_ns, data)
                     self.written += 1
+                if item:
+                    with self._count_lock:
+                        self._queued -= len(item)
                 now = time.monotonic()
                 if now >= next_flush:
                     # rosbags' MCAP storage writes a chunk to its file object only when the

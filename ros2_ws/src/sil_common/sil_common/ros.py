@@ -110,10 +110,281 @@ def check_overrides_applied(node: Node, overrides: dict[str, str]) -> None:
                 f'{actual!r} of the parameter file: give a {type(actual).__name__})')
 
 
-def make_executor():
-    """The executor of every node: EventsExecutor keeps up with 1 kHz where others did not."""
-    from rclpy.experimental import EventsExecutor
-    return EventsExecutor()
+EXECUTORS = ('sample_loop', 'events')
+# SIL_EXECUTOR=events brings back rclpy's EventsExecutor in every node (the fallback)
+EXECUTOR_VARIABLE = 'SIL_EXECUTOR'
+
+
+def make_executor(kind: str | None = None, **options):
+    """The executor of every node: ``sample_loop`` (:class:`SampleLoop`, the default) or
+    ``events`` (rclpy's EventsExecutor); ``kind`` None reads $SIL_EXECUTOR.
+
+    Both spin with ``spin_once(timeout_sec)`` and a finite timeout. ``options`` go to
+    :class:`SampleLoop` (``batch_period_s``); EventsExecutor has none.
+    """
+    kind = kind or os.environ.get(EXECUTOR_VARIABLE) or EXECUTORS[0]
+    if kind not in EXECUTORS:
+        raise ValueError(f'{EXECUTOR_VARIABLE}={kind}: need one of {", ".join(EXECUTORS)}')
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    return SampleLoop(**options)
+
+
+class SampleLoop:
+    """The spin loop of the 1 kHz nodes: rclpy's wait set, waited on once, then every
+    message ready taken in one go (batches when behind) and handed to the subscriptions'
+    callbacks; timers, services, event handlers and guard conditions of the nodes too.
+
+    The executor API the nodes and scripts use: ``add_node``, ``remove_node``,
+    ``get_nodes``, ``spin_once(timeout_sec)``, ``wake``, ``shutdown``. One thread; no
+    callback groups, no coroutines that wait (every callback of the graph runs to its end).
+    Why: rclpy's executors cost 120-300 us of CPU per delivered message (Python around each
+    callback, a new wait set per wait); this loop keeps one wait set and its handles for
+    its life and re-collects the nodes' entities only when one is created or destroyed
+    (rclpy calls ``wake`` then). ``batch_period_s`` > 0: at most one wait per period (the
+    rest slept), so a node off the command path takes its messages in batches and shares
+    each wake-up among them, at the cost of up to that much latency.
+    """
+
+    COLD_POLL_S = 0.05     # services, QoS events, guard conditions: this often at most
+
+    def __init__(self, *, context=None, batch_period_s: float = 0.0,
+                 max_take: int = SAMPLE_QOS_DEPTH):
+        from rclpy.impl.implementation_singleton import rclpy_implementation
+        self._rclpy = rclpy_implementation
+        self._context = context or rclpy.get_default_context()
+        self._nodes: list[Node] = []
+        self.batch_period_s = batch_period_s
+        self.max_take = max_take       # messages per spin_once at most: timers stay on time
+        with self._context.handle:
+            self._guard = rclpy_implementation.GuardCondition(self._context.handle)
+        self._held = None              # ExitStack of the handles in use
+        self._stale = True
+        self._is_shutdown = False
+        self._last_wait = 0.0
+        self._next_cold_poll = 0.0
+        self._timers_due = 0.0
+        self._behind = False           # the last take stopped at max_take: no sleep
+        self._context.on_shutdown(self.wake)
+
+    # -- the executor API ---------------------------------------------------------------
+    def add_node(self, node: Node) -> bool:
+        if node in self._nodes:
+            return False
+        self._nodes.append(node)
+        node.executor = self         # rclpy then calls wake() on every entity created
+        self.wake()
+        return True
+
+    def remove_node(self, node: Node) -> None:
+        if node in self._nodes:
+            self._nodes.remove(node)
+            node.executor = None
+            self.wake()
+
+    def get_nodes(self) -> list[Node]:
+        return list(self._nodes)
+
+    def wake(self) -> None:
+        """Entities changed, or a stop: re-collect them and end the current wait."""
+        self._stale = True
+        if not self._is_shutdown:
+            with self._guard:
+                self._guard.trigger_guard_condition()
+
+    def shutdown(self, timeout_sec: float | None = None) -> bool:
+        if not self._is_shutdown:
+            self._is_shutdown = True
+            self._release()
+            for node in list(self._nodes):
+                self.remove_node(node)
+            self._guard.destroy_when_not_in_use()
+        return True
+
+    def spin_once(self, timeout_sec: float | None = None) -> None:
+        """Wait at most ``timeout_sec`` (None: 1 s, then return), then run
+        everything ready: every message of every subscription (taken in turn, one per
+        subscription per round, at most ``max_take``), the timers that are due; services,
+        clients, QoS events and the nodes' guard conditions every ``COLD_POLL_S``."""
+        if self._is_shutdown:
+            return
+        if self.batch_period_s and not self._behind:
+            idle = self._last_wait + self.batch_period_s - time.monotonic()
+            if idle > 0:
+                time.sleep(idle)
+            self._last_wait = time.monotonic()
+        self._behind = False
+        if self._stale:            # set by wake(): new entities, or a shutdown
+            if not self._context.ok():
+                raise ExternalShutdownException()
+            self._collect()
+        # timers are not waited on (each costs ~6 us per wait in rmw_fastrtps): the wait
+        # ends by the next one due at the latest
+        timeout_s = SPIN_TIMEOUT_S * 10 if timeout_sec is None else timeout_sec
+        if self._timers:
+            timeout_s = max(0.0, min(timeout_s, self._timers_due - time.monotonic()))
+        wait_set = self._wait_set
+        wait_set.clear_entities()
+        for handle in self._subscription_handles:
+            wait_set.add_subscription(handle)
+        wait_set.add_guard_condition(self._guard)
+        wait_set.wait(int(timeout_s * 1e9))
+        if self._subscriptions:
+            self._take(self._subscriptions)
+        now = time.monotonic()
+        if now >= self._timers_due:
+            self._run_timers(now)
+        if self._cold_wait_set is not None and now >= self._next_cold_poll:
+            self._next_cold_poll = now + self.COLD_POLL_S
+            self._poll_cold()
+
+    def _run_timers(self, now: float) -> None:
+        """Every timer that is due; then when the next one is (no check before)."""
+        due = now + SPIN_TIMEOUT_S
+        for timer in self._timers:
+            handle = timer.handle
+            if handle.is_timer_ready():
+                handle.call_timer()
+                _run(timer.callback())
+            left_ns = handle.time_until_next_call()
+            if left_ns is not None:          # None: cancelled
+                due = min(due, now + left_ns / 1e9)
+        self._timers_due = due
+
+    def _poll_cold(self) -> None:
+        """Services (parameters), clients, event handlers (QoS), guard conditions: polled
+        apart, without waiting. Each entity in the waited set costs every wait: the
+        nodes' ~20 of them doubled the loop's CPU per message."""
+        wait_set = self._cold_wait_set
+        wait_set.clear_entities()
+        for guard in self._guards:
+            wait_set.add_guard_condition(guard.handle)
+        for service in self._services:
+            wait_set.add_service(service.handle)
+        for client in self._clients:
+            wait_set.add_client(client.handle)
+        for waitable in self._waitables:
+            waitable.add_to_wait_set(wait_set)
+        wait_set.wait(0)
+        if self._guards:
+            ready = wait_set.get_ready_entities('guard_condition')
+            for guard in self._guards:
+                if guard.handle.pointer in ready and guard.callback is not None:
+                    _run(guard.callback())
+        if self._services:
+            ready = wait_set.get_ready_entities('service')
+            for service in self._services:
+                if service.handle.pointer in ready:
+                    request, header = service.handle.service_take_request(
+                        service.srv_type.Request)
+                    if header is not None:
+                        service.send_response(_run(service.callback(
+                            request, service.srv_type.Response())), header)
+        if self._clients:
+            ready = wait_set.get_ready_entities('client')
+            for client in self._clients:
+                if client.handle.pointer in ready:
+                    header, response = client.handle.take_response(client.srv_type.Response)
+                    if header is not None:
+                        try:
+                            future = client.get_pending_request(
+                                header.request_id.sequence_number)
+                        except KeyError:       # cancelled
+                            continue
+                        future.set_result(response)
+        for waitable in self._waitables:
+            if waitable.is_ready(wait_set):
+                _run(waitable.execute(waitable.take_data()))
+
+    # -- inside -------------------------------------------------------------------------
+    def _take(self, ready: list) -> None:
+        """Messages of every subscription in turn until none is left (an empty take costs
+        less than asking the wait set which are ready)."""
+        taken = 0
+        while ready and taken < self.max_take:
+            still = []
+            for handle, msg_type, raw, callback, with_info in ready:
+                message = handle.take_message(msg_type, raw)
+                if message is None:
+                    continue
+                taken += 1
+                _run(callback(*message) if with_info else callback(message[0]))
+                still.append((handle, msg_type, raw, callback, with_info))
+            ready = still
+        self._behind = taken >= self.max_take
+
+    def _collect(self) -> None:
+        """The nodes' entities, their handles held (not destroyed while waited on)."""
+        from contextlib import ExitStack
+
+        from rclpy.exceptions import InvalidHandle
+        from rclpy.subscription import Subscription
+        self._release()
+        self._stale = False
+        self._held = held = ExitStack()
+
+        def usable(entities):
+            kept = []
+            for entity in entities:
+                try:
+                    held.enter_context(entity.handle)
+                    kept.append(entity)
+                except InvalidHandle:       # destroyed meanwhile
+                    pass
+            return kept
+        subscriptions = usable(s for n in self._nodes for s in n.subscriptions)
+        timers = usable(t for n in self._nodes for t in n.timers)
+        self._guards = usable(g for n in self._nodes for g in n.guards)
+        self._services = usable(s for n in self._nodes for s in n.services)
+        self._clients = usable(c for n in self._nodes for c in n.clients)
+        self._waitables = []
+        for waitable in (w for n in self._nodes for w in n.waitables):
+            try:
+                held.enter_context(waitable)
+                self._waitables.append(waitable)
+            except InvalidHandle:
+                pass
+        held.enter_context(self._context.handle)
+        held.enter_context(self._guard)
+        with_info = Subscription.CallbackType.WithMessageInfo
+        self._subscriptions = [(s.handle, s.msg_type, s.raw, s.callback,
+                                s._callback_type == with_info) for s in subscriptions]
+        self._subscription_handles = [s.handle for s in subscriptions]
+        self._timers = timers
+        self._timers_due = 0.0
+        self._wait_set = self._rclpy.WaitSet(len(subscriptions), 1, 0, 0, 0, 0,
+                                             self._context.handle)
+        self._cold_wait_set = None
+        if self._guards or self._services or self._clients or self._waitables:
+            counts = [w.get_num_entities() for w in self._waitables]
+            self._cold_wait_set = self._rclpy.WaitSet(
+                sum(c.num_subscriptions for c in counts),
+                len(self._guards) + sum(c.num_guard_conditions for c in counts),
+                sum(c.num_timers for c in counts),
+                len(self._clients) + sum(c.num_clients for c in counts),
+                len(self._services) + sum(c.num_services for c in counts),
+                sum(c.num_events for c in counts), self._context.handle)
+
+    def _release(self) -> None:
+        if self._held is not None:
+            self._held.close()
+            self._held = None
+        self._stale = True
+
+
+def _run(result):
+    """A callback's result; a coroutine (``async def`` callback) is run to its end, and
+    one that waits on something (a future) is refused: this loop has no task queue."""
+    if hasattr(result, 'send') and hasattr(result, 'throw'):
+        try:
+            result.send(None)
+        except StopIteration as stop:
+            return stop.value
+        result.close()
+        raise RuntimeError('SampleLoop: a callback awaited a future; use make_executor('
+                           "'events') for such a node")
+    return result
 
 
 def flush_publishers(node: Node, timeout_s: float = ACK_TIMEOUT_S) -> list[str]:
@@ -134,14 +405,16 @@ def flush_publishers(node: Node, timeout_s: float = ACK_TIMEOUT_S) -> list[str]:
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None,
              done: Callable[[Node], bool] | None = None,
-             spin: Callable[[Node, Any, list], int] | None = None) -> int:
+             spin: Callable[[Node, Any, list], int] | None = None,
+             batch_period_s: float = 0.0) -> int:
     """Create the node, spin it until shutdown or ``done(node)``, and exit cleanly.
 
     Ctrl-C and SIGTERM are a normal stop; a bad parameter, or a file the node cannot
     open, is a one-line error, exit 2. ``spin(node, executor, stop)`` replaces the spin
-    loop (``stop`` becomes non-empty on a signal) and returns the exit status. At the end
-    the node's ``close()`` runs if it has one (a non-zero int it returns is the exit
-    status), and its publishers are flushed (:func:`flush_publishers`).
+    loop (``stop`` becomes non-empty on a signal) and returns the exit status. The
+    executor is :func:`make_executor`'s (``batch_period_s``: see :class:`SampleLoop`). At
+    the end the node's ``close()`` runs if it has one (a non-zero int it returns is the
+    exit status), and its publishers are flushed (:func:`flush_publishers`).
     """
     try:
         rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
@@ -154,13 +427,13 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None,
         signal.signal(signal.SIGINT, lambda *_: stop.append(True))
         signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
         try:
+            executor = make_executor(batch_period_s=batch_period_s)
             node = factory()
             check_overrides_applied(node, command_line_overrides(
                 list(sys.argv if args is None else args)))
         except (ParameterError, ValueError, OSError) as error:
             print(f'error: {error}', file=sys.stderr)
             return 2
-        executor = make_executor()
         executor.add_node(node)
         try:
             if spin is not None:

@@ -24,6 +24,7 @@ import time
 from functools import partial
 from pathlib import Path
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
@@ -39,6 +40,11 @@ from sil_common.ros_diagnostics import DIAGNOSTICS_READER_QOS, node_updater
 
 DRAIN_IDLE_S = 0.3   # stop this long after the last message once asked to stop
 DRAIN_MAX_S = 5.0    # ...but never later than this
+# At most one wait for messages per BATCH_PERIOD_S (sil_common.ros.SampleLoop): the ~12
+# messages of each sample arriving meanwhile are taken in one go, and a timer of that
+# period hands them to the writing thread as one batch (one wake-up of that thread, not
+# one per message). The bag's latency does not matter; each wake-up costs ~50 us here.
+BATCH_PERIOD_S = 0.01
 
 
 class Recorder(Node):
@@ -55,6 +61,9 @@ class Recorder(Node):
             qos = DIAGNOSTICS_READER_QOS if topic == health.DIAGNOSTICS_TOPIC else SAMPLE_QOS
             self.create_subscription(message_class(msgtype), topic,
                                      partial(self.on_message, topic), qos, raw=True)
+        self.batch: list[tuple[str, int, bytes]] = []   # received, not yet handed to the writer
+        self.create_timer(BATCH_PERIOD_S, self.write_batch,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.stop_requested_at: float | None = None
         self.last_message_at = time.monotonic()
         self.undecodable = 0
@@ -96,7 +105,7 @@ class Recorder(Node):
             # reached (as `ros2 bag record --use-sim-time` would) and not counted as the
             # traffic a stop waits to drain
             reached = [g.last_ns for g in self.gaps.topics.values() if g.last_ns is not None]
-            self.writer.write(topic, max(reached, default=0), data)
+            self.batch.append((topic, max(reached, default=0), data))
             return
         try:
             stamp_ns = stamp_ns_of_cdr(data)
@@ -108,14 +117,24 @@ class Recorder(Node):
             return
         self.last_message_at = time.monotonic()
         self.gaps.add(topic, stamp_ns)
-        if not self.writer.write(topic, stamp_ns, data) and self.writer.failure is None \
-                and sum(self.writer.dropped.values()) == 1:
+        self.batch.append((topic, stamp_ns, data))
+
+    def write_batch(self) -> None:
+        """Hand the messages received since the last call to the writer, in one go (every
+        BATCH_PERIOD_S, and at close)."""
+        if not self.batch:
+            return
+        batch, self.batch = self.batch, []
+        dropped_before = sum(self.writer.dropped.values())
+        if self.writer.write_many(batch) < len(batch) and self.writer.failure is None \
+                and dropped_before == 0:
             self.get_logger().error(f'the writer is {self.writer.max_queue} messages behind: '
                                     'dropping messages (counted, reported at the end)')
 
     def close(self) -> int:
         """Close the bag and report; the exit status (1: the bag lacks data it was sent)."""
         status = 0
+        self.write_batch()
         try:
             self.writer.close()
             print(f'bag closed: {self.writer.path} ({self.writer.written} messages)')
@@ -192,7 +211,8 @@ def main(args=None):
         signal.signal(signal.SIGTERM, recorder.request_stop)
         return recorder
 
-    return run_node(make_recorder, args=argv, done=Recorder.drained)
+    return run_node(make_recorder, args=argv, done=Recorder.drained,
+                    batch_period_s=BATCH_PERIOD_S)
 
 
 if __name__ == '__main__':
