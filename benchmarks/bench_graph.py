@@ -134,11 +134,16 @@ def main() -> None:
         print(f'{row["label"]:<37} {row["load"]:4.1f} {row["real_time_factor"]:5.2f} '
               f'{late:>13} {row["overruns"]:8.0f} {p50 or float("nan"):7.2f} '
               f'{p99 or float("nan"):7.2f} {per_sample:13.2f}  {row["bag"]}')
-    print('\nCPU seconds per node process (user + system) in the multi-process runs:')
+    print('\nCPU per node process (user + system, us per sample) in the multi-process runs; '
+          'in brackets its main (Python) thread, the rest is Fast DDS\'s threads:')
     for row in rows:
         if row.get('cpu_s'):
-            print(f'  {row["label"]}: ' + ', '.join(f'{n} {c:.1f}' for n, c in row['cpu_s'].items())
-                  + f'  (total {sum(row["cpu_s"].values()) / row["samples"] * 1e3:.2f} ms/sample)')
+            main = row.get('main_thread_cpu_s') or {}
+            print(f'  {row["label"]}: ' + ', '.join(
+                f'{n} {c / row["samples"] * 1e6:.0f}'
+                + (f' [{main[n] / row["samples"] * 1e6:.0f}]' if n in main else '')
+                for n, c in row['cpu_s'].items())
+                + f'  (total {sum(row["cpu_s"].values()) / row["samples"] * 1e3:.2f} ms/sample)')
     print(f'(runs and bags in {workdir})')
 
 

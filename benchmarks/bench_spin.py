@@ -19,8 +19,8 @@ and the latency from the publisher's stamp. The loops run one after the other, i
 - ``waitset 2ms``: the same, but at most one wait per 2 ms (it sleeps the rest): messages
   arrive in batches of ~2, each wake-up shared
 - ``sample loop``: ``sil_common.ros.SampleLoop``, the loop every node now spins (the wait
-  set above plus its timers, services, events and a wake guard condition); ``sample 2ms``
-  with its ``batch_period_s`` at 2 ms
+  set above with a wake guard condition; timers by deadline, services and QoS events
+  polled apart); ``sample 2ms`` with its ``batch_period_s`` at 2 ms
 Per thread of the subscriber process: CPU per message of the main (Python) thread and of
 the others (Fast DDS reception, shared-memory watchdogs), from /proc/self/task.
 """

@@ -71,13 +71,16 @@ class Graph:
                     print(f'[{name}] {line.rstrip()}', flush=True)
         log.close()
 
-    def cpu_seconds(self) -> dict[str, float]:
-        """User + system CPU time of each live node process so far (Linux /proc)."""
+    def cpu_seconds(self, main_thread: bool = False) -> dict[str, float]:
+        """User + system CPU time of each live node process so far (Linux /proc); with
+        ``main_thread`` of its main thread only (Python; the rest is Fast DDS's threads)."""
         ticks = os.sysconf('SC_CLK_TCK')
         used = {}
         for name, process in self.processes.items():
+            stat = (f'/proc/{process.pid}/task/{process.pid}/stat' if main_thread
+                    else f'/proc/{process.pid}/stat')
             try:
-                fields = Path(f'/proc/{process.pid}/stat').read_text().rsplit(')', 1)[1].split()
+                fields = Path(stat).read_text().rsplit(')', 1)[1].split()
             except OSError:
                 continue
             used[name] = (int(fields[11]) + int(fields[12])) / ticks   # utime + stime
@@ -244,6 +247,7 @@ def main() -> int:
     signal.signal(signal.SIGTERM, lambda *_: interrupted.append(True))
     exit_code = 0
     cpu: dict[str, float] = {}
+    main_thread_cpu: dict[str, float] = {}
     priority = realtime_prefix(args.rt_priority) if args.mode == 'realtime' else []
     # what children reaped before the graph used (run.sh's set-up runs in this process
     # before it execs this script): not the simulator's
@@ -287,6 +291,7 @@ def main() -> int:
             while time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.05)
         cpu = graph.cpu_seconds()
+        main_thread_cpu = graph.cpu_seconds(main_thread=True)
         if simulator.returncode is not None:
             # the simulator has exited and been reaped (the only child so far): its CPU
             # is what the reaped children used
@@ -306,6 +311,7 @@ def main() -> int:
                    zip(('samples', 'simulated_s', 'wall_s', 'late_commands', 'overruns'),
                        match.groups(), strict=True)} if match else {}
         figures['cpu_s'] = cpu
+        figures['main_thread_cpu_s'] = main_thread_cpu
         write_stats(args.stats, figures, watcher, exit_code)
     if cpu:
         print('CPU seconds per node: ' + ', '.join(f'{n} {c:.1f}' for n, c in cpu.items()))

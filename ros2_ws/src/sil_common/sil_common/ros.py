@@ -373,6 +373,26 @@ class SampleLoop:
         self._stale = True
 
 
+# $SIL_PROFILE_DIR set: every node run by run_node writes a cProfile of its main thread's
+# spin loop to <dir>/<node name>.prof (benchmarks: where the time goes; ~2x slower)
+PROFILE_VARIABLE = 'SIL_PROFILE_DIR'
+
+
+def _start_profile():
+    if not os.environ.get(PROFILE_VARIABLE):
+        return None
+    import cProfile
+    profile = cProfile.Profile(time.thread_time)     # CPU of this thread, not waits
+    profile.enable()
+    return profile
+
+
+def _save_profile(profile, name: str) -> None:
+    if profile is not None:
+        profile.disable()
+        profile.dump_stats(str(Path(os.environ[PROFILE_VARIABLE]) / f'{name}.prof'))
+
+
 def _run(result):
     """A callback's result; a coroutine (``async def`` callback) is run to its end, and
     one that waits on something (a future) is refused: this loop has no task queue."""
@@ -435,6 +455,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None,
             print(f'error: {error}', file=sys.stderr)
             return 2
         executor.add_node(node)
+        profile = _start_profile()
         try:
             if spin is not None:
                 status = spin(node, executor, stop)
@@ -444,6 +465,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None,
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
+            _save_profile(profile, node.get_name())
             close = getattr(node, 'close', None)
             if close is not None:
                 status = close() or status

@@ -158,8 +158,13 @@ class SupervisorNode(Node):
         return 0 if newest is None else max(0, newest - self.last_time_ns) // self.sample_time_ns
 
 
+# off the command path: its three streams of a few samples are taken per wake-up (at most
+# one per 5 ms: sil_common.ros.SampleLoop), at up to 5 ms of diagnosis latency
+BATCH_PERIOD_S = 0.005
+
+
 def main(args=None):
-    return run_node(SupervisorNode, args)
+    return run_node(SupervisorNode, args, batch_period_s=BATCH_PERIOD_S)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,131 @@
+"""sil_common.ros.SampleLoop, the nodes' spin loop: every message in order, timers,
+services and clients, entities created while spinning, shutdown (launch-free, one process)."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from rcl_interfaces.srv import GetParameters  # noqa: E402
+from rclpy.executors import ExternalShutdownException  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from sil_common import cdr  # noqa: E402
+from sil_common.ros import SAMPLE_QOS, SampleLoop, make_executor  # noqa: E402
+
+TOPIC = '/test_sample_loop/measurement'
+
+
+@pytest.fixture
+def context():
+    rclpy.init()
+    nodes = []
+    yield nodes
+    for node in nodes:
+        node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def spin_until(loop, condition, timeout_s=30.0):
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, 'condition not reached'
+        loop.spin_once(timeout_sec=0.05)
+
+
+def make_pair(nodes, received):
+    talker = rclpy.create_node('sample_loop_talker')
+    listener = rclpy.create_node('sample_loop_listener', parameter_overrides=[
+        rclpy.parameter.Parameter('answer', value=42)],
+        automatically_declare_parameters_from_overrides=True)
+    nodes += [talker, listener]
+    publisher = talker.create_publisher(JointState, TOPIC, SAMPLE_QOS)
+    listener.create_subscription(JointState, TOPIC, lambda data: received.append(
+        cdr.decode_stamp(data)), SAMPLE_QOS, raw=True)
+    return talker, listener, publisher
+
+
+@pytest.mark.parametrize('batch_period_s', [0.0, 0.01])
+def test_every_message_arrives_once_in_order_also_in_batches(context, batch_period_s):
+    received = []
+    talker, listener, publisher = make_pair(context, received)
+    loop = SampleLoop(batch_period_s=batch_period_s)
+    loop.add_node(talker)
+    loop.add_node(listener)
+    spin_until(loop, lambda: publisher.get_subscription_count() >= 1)
+    encoder = cdr.JointStateEncoder(['story_1'], n_velocity=1)
+    stamps = list(range(1, 1501))
+    for k in stamps:           # 1500 in a burst, more than one batch and than max_take
+        publisher.publish(encoder.encode(k, velocity=[0.0]))
+        if k % 300 == 0:
+            loop.spin_once(timeout_sec=0)
+    spin_until(loop, lambda: len(received) >= len(stamps))
+    loop.spin_once(timeout_sec=0.05)
+    assert received == stamps
+    loop.shutdown()
+
+
+def test_timers_fire_on_their_period_while_messages_flow(context):
+    received, fired = [], []
+    talker, listener, publisher = make_pair(context, received)
+    listener.create_timer(0.02, lambda: fired.append(time.monotonic()),
+                          clock=rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME))
+    loop = SampleLoop()
+    loop.add_node(talker)
+    loop.add_node(listener)
+    encoder = cdr.JointStateEncoder(['story_1'], n_velocity=1)
+    start = time.monotonic()
+    k = 0
+    while time.monotonic() - start < 1.0:
+        k += 1
+        publisher.publish(encoder.encode(k, velocity=[0.0]))
+        loop.spin_once(timeout_sec=0.001)
+    # 50 periods in 1 s; the loaded test machine may run a few late, never more
+    assert 25 <= len(fired) <= 51, len(fired)
+    loop.shutdown()
+
+
+def test_services_clients_and_entities_made_while_spinning(context):
+    received = []
+    talker, listener, _ = make_pair(context, received)
+    loop = SampleLoop()
+    loop.add_node(talker)
+    loop.add_node(listener)
+    loop.spin_once(timeout_sec=0)
+    # a subscription made after the loop started is waited on too (the node wakes it)
+    late = []
+    listener.create_subscription(JointState, TOPIC + '_late', lambda d: late.append(d),
+                                 SAMPLE_QOS, raw=True)
+    late_publisher = talker.create_publisher(JointState, TOPIC + '_late', SAMPLE_QOS)
+    spin_until(loop, lambda: late_publisher.get_subscription_count() >= 1)
+    late_publisher.publish(cdr.encode_joint_state(7, ['a'], velocity=[1.0]))
+    spin_until(loop, lambda: late)
+    assert cdr.decode_stamp(late[0]) == 7
+    # the parameter service of one node answers the client of the other, both on the loop
+    client = talker.create_client(GetParameters, '/sample_loop_listener/get_parameters')
+    spin_until(loop, client.service_is_ready)
+    future = client.call_async(GetParameters.Request(names=['answer']))
+    spin_until(loop, future.done)
+    assert future.result().values[0].integer_value == 42
+    loop.shutdown()
+
+
+def test_context_shutdown_ends_the_loop(context):
+    received = []
+    talker, listener, _ = make_pair(context, received)
+    loop = make_executor('sample_loop')
+    loop.add_node(listener)
+    loop.spin_once(timeout_sec=0)
+    rclpy.shutdown()
+    start = time.monotonic()
+    with pytest.raises(ExternalShutdownException):
+        loop.spin_once(timeout_sec=5.0)
+    assert time.monotonic() - start < 1.0      # woken by the shutdown, not the timeout
+
+
+def test_an_unknown_executor_is_a_one_line_error():
+    with pytest.raises(ValueError, match='SIL_EXECUTOR=threads: need one of sample_loop, events'):
+        make_executor('threads')
