@@ -101,9 +101,11 @@ def main() -> None:
                                                          '--recorder-in-process']),
                       ('lockstep, 1 proc, no bag', ['--mode', 'lockstep', '--single-process',
                                                     '--no-record'])]
-    # the previous loop (rclpy's EventsExecutor in every node) in the same run
-    configurations += [(f'{label} [events]', options + [EVENTS]) for label, options in
-                       configurations if label in BEFORE]
+    # the previous loop (rclpy's EventsExecutor in every node) in the same run, each right
+    # after its counterpart (the shared machine's load drifts over a run)
+    configurations = [row for label, options in configurations for row in
+                      [(label, options)] + ([(f'{label} [events]', options + [EVENTS])]
+                                            if label in BEFORE else [])]
     if args.foxglove:
         port = str(20000 + os.getpid() % 20000)      # not 8765: other runs may hold it
         configurations = [(f'{mode}, {label} #{i}', ['--mode', mode, *extra])

@@ -298,20 +298,21 @@ class SampleLoop:
                 _run(waitable.execute(waitable.take_data()))
 
     # -- inside -------------------------------------------------------------------------
-    def _take(self, ready: list) -> None:
-        """Messages of every subscription in turn until none is left (an empty take costs
-        less than asking the wait set which are ready)."""
+    def _take(self, subscriptions: list) -> None:
+        """Rounds of one message of every subscription, until a round takes none (or
+        ``max_take``): an empty take costs less than asking the wait set which are ready,
+        and a message published by a callback of this loop (one process: the simulator
+        answering a command) is taken in the next round, not after the next wait."""
         taken = 0
-        while ready and taken < self.max_take:
-            still = []
-            for handle, msg_type, raw, callback, with_info in ready:
+        while taken < self.max_take:
+            before = taken
+            for handle, msg_type, raw, callback, with_info in subscriptions:
                 message = handle.take_message(msg_type, raw)
-                if message is None:
-                    continue
-                taken += 1
-                _run(callback(*message) if with_info else callback(message[0]))
-                still.append((handle, msg_type, raw, callback, with_info))
-            ready = still
+                if message is not None:
+                    taken += 1
+                    _run(callback(*message) if with_info else callback(message[0]))
+            if taken == before:
+                break
         self._behind = taken >= self.max_take
 
     def _collect(self) -> None:
