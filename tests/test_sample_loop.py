@@ -71,6 +71,7 @@ def test_every_message_arrives_once_in_order_also_in_batches(context, batch_peri
 def test_timers_fire_on_their_period_while_messages_flow(context):
     received, fired = [], []
     talker, listener, publisher = make_pair(context, received)
+    created = time.monotonic()
     listener.create_timer(0.02, lambda: fired.append(time.monotonic()),
                           clock=rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME))
     loop = SampleLoop()
@@ -78,13 +79,24 @@ def test_timers_fire_on_their_period_while_messages_flow(context):
     loop.add_node(listener)
     encoder = cdr.JointStateEncoder(['story_1'], n_velocity=1)
     start = time.monotonic()
+    spun = [start]
     k = 0
     while time.monotonic() - start < 1.0:
         k += 1
         publisher.publish(encoder.encode(k, velocity=[0.0]))
         loop.spin_once(timeout_sec=0.001)
-    # 50 periods in 1 s; the loaded test machine may run a few late, never more
-    assert 25 <= len(fired) <= 51, len(fired)
+        spun.append(time.monotonic())
+    # load-proof: the timer keeps its schedule (created + n x period, as rclpy's timers
+    # do), fires at most once per period, never early, and never later than the longest
+    # stretch the test itself did not let the loop run (a loaded machine) allows
+    longest_gap = max(b - a for a, b in zip(spun, spun[1:], strict=False))
+    slots = [int((t - created) // 0.02) for t in fired]
+    late = [(t - created) - n * 0.02 for t, n in zip(fired, slots, strict=True)]
+    assert len(fired) >= 5, len(fired)
+    assert all(b > a for a, b in zip(slots, slots[1:], strict=False)), slots
+    assert min(slots) >= 1
+    assert max(late) <= longest_gap + 2e-3, (max(late), longest_gap)
+    assert len(received) > 0
     loop.shutdown()
 
 

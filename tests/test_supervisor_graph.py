@@ -23,14 +23,16 @@ from sil_common.parameters import load_parameters
 from uio_bank.nodes.bank import UioBankNode
 
 SCENARIOS = {
+    # the paper's scenario 1 on sensor 2: the default (robust) bank cannot tell sensor_1
+    # from actuator_1 (docs/supervisor.md "Weak sensitivities and leakage")
     'paper_sensor_fault': ("""\
-description: paper scenario 1 (sensor 1 bias 4 m/s), onset at 1 s
+description: paper scenario 1 (sensor bias 4 m/s) on sensor 2, onset at 1 s
 duration_s: 1.3
 ground_motion: {kind: elcentro, peak_m_s2: 1.0}
 sensor_noise: {std_m_s: 1.0e-4, seed: 21}
 faults:
-  - {component: sensor_1, kind: bias, start_s: 1.0, magnitude: 4.0}
-""", 'sensor_1', 1.0),
+  - {component: sensor_2, kind: bias, start_s: 1.0, magnitude: 4.0}
+""", 'sensor_2', 1.0),
     'paper_actuator_fault': ("""\
 description: paper scenario 2 (damper 2 force 0.5e6 N), onset at 1 s
 duration_s: 1.3

@@ -147,7 +147,9 @@ class SampleLoop:
     each wake-up among them, at the cost of up to that much latency.
     """
 
-    COLD_POLL_S = 0.5      # services, QoS events, guard conditions: this often at most
+    COLD_POLL_S = 0.1      # services, QoS events, guard conditions: this often at most
+    # (a service call, e.g. /fdi/reset, is answered within it: well inside the 0.5 s
+    # after which a node's wall-clock watchdog reports STALE)
 
     def __init__(self, *, context=None, batch_period_s: float = 0.0,
                  max_take: int = SAMPLE_QOS_DEPTH):
