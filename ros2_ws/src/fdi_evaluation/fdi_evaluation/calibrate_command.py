@@ -1,13 +1,15 @@
 """``calibrate``: compute the supervisor's constants from fault-free runs, write them.
 
     calibrate [--params-file FILE] [--output-dir DIR] [--bank paper robust] [--runs 3]
+              [--sequential-only]
 
 Runs, for each bank, ``--runs`` quiet fault-free records (scenario ``fault_free``) and
 ``--runs`` El Centro records at each stiffness scale of ``--stiffness`` (default 0.95,
 1.0, 1.05), with noise seeds from 1000 up (the benchmark uses others), and writes each
 bank's calibration file: the one ``supervisor.calibration_files.<bank>`` names, relative
 names beside the parameter file (or in ``--output-dir``). The parameter file itself is
-not touched.
+not touched. ``--sequential-only`` reads the existing file instead and adds (or renews)
+only the constants of the sequential test (CUSUM), keeping every other constant as it is.
 """
 
 from __future__ import annotations
@@ -22,7 +24,11 @@ import numpy as np
 
 from building_sim.scenario import ScenarioError, load_scenario
 from fdi_evaluation import closed_loop as offline
-from fdi_supervisor.calibration import write_calibration_file
+from fdi_supervisor.calibration import (
+    find_calibration_file,
+    read_calibration_file,
+    write_calibration_file,
+)
 from sil_common.parameters import (
     ParameterError,
     default_parameter_file,
@@ -71,6 +77,9 @@ def main(argv=None) -> int:
     parser.add_argument('--runs', type=int, default=3)
     parser.add_argument('--stiffness', type=float, nargs='+', default=[0.95, 1.0, 1.05])
     parser.add_argument('--duration-s', type=float, default=None)
+    parser.add_argument('--sequential-only', action='store_true',
+                        help='add the sequential test\'s constants to the existing files, '
+                        'keep the others')
     args = parser.parse_args(argv)
     warnings.filterwarnings('ignore', module='scipy')
     try:
@@ -84,9 +93,20 @@ def main(argv=None) -> int:
             bank = offline.design(params)
             quiet, excited = quiet_and_excited(params, bank, args.runs, args.stiffness,
                                                args.duration_s)
-            cal = offline.calibrate_bank(params, bank, quiet, excited)
+            if args.sequential_only:
+                dirs = [Path(args.output_dir)] if args.output_dir else []
+                source = find_calibration_file(
+                    get_str(params, f'supervisor.calibration_files.{kind}'),
+                    [*dirs, Path(args.params_file).parent])
+                cal = offline.calibrate_bank_sequential(
+                    params, bank, read_calibration_file(source), quiet, excited)
+            else:
+                cal = offline.calibrate_bank(params, bank, quiet, excited)
             written = write_calibration_file(target, cal)
             np.set_printoptions(precision=4, linewidth=120)
+            q = cal.sequential
+            print(f'{kind}: sequential kappa_e {q.drift_gain}  h {q.limit}\n'
+                  f'  peak S/h quiet {q.quiet_peak}  excited {q.excited_peak}')
             print(f'{kind}: theta {cal.noise_threshold}  nu {cal.degrees_of_freedom}\n'
                   f'  a (s/m) {cal.output_gain}\n  b (1/N) {cal.input_gain}\n'
                   f'  from {cal.quiet_samples} quiet and {cal.excited_samples} excited samples'

@@ -25,6 +25,8 @@ from fdi_supervisor.calibration import (
     DesignFingerprint,
     Record,
     calibrate,
+    calibrate_sequential,
+    check_calibration,
 )
 from fdi_supervisor.supervisor import DiagnosisRecord, SupervisorConfig, supervise
 from lqr_controller.clipped_optimal import ClippedOptimalController
@@ -113,8 +115,31 @@ def calibrate_bank(params: Mapping[str, Any], bank, quiet: list[Run],
                             excitation_time_constant_s=settings['excitation_time_constant_s'],
                             false_alarm_probability=settings['false_alarm_probability'],
                             safety_factor=settings['excitation_safety_factor'],
-                            warmup_samples=round(get_float(params, 'supervisor.warmup_s') / ts))
+                            warmup_samples=round(get_float(params, 'supervisor.warmup_s') / ts),
+                            sequential_reference=get_float(params,
+                                                           'supervisor.sequential_reference'),
+                            sequential_safety_factor=get_float(
+                                params, 'supervisor.sequential_safety_factor'))
     return dataclasses.replace(calibration, design=DesignFingerprint.of(bank), settings=settings)
+
+
+def calibrate_bank_sequential(params: Mapping[str, Any], bank, calibration: Calibration,
+                              quiet: list[Run], excited: list[Run]) -> Calibration:
+    """``calibration`` (of ``bank``, checked current) with the sequential test's constants
+    of the ``supervisor.sequential_*`` settings of ``params`` added; its other constants
+    are kept as they are."""
+    ts = get_float(params, 'sample_time_s')
+    settings = {key: get_float(params, 'supervisor.' + key) for key in CALIBRATION_SETTINGS}
+    check_calibration(calibration, bank, settings)
+    return calibrate_sequential(
+        calibration, [r.record() for r in quiet], [r.record() for r in excited],
+        usable=bank.usable, sample_time_s=ts,
+        window_samples=max(1, round(settings['window_s'] / ts)),
+        excitation_time_constant_s=settings['excitation_time_constant_s'],
+        false_alarm_probability=settings['false_alarm_probability'],
+        reference=get_float(params, 'supervisor.sequential_reference'),
+        safety_factor=get_float(params, 'supervisor.sequential_safety_factor'),
+        warmup_samples=round(get_float(params, 'supervisor.warmup_s') / ts))
 
 
 def supervisor_config(params: Mapping[str, Any], bank,

@@ -23,7 +23,10 @@ Between those samples the decision is the previous one. Deciding a sample more t
 needed never changes a result (the supervisor's state is set as after the sample
 before), so the rule errs on that side. Exact for records of accepted samples only
 (finite, in order, no gap: what a simulated run is) of at most 63 observers; any other
-record goes through ``supervise``.
+record goes through ``supervise``, and so does every record when the sequential test
+(CUSUM) is on: its statistic depends on the held threshold of every past episode, so
+its alarms cannot be found from the unheld evaluation (cost: benchmarks/bench_campaign.py
+--sequential, docs/supervisor.md "Sequential test").
 
 Written against the current ``Supervisor`` (``_decide``, ``_previous_excitation``,
 ``_held``, ``intake.accepted``; ``isolator.episode_open``, ``latched_fault``): the one
@@ -152,7 +155,8 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
     residuals = np.asarray(residuals, dtype=float)
     measurement = np.asarray(measurement, dtype=float)
     command = np.asarray(command, dtype=float)
-    if config.evaluation.n_observers > MAX_OBSERVERS or not _all_accepted(
+    if config.evaluation.sequential is not None or \
+            config.evaluation.n_observers > MAX_OBSERVERS or not _all_accepted(
             config, times, residuals, measurement, command):
         return supervise(config, time_ns, residuals, measurement, command)
     c = config.evaluation

@@ -9,6 +9,20 @@
   J_i(k) <= theta_i + a e_y(k) + b e_u(k) on every calibration sample, minimising the
   mean threshold a mean(e_y) + b mean(e_u); then multiplied by a safety factor for the
   records the calibration has not seen.
+* Sequential test (optional, the CUSUM of fdi_supervisor.evaluation): kappa_q is a
+  setting (``sequential_reference``, in units of the noise energy, whose mean the
+  whitening makes 1); the limit h_i = ln(1/alpha) / t_i, t_i > 0 the root of
+  Lambda_i(t) = -(nu_i/2) ln(1 - 2 t N_w g_i) + t N_w (h_i' - kappa_q) = 0, the log
+  moment generating function of the CUSUM's increment over one window of N_w samples,
+  N_w (J_i^2 - kappa_q), with J_i^2 = g_i chi2_nu_i + h_i' the quiet fit above. By
+  Lundberg's inequality a CUSUM excursion from 0 reaches h_i with probability at most
+  exp(-t_i h_i) = alpha, and each excursion lasts a sample at least, so the false-alarm
+  probability is at most alpha per sample (the windows' increments taken as
+  independent: checked on quiet records at a larger alpha, test). kappa_e,i: the least
+  value >= 0 with S_i(k) <= h_i on every excited calibration sample (bisection: the
+  CUSUM falls as kappa_e rises), times ``sequential_safety_factor``.
+  :func:`calibrate_sequential` adds these to an existing calibration without changing
+  its other constants (``calibrate --sequential-only``).
 
 The result goes into a calibration file of its own (:func:`write_calibration_file`,
 YAML written by ``yaml.safe_dump``), with the supervisor settings it was made with and
@@ -19,6 +33,7 @@ calibration that belongs to another design or to other settings.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import tempfile
 from collections.abc import Mapping, Sequence
@@ -28,13 +43,18 @@ from typing import Any
 
 import numpy as np
 import yaml
-from scipy.optimize import linprog
+from scipy.optimize import brentq, linprog
 
 from fdi_supervisor.evaluation import (
     EvaluationConstants,
+    SequentialConstants,
     chi2_noise_threshold,
+    cusum_peak,
     evaluate_segment,
     moment_matched_chi2,
+    sequential_increments,
+    threshold,
+    whitened_energy,
     whitening_matrix,
 )
 from sil_common.parameters import ParameterError, default_parameter_file
@@ -43,6 +63,9 @@ from sil_common.parameters import ParameterError, default_parameter_file
 # constants stale, so they are recorded with the calibration and checked by the supervisor
 CALIBRATION_SETTINGS = ('window_s', 'excitation_time_constant_s', 'false_alarm_probability',
                         'excitation_safety_factor')
+# supervisor.* parameters the sequential test's constants depend on (recorded in its
+# section of the calibration file, checked when the test is on)
+SEQUENTIAL_SETTINGS = ('sequential_reference', 'sequential_safety_factor')
 FILE_FORMAT = 1
 # H2 noise gains of a recomputed design differ in the last bits only (BLAS, platform)
 NOISE_GAIN_RTOL = 1e-6
@@ -101,6 +124,25 @@ class DesignFingerprint:
 
 
 @dataclass(frozen=True)
+class SequentialCalibration:
+    """The CUSUM's calibrated constants: ``settings`` (``SEQUENTIAL_SETTINGS`` values),
+    ``drift_gain`` kappa_e,i, ``limit`` h_i; report: ``quiet_peak`` and ``excited_peak``,
+    the largest S_i / h_i on the calibration's quiet and excited records (None: not
+    recorded)."""
+
+    settings: Mapping[str, float]
+    drift_gain: np.ndarray
+    limit: np.ndarray
+    quiet_peak: np.ndarray | None = None
+    excited_peak: np.ndarray | None = None
+
+    def constants(self, cap: float) -> SequentialConstants:
+        return SequentialConstants(reference=float(self.settings['sequential_reference']),
+                                   drift_gain=np.asarray(self.drift_gain, float),
+                                   limit=np.asarray(self.limit, float), cap=float(cap))
+
+
+@dataclass(frozen=True)
 class Calibration:
     """The calibrated constants, what they belong to, and what they came from.
 
@@ -118,6 +160,7 @@ class Calibration:
     excited_samples: int | None = None
     design: DesignFingerprint | None = None
     settings: Mapping[str, float] | None = None
+    sequential: SequentialCalibration | None = None
 
     def constants(self, usable, window_samples: int, excitation_time_constant_s: float,
                   sample_time_s: float) -> EvaluationConstants:
@@ -166,11 +209,121 @@ def excitation_gains(evaluation: np.ndarray, noise_threshold: float, output_exci
     return float(result.x[0] / y_ref), float(result.x[1] / u_ref)
 
 
+def sequential_limit(degrees_of_freedom: float, scale: float, shift: float,
+                     window_samples: int, reference: float,
+                     false_alarm_probability: float) -> float:
+    """h = ln(1/alpha) / t, t > 0 the root of the window increment's log moment
+    generating function (module docstring), J^2 = scale chi2_dof + shift under noise."""
+    nu, g, n = float(degrees_of_freedom), float(scale), int(window_samples)
+    if not reference > g * nu + shift:
+        raise ValueError(f'sequential_reference {reference:g} must exceed the mean noise '
+                         f'energy {g * nu + shift:.3g}')
+
+    def log_mgf(t):
+        return -0.5 * nu * np.log1p(-2.0 * t * n * g) + t * n * (shift - reference)
+
+    upper = 1.0 / (2.0 * n * g)
+    low = upper * 1e-12
+    high = upper * (1.0 - 1e-15)
+    root = brentq(log_mgf, low, high, xtol=1e-14 * upper, rtol=1e-12)
+    return float(np.log(1.0 / false_alarm_probability) / root)
+
+
+def least_drift_gain(increments_at, limit: float, skip: int) -> float:
+    """Least kappa_e >= 0 with ``cusum_peak(increments_at(kappa_e), skip) <= limit``
+    (the peak falls as kappa_e rises): doubling, then bisection to 1e-4 relative."""
+    if cusum_peak(increments_at(0.0), skip) <= limit:
+        return 0.0
+    high = 1.0
+    while cusum_peak(increments_at(high), skip) > limit:
+        high *= 2.0
+        if high > 1e12:
+            raise ValueError('sequential drift: no drift keeps the excited CUSUM below its '
+                             'limit')
+    low = 0.0
+    while high - low > 1e-4 * high:
+        middle = 0.5 * (low + high)
+        if cusum_peak(increments_at(middle), skip) > limit:
+            low = middle
+        else:
+            high = middle
+    return high
+
+
+def applied_threshold(constants: EvaluationConstants, record: Record) -> tuple[np.ndarray,
+                                                                               np.ndarray]:
+    """(eps (N, n_obs), Th (N, n_obs)) of a fault-free record: the energies and the
+    threshold the supervisor applies, on the excitation up to the previous sample (no
+    episode: unheld)."""
+    _, _, e_y, e_u = evaluate_segment(constants, record.residuals, record.measurement,
+                                      record.command)
+    previous_y = np.concatenate([[0.0], e_y[:-1]])
+    previous_u = np.concatenate([[0.0], e_u[:-1]])
+    return (whitened_energy(constants, record.residuals),
+            threshold(constants, previous_y, previous_u))
+
+
+def calibrate_sequential(calibration: Calibration, quiet: Sequence[Record],
+                         excited: Sequence[Record], *, usable, sample_time_s: float,
+                         window_samples: int, excitation_time_constant_s: float,
+                         false_alarm_probability: float, reference: float,
+                         safety_factor: float, warmup_samples: int) -> Calibration:
+    """``calibration`` with the sequential test's constants added (module docstring);
+    its other constants are kept as they are."""
+    if not quiet:
+        raise ValueError('the sequential calibration needs at least one quiet record')
+    usable = np.asarray(usable, bool)
+    n_obs = usable.size
+    constants = calibration.constants(usable, window_samples, excitation_time_constant_s,
+                                      sample_time_s)
+    squared = np.concatenate([
+        evaluate_segment(constants, r.residuals, r.measurement, r.command)[0][warmup_samples:]
+        for r in quiet]) ** 2
+    limit, drift_gain = np.ones(n_obs), np.zeros(n_obs)
+    active = [i for i in range(n_obs) if usable[i] and constants.whitening[i].shape[0]]
+    for i in active:
+        nu, g, shift = moment_matched_chi2(squared[:, i])
+        limit[i] = sequential_limit(nu, g, shift, window_samples, reference,
+                                    false_alarm_probability)
+    base = SequentialConstants(reference=reference, drift_gain=np.zeros(n_obs), limit=limit,
+                               cap=1.0)
+    constants = dataclasses.replace(constants, sequential=base)
+    quiet_data = [applied_threshold(constants, r) for r in quiet]
+    excited_data = [applied_threshold(constants, r) for r in excited]
+    for i in active:
+        def increments_at(gain, i=i):
+            gains = np.zeros(n_obs)
+            gains[i] = gain
+            return np.concatenate([sequential_increments(constants, e, t, gains)[:, i:i + 1]
+                                   for e, t in excited_data])
+        if excited_data:
+            drift_gain[i] = safety_factor * least_drift_gain(increments_at, limit[i],
+                                                              warmup_samples)
+    final = dataclasses.replace(base, drift_gain=drift_gain)
+    constants = dataclasses.replace(constants, sequential=final)
+
+    def peak(data):
+        if not data:
+            return None
+        values = [cusum_peak(sequential_increments(constants, e, t), warmup_samples)
+                  for e, t in data]
+        return np.where(usable, np.max(values, axis=0) / limit, 0.0)
+
+    sequential = SequentialCalibration(
+        settings={'sequential_reference': float(reference),
+                  'sequential_safety_factor': float(safety_factor)},
+        drift_gain=drift_gain, limit=limit, quiet_peak=peak(quiet_data),
+        excited_peak=peak(excited_data))
+    return dataclasses.replace(calibration, sequential=sequential)
+
+
 def calibrate(quiet: Sequence[Record], excited: Sequence[Record], *, usable,
               sample_time_s: float, window_samples: int, excitation_time_constant_s: float,
               false_alarm_probability: float, safety_factor: float,
-              warmup_samples: int) -> Calibration:
-    """Constants of J_i and Th_i from fault-free quiet and excited records."""
+              warmup_samples: int, sequential_reference: float | None = None,
+              sequential_safety_factor: float = 1.0) -> Calibration:
+    """Constants of J_i and Th_i from fault-free quiet and excited records (and of the
+    sequential test, if ``sequential_reference`` is given)."""
     if not quiet:
         raise ValueError('calibration needs at least one quiet fault-free record')
     usable = np.asarray(usable, bool)
@@ -202,8 +355,15 @@ def calibrate(quiet: Sequence[Record], excited: Sequence[Record], *, usable,
             if usable[i] and constants.whitening[i].shape[0]:
                 a, b = excitation_gains(evaluation[:, i], theta[i], e_y, e_u)
                 output_gain[i], input_gain[i] = safety_factor * a, safety_factor * b
-    return Calibration(covariance, theta, output_gain, input_gain, dof, scale,
-                       squared.shape[0], excited_samples)
+    calibration = Calibration(covariance, theta, output_gain, input_gain, dof, scale,
+                              squared.shape[0], excited_samples)
+    if sequential_reference is None:
+        return calibration
+    return calibrate_sequential(
+        calibration, quiet, excited, usable=usable, sample_time_s=sample_time_s,
+        window_samples=window_samples, excitation_time_constant_s=excitation_time_constant_s,
+        false_alarm_probability=false_alarm_probability, reference=sequential_reference,
+        safety_factor=sequential_safety_factor, warmup_samples=warmup_samples)
 
 
 # ---- the calibration file ----------------------------------------------------------
@@ -237,6 +397,16 @@ def write_calibration_file(path: str | Path, calibration: Calibration) -> Path:
               if value is not None}
     if report:
         document['report'] = report
+    if calibration.sequential is not None:
+        q = calibration.sequential
+        section: dict[str, Any] = {
+            'settings': {key: float(q.settings[key]) for key in SEQUENTIAL_SETTINGS},
+            'drift_gain': np.asarray(q.drift_gain, float).tolist(),
+            'limit': np.asarray(q.limit, float).tolist()}
+        for key in ('quiet_peak', 'excited_peak'):
+            if getattr(q, key) is not None:
+                section[key] = np.asarray(getattr(q, key), float).tolist()
+        document['sequential'] = section
     header = (f'# Supervisor calibration of the {design.bank} UIO bank, written by `calibrate`'
               f' (do not edit by hand).\n# The supervisor refuses it for another bank design '
               f'or other supervisor settings.\n')
@@ -309,15 +479,41 @@ def read_calibration_file(path: str | Path) -> Calibration:
                        noise_threshold=arrays['noise_threshold'],
                        output_gain=arrays['output_gain_s_per_m'],
                        input_gain=arrays['input_gain_per_N'], **figures, **counts,
-                       design=fingerprint, settings=settings)
+                       design=fingerprint, settings=settings,
+                       sequential=_read_sequential(path, document.get('sequential'), n))
+
+
+def _read_sequential(path: Path, section, n: int) -> SequentialCalibration | None:
+    """The optional ``sequential`` section of a calibration file (None if absent)."""
+    if section is None:
+        return None
+    try:
+        settings = {key: float(section['settings'][key]) for key in SEQUENTIAL_SETTINGS}
+        arrays = {key: np.array(section[key], dtype=float) for key in ('drift_gain', 'limit')}
+        peaks = {key: np.array(section[key], dtype=float) if key in section else None
+                 for key in ('quiet_peak', 'excited_peak')}
+    except (KeyError, TypeError, ValueError) as error:
+        raise ParameterError(f'{path}: malformed sequential section ({type(error).__name__}: '
+                             f'{error}): {RUN_CALIBRATE}') from None
+    for key, values in arrays.items():
+        if values.shape != (n,) or not np.all(np.isfinite(values)):
+            raise ParameterError(f'{path}: sequential.{key} must be {n} finite values, got '
+                                 f'shape {values.shape}: {RUN_CALIBRATE}')
+    if not (np.all(arrays['drift_gain'] >= 0) and np.all(arrays['limit'] > 0)):
+        raise ParameterError(f'{path}: sequential.drift_gain must be >= 0 and limit > 0: '
+                             f'{RUN_CALIBRATE}')
+    return SequentialCalibration(settings=settings, **arrays, **peaks)
 
 
 def check_calibration(calibration: Calibration, bank, settings: Mapping[str, float],
-                      source: str = 'calibration') -> None:
+                      source: str = 'calibration',
+                      sequential_settings: Mapping[str, float] | None = None) -> None:
     """Refuse constants made for another bank design or with other settings.
 
     ``bank``: the uio_bank ``BankDesign`` in use; ``settings``: the current values of
-    ``CALIBRATION_SETTINGS``; ``source`` names the calibration in the message. Raises a
+    ``CALIBRATION_SETTINGS``; ``source`` names the calibration in the message;
+    ``sequential_settings`` (the ``SEQUENTIAL_SETTINGS`` values, given when the sequential
+    test is on): the calibration must hold a sequential section made with them. Raises a
     one-line :class:`ParameterError` ending in "run `calibrate` again".
     """
     if calibration.design is None or calibration.settings is None:
@@ -329,6 +525,17 @@ def check_calibration(calibration: Calibration, bank, settings: Mapping[str, flo
     changed = [f'supervisor.{key} = {settings[key]:g} (calibrated with '
                f'{calibration.settings[key]:g})' for key in CALIBRATION_SETTINGS
                if not np.isclose(settings[key], calibration.settings[key], rtol=1e-9, atol=0.0)]
+    if changed:
+        raise ParameterError(f'{source}: {", ".join(changed)}: {RUN_CALIBRATE}')
+    if sequential_settings is None:
+        return
+    if calibration.sequential is None:
+        raise ParameterError(f'{source}: has no constants of the sequential test '
+                             f'(supervisor.sequential_test is on): {RUN_CALIBRATE}')
+    made = calibration.sequential.settings
+    changed = [f'supervisor.{key} = {sequential_settings[key]:g} (calibrated with '
+               f'{made[key]:g})' for key in SEQUENTIAL_SETTINGS
+               if not np.isclose(sequential_settings[key], made[key], rtol=1e-9, atol=0.0)]
     if changed:
         raise ParameterError(f'{source}: {", ".join(changed)}: {RUN_CALIBRATE}')
 

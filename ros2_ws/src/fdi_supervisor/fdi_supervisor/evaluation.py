@@ -17,7 +17,15 @@ For observer i with residual r_i(k) in R^p (m/s):
   (calibrated for a per-sample false-alarm probability), a_i (s/m) and b_i (1/N) bound
   the residual that model mismatch and unmodelled excitation produce per unit of
   measured response and commanded force;
-* alarm ``J_i(k) > Th_i(k)`` on usable observers only.
+* alarm ``J_i(k) > Th_i(k)`` on usable observers only;
+* sequential test (optional, ``EvaluationConstants.sequential``): a CUSUM of each
+  observer's whitened energy eps_i(k) = |W_i r_i(k)|^2 / rho_i (mean 1 under noise)
+  ``S_i(k) = min(c h_i, max(0, S_i(k-1) + eps_i(k) - kappa_i(k)))``, S_i = 0 at a reset,
+  with the drift ``kappa_i(k) = kappa_q + kappa_e,i (s_i(k)^2 - 1)``, s_i = Th_i(k) /
+  theta_i (the threshold the supervisor applies at k): the drift grows with the
+  adaptive threshold, as the residual of model mismatch grows with the excitation.
+  Alarm ``S_i(k) > h_i``; the supervisor ORs it with the window alarm. kappa_q, h_i
+  (false-alarm probability) and kappa_e,i are calibrated (fdi_supervisor.calibration).
 
 The supervisor evaluates one sample at a time (:class:`ResidualEvaluator`, used by the
 node and by ``supervise`` alike). :func:`evaluate_segment` is the calibration's fast path
@@ -61,13 +69,40 @@ def whitening_matrix(covariance: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class SequentialConstants:
+    """The CUSUM of the module docstring, n_obs observers.
+
+    ``reference`` kappa_q (1: the noise energy), ``drift_gain`` kappa_e,i (1),
+    ``limit`` h_i (energy x samples), ``cap`` c (S_i <= c h_i, so that the alarm of a
+    fault that ends stops within (c - 1) h_i / kappa_q samples).
+    """
+
+    reference: float
+    drift_gain: np.ndarray
+    limit: np.ndarray
+    cap: float
+
+    def __post_init__(self):
+        if not self.reference > 0:
+            raise ValueError(f'reference must be > 0, got {self.reference}')
+        if np.shape(self.drift_gain) != np.shape(self.limit):
+            raise ValueError('drift_gain and limit: one value per observer each')
+        if not np.all(np.asarray(self.drift_gain) >= 0):
+            raise ValueError('drift_gain must be >= 0')
+        if not np.all(np.asarray(self.limit) > 0):
+            raise ValueError('limit must be > 0')
+        if not self.cap >= 1:
+            raise ValueError(f'cap must be >= 1, got {self.cap}')
+
+
+@dataclass(frozen=True)
 class EvaluationConstants:
     """Every constant of J_i and Th_i (see module docstring), n_obs observers.
 
     ``whitening``: list of W_i (rho_i x p); ``noise_threshold`` theta_i (1);
     ``output_gain`` a_i (s/m); ``input_gain`` b_i (1/N); ``usable`` observers that may
     alarm; ``window_samples`` N_w; ``excitation_time_constant_s`` tau_e;
-    ``sample_time_s`` Ts.
+    ``sample_time_s`` Ts; ``sequential``: the CUSUM's constants, None: no sequential test.
     """
 
     whitening: tuple[np.ndarray, ...]
@@ -78,9 +113,13 @@ class EvaluationConstants:
     window_samples: int
     excitation_time_constant_s: float
     sample_time_s: float
+    sequential: SequentialConstants | None = None
 
     def __post_init__(self):
         n = len(self.whitening)
+        if self.sequential is not None and np.shape(self.sequential.limit) != (n,):
+            raise ValueError(f'sequential limit: expected {n} values (one per observer), '
+                             f'got shape {np.shape(self.sequential.limit)}')
         for name in ('noise_threshold', 'output_gain', 'input_gain', 'usable'):
             value = getattr(self, name)
             if np.shape(value) != (n,):
@@ -187,6 +226,12 @@ class ResidualEvaluator:
         self._fused_rows = np.where((ranks > 1)[:, None], rows, 0.0)
         self._pole = c.excitation_pole
         self._gain = 1 - self._pole
+        if c.sequential is not None:
+            q = c.sequential
+            theta = np.asarray(c.noise_threshold, dtype=float)
+            self._theta = np.where(theta > 0, theta, 1.0)      # a blind observer's: unused
+            self._drift_gain = np.asarray(q.drift_gain, dtype=float)
+            self._capped = q.cap * np.asarray(q.limit, dtype=float)
         self.reset()
 
     def reset(self) -> None:
@@ -199,6 +244,8 @@ class ResidualEvaluator:
         self._spare = np.zeros_like(self._delay)
         self._output_energy = 0.0
         self._input_energy = 0.0
+        self._energy = np.zeros(c.n_observers)
+        self._statistic = np.zeros(c.n_observers)
 
     def energy(self, residuals: np.ndarray) -> np.ndarray:
         """|W_i r_i|^2 / rho_i of one sample's (n_obs, p) residuals (as whitened_energy)."""
@@ -219,13 +266,26 @@ class ResidualEvaluator:
         ``measurement`` and ``command``: any sequences of floats (lists are fastest).
         """
         delay, self._spare = self._spare, self._delay
-        np.add(self._spare[1:], self.energy(residuals), out=delay[:-1])
+        self._energy = energy = self.energy(residuals)
+        np.add(self._spare[1:], energy, out=delay[:-1])
         self._delay = delay
         evaluation = np.sqrt(delay[0] / self.constants.window_samples)
         pole, gain = self._pole, self._gain
         self._output_energy = pole * self._output_energy + gain * squared_norm(measurement)
         self._input_energy = pole * self._input_energy + gain * squared_norm(command)
         return evaluation, math.sqrt(self._output_energy), math.sqrt(self._input_energy)
+
+    def sequential(self, threshold: np.ndarray) -> np.ndarray:
+        """S_i(k) of the sample last stepped, given the Th_i(k) applied to it (n_obs,).
+
+        Call once per :meth:`step` (the supervisor does, warm-up included); needs
+        ``constants.sequential``. Returns the statistic (a new array).
+        """
+        scale = threshold / self._theta
+        drift = self.constants.sequential.reference + self._drift_gain * (scale * scale - 1.0)
+        self._statistic = np.minimum(self._capped,
+                                     np.maximum(0.0, self._statistic + self._energy - drift))
+        return self._statistic
 
 
 def evaluate_segment(constants: EvaluationConstants, residuals: np.ndarray,
@@ -244,6 +304,30 @@ def evaluate_segment(constants: EvaluationConstants, residuals: np.ndarray,
     e_y = np.sqrt(np.maximum(signal.lfilter(*ewma, np.sum(measurement ** 2, axis=1)), 0.0))
     e_u = np.sqrt(np.maximum(signal.lfilter(*ewma, np.sum(command ** 2, axis=1)), 0.0))
     return evaluation, threshold(c, e_y, e_u), e_y, e_u
+
+
+def sequential_increments(constants: EvaluationConstants, energy: np.ndarray,
+                          threshold: np.ndarray, drift_gain=None) -> np.ndarray:
+    """eps_i(k) - kappa_i(k) of a record: energy and applied Th (N, n_obs) -> (N, n_obs).
+
+    ``drift_gain``: kappa_e,i (default: the constants'); vectorised, for the calibration.
+    """
+    q = constants.sequential
+    gain = q.drift_gain if drift_gain is None else drift_gain
+    theta = np.asarray(constants.noise_threshold, dtype=float)
+    scale = np.asarray(threshold) / np.where(theta > 0, theta, 1.0)
+    return energy - (q.reference + np.asarray(gain) * (scale * scale - 1.0))
+
+
+def cusum_peak(increments: np.ndarray, skip: int = 0) -> np.ndarray:
+    """max over k >= ``skip`` of the uncapped CUSUM S(k) = max(0, S(k-1) + x(k)), S = 0
+    before the first sample, of (N, n) increments -> (n,), without a loop: Lindley's
+    S(k) = W(k) - min(0, min_{j<=k} W(j)) with W the running sum of x. (A cap above the
+    limit does not change whether S ever exceeds the limit.)"""
+    running = np.cumsum(increments, axis=0)
+    lowest = np.minimum(np.minimum.accumulate(running, axis=0), 0.0)
+    statistic = running - lowest
+    return statistic[skip:].max(axis=0, initial=0.0)
 
 
 def chi2_noise_threshold(degrees_of_freedom: float, false_alarm_probability: float,

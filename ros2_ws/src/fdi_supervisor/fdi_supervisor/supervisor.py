@@ -32,11 +32,17 @@ import numpy as np
 
 from fdi_supervisor.calibration import (
     CALIBRATION_SETTINGS,
+    SEQUENTIAL_SETTINGS,
     check_calibration,
     find_calibration_file,
     read_calibration_file,
 )
-from fdi_supervisor.evaluation import EvaluationConstants, ResidualEvaluator, whitening_matrix
+from fdi_supervisor.evaluation import (
+    EvaluationConstants,
+    ResidualEvaluator,
+    SequentialConstants,
+    whitening_matrix,
+)
 from fdi_supervisor.evaluation import threshold as evaluation_threshold
 from fdi_supervisor.isolation import (
     DETECTED,
@@ -72,7 +78,9 @@ class Diagnosis:
     """Decision at one sample; ``statuses``: components, ground_motion, then ``fdi``.
 
     ``evaluation`` J_i and ``threshold`` Th_i per observer (NaN when not evaluated);
-    ``changed``: the decision differs from the previous sample's (publish at once).
+    ``changed``: the decision differs from the previous sample's (publish at once);
+    ``sequential``: the CUSUM S_i (None when the sequential test is off or the sample
+    was not evaluated).
     """
 
     time_ns: int
@@ -80,6 +88,7 @@ class Diagnosis:
     evaluation: np.ndarray
     threshold: np.ndarray
     changed: bool
+    sequential: np.ndarray | None = None
 
     def status(self, name: str) -> ComponentStatus:
         for status in self.statuses:
@@ -139,7 +148,17 @@ class SupervisorConfig:
         calibration = read_calibration_file(path)
         settings = {key: get_float(params, 'supervisor.' + key)
                     for key in dict.fromkeys(CALIBRATION_SETTINGS + SETTINGS)}
-        check_calibration(calibration, bank, settings, source=str(path))
+        sequential = {}
+        if params.get('supervisor.sequential_test', False):
+            sequential = {key: get_float(params, 'supervisor.' + key)
+                          for key in (*SEQUENTIAL_SETTINGS, 'sequential_cap')}
+        check_calibration(calibration, bank, settings, source=str(path),
+                          sequential_settings=sequential or None)
+        if sequential:
+            sequential = {'sequential_reference': sequential['sequential_reference'],
+                          'sequential_drift_gain': calibration.sequential.drift_gain,
+                          'sequential_limit': calibration.sequential.limit,
+                          'sequential_cap': sequential['sequential_cap']}
         if not params.get('supervisor.mismatch_hypothesis', False):
             settings['mismatch_level_m_s'] = None     # the hypothesis off: decided as before
         try:
@@ -150,7 +169,7 @@ class SupervisorConfig:
                 input_gain_per_N=calibration.input_gain,
                 structure=bank.structure, fault_names=bank.fault_names, usable=bank.usable,
                 peak_gain=bank.peak_gain, sample_time_s=get_float(params, 'sample_time_s'),
-                **{key: settings[key] for key in SETTINGS})
+                **{key: settings[key] for key in SETTINGS}, **sequential)
         except SupervisorConfigError as error:
             where = (f'{path}: {error.argument}' if error.argument in CALIBRATED
                      else f'parameter supervisor.{error.argument}')
@@ -163,7 +182,7 @@ SETTINGS = ('window_s', 'excitation_time_constant_s', 'warmup_s', 'max_gap_sampl
             'ground_motion_level_m_s', 'mismatch_level_m_s', 'mismatch_bound')
 # arguments of make_supervisor_config that come from the calibration file
 CALIBRATED = ('residual_covariance_m2_s2', 'noise_threshold', 'output_gain_s_per_m',
-              'input_gain_per_N')
+              'input_gain_per_N', 'sequential_drift_gain', 'sequential_limit')
 
 
 class SupervisorConfigError(ValueError):
@@ -183,7 +202,10 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
                            ground_motion_level_m_s: float, usable=None, peak_gain=None,
                            required_gain_ratio: float = 0.0,
                            mismatch_level_m_s: float | None = None,
-                           mismatch_bound: float = math.inf) -> SupervisorConfig:
+                           mismatch_bound: float = math.inf,
+                           sequential_reference: float | None = None,
+                           sequential_drift_gain=None, sequential_limit=None,
+                           sequential_cap: float = 2.0) -> SupervisorConfig:
     """A supervisor configuration from arrays and scalars (no parameter keys).
 
     Calibrated constants per observer i (n_obs of them, p outputs):
@@ -194,6 +216,9 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
     n_faults) for ``required_gain_ratio`` (R_f: observers with gain >= ratio x the best;
     0: every sensitive one). ``mismatch_level_m_s``: e_y above which an alarm pattern
     within the damper directions is read as model mismatch (None: never).
+    Sequential test (CUSUM, fdi_supervisor.evaluation; None: off): ``sequential_reference``
+    kappa_q, calibrated ``sequential_drift_gain`` kappa_e,i and ``sequential_limit`` h_i
+    (n_obs each), ``sequential_cap`` (S_i <= cap h_i).
     Times in seconds, rounded to samples of ``sample_time_s``.
     Raises :class:`SupervisorConfigError` (a ValueError) naming the argument.
     """
@@ -247,12 +272,27 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
         raise SupervisorConfigError('peak_gain', 'needed for a required_gain_ratio > 0')
     required = (structure if peak_gain is None
                 else required_observers(structure, peak_gain, required_gain_ratio))
+    sequential = None
+    if sequential_reference is not None:
+        for name, values in (('sequential_drift_gain', sequential_drift_gain),
+                             ('sequential_limit', sequential_limit)):
+            if np.shape(values) != (n_obs,) or not np.all(np.isfinite(values)):
+                raise SupervisorConfigError(name, f'expected {n_obs} finite values (one per '
+                                            f'observer), got shape {np.shape(values)}')
+        try:
+            sequential = SequentialConstants(
+                reference=float(sequential_reference),
+                drift_gain=np.asarray(sequential_drift_gain, dtype=float),
+                limit=np.asarray(sequential_limit, dtype=float), cap=float(sequential_cap))
+        except ValueError as error:
+            argument = str(error).split(' ')[0]
+            raise SupervisorConfigError(f'sequential_{argument}', str(error)) from None
     evaluation = EvaluationConstants(
         whitening=whitening, noise_threshold=per_observer['noise_threshold'],
         output_gain=per_observer['output_gain_s_per_m'],
         input_gain=per_observer['input_gain_per_N'], usable=per_observer['usable'],
         window_samples=window, excitation_time_constant_s=float(excitation_time_constant_s),
-        sample_time_s=float(sample_time_s))
+        sample_time_s=float(sample_time_s), sequential=sequential)
     ts_ns = round(sample_time_s * NS)
     return SupervisorConfig(
         evaluation=evaluation, structure=structure, required=required, fault_names=names,
@@ -382,6 +422,7 @@ class Supervisor:
         self._not_evaluated = np.full(c.evaluation.n_observers, np.nan)
         self._not_evaluated.flags.writeable = False
         self._cache: dict[Any, tuple[ComponentStatus, ...]] = {}
+        self._statistic: np.ndarray | None = None     # CUSUM S_i of the last sample
 
     def step(self, time_ns: int, residuals, measurement, command) -> Diagnosis:
         """One sample: residuals (n_obs, p) m/s, measurement y (p,) m/s, command u (m,) N.
@@ -401,7 +442,7 @@ class Supervisor:
             self.evaluator.reset()
         evaluation, e_y, e_u = self.evaluator.step(*sample)
         statuses, threshold = self._decide(time_ns, evaluation, e_y, e_u)
-        return self._emit(time_ns, statuses, evaluation, threshold)
+        return self._emit(time_ns, statuses, evaluation, threshold, self._statistic)
 
     def stale(self, time_ns: int, reason: str) -> Diagnosis:
         """A STALE diagnosis for the node's wall-clock watchdog (data stopped)."""
@@ -427,6 +468,9 @@ class Supervisor:
         e_u = min(previous_u, self._held[1])
         self._held = (e_y, e_u)
         threshold = evaluation_threshold(c.evaluation, e_y, e_u)
+        sequential = c.evaluation.sequential
+        if sequential is not None:    # every accepted sample, warm-up included
+            self._statistic = self.evaluator.sequential(threshold)
         if self.intake.accepted <= c.warmup_samples:
             detail = self.intake.problem
             return self._stale(f'warming up ({detail})' if detail else 'warming up'), threshold
@@ -439,6 +483,8 @@ class Supervisor:
         # mismatch_bound x Th_i (more than a +-30 % model error produces) at that alarm
         # or at any later sample of the episode (the first such sample refutes it).
         alarms = evaluation > threshold
+        if sequential is not None:    # an observer alarms if either test does
+            alarms = alarms | (self._statistic > sequential.limit)
         open_ = self.isolator.episode_open
         mismatch = False
         if (self.isolator.mismatch_explains if open_ else
@@ -523,10 +569,10 @@ class Supervisor:
         out.append(summary)
         return tuple(out)
 
-    def _emit(self, time_ns, statuses, evaluation, threshold) -> Diagnosis:
+    def _emit(self, time_ns, statuses, evaluation, threshold, sequential=None) -> Diagnosis:
         changed = statuses != self._previous
         self._previous = statuses
-        return Diagnosis(time_ns, statuses, evaluation, threshold, changed)
+        return Diagnosis(time_ns, statuses, evaluation, threshold, changed, sequential)
 
 
 # ---- a whole record -------------------------------------------------------------------------
@@ -535,7 +581,8 @@ class Supervisor:
 class DiagnosisRecord:
     """Decisions over a record: ``levels`` (N, n_status) in ``status_names`` order,
     ``evaluation``/``threshold`` (N, n_obs) (NaN where not evaluated), ``alarms``, and
-    ``changes``: (sample index, statuses) at every change of decision.
+    ``changes``: (sample index, statuses) at every change of decision; ``sequential``
+    the CUSUM S_i (N, n_obs) (NaN where not evaluated; None: the test is off).
     """
 
     time_ns: np.ndarray
@@ -545,6 +592,7 @@ class DiagnosisRecord:
     threshold: np.ndarray
     alarms: np.ndarray
     changes: list[tuple[int, tuple[ComponentStatus, ...]]]
+    sequential: np.ndarray | None = None
 
     def first_time_s(self, name: str, level: int, after_s: float = -np.inf) -> float | None:
         """Sim time (s) of the first sample at or after ``after_s`` with ``name`` at ``level``."""
@@ -566,7 +614,8 @@ def supervise(config: SupervisorConfig, time_ns: Sequence[int], residuals: np.nd
     """:meth:`Supervisor.step` over a record, on a fresh supervisor.
 
     residuals (N, n_obs, p) (or a list of n_obs (N, p) arrays as run_bank returns),
-    measurement (N, p), command (N, m); ``alarms`` = usable & (J > Th) per sample.
+    measurement (N, p), command (N, m); ``alarms`` = usable & (J > Th or S > h) per
+    sample (S > h only with the sequential test on).
     """
     supervisor = Supervisor(config)
     times = [int(t) for t in time_ns]
@@ -577,11 +626,16 @@ def supervise(config: SupervisorConfig, time_ns: Sequence[int], residuals: np.nd
     command = np.asarray(command, dtype=float)
     n_obs, names = config.evaluation.n_observers, config.status_names
     levels, evaluation, threshold, changes = [], [], [], []
+    sequential = config.evaluation.sequential
+    statistic = [] if sequential is not None else None
     row = None
     for k, t in enumerate(times):
         diagnosis = supervisor.step(t, residuals[k], measurement[k], command[k])
         evaluation.append(diagnosis.evaluation)
         threshold.append(diagnosis.threshold)
+        if statistic is not None:
+            statistic.append(supervisor._not_evaluated if diagnosis.sequential is None
+                             else diagnosis.sequential)
         if diagnosis.changed:
             changes.append((k, diagnosis.statuses))
             row = [status.level for status in diagnosis.statuses]
@@ -589,6 +643,10 @@ def supervise(config: SupervisorConfig, time_ns: Sequence[int], residuals: np.nd
     evaluation = np.array(evaluation, dtype=float).reshape(-1, n_obs)
     threshold = np.array(threshold, dtype=float).reshape(-1, n_obs)
     alarms = config.evaluation.usable & (np.nan_to_num(evaluation, nan=-np.inf) > threshold)
+    if statistic is not None:
+        statistic = np.array(statistic, dtype=float).reshape(-1, n_obs)
+        alarms |= config.evaluation.usable & (np.nan_to_num(statistic, nan=-np.inf)
+                                              > sequential.limit)
     return DiagnosisRecord(np.asarray(times, dtype=np.int64), names,
                            np.array(levels, dtype=np.int8).reshape(-1, len(names)),
-                           evaluation, threshold, alarms, changes)
+                           evaluation, threshold, alarms, changes, statistic)

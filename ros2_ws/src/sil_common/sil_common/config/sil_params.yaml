@@ -77,6 +77,12 @@
       mismatch_hypothesis: false
       mismatch_level_m_s: 5.0e-4     # e_y above this: alarms within the damper directions may be model mismatch
       mismatch_bound: 200.0          # ... unless a J_i > this x Th_i in the episode (+-30 % gives <= 74)
+      # sequential test (docs/supervisor.md "Sequential test"): a CUSUM of each observer's
+      # whitened residual energy beside the window test (an observer alarms if either does)
+      sequential_test: false
+      sequential_reference: 2.0      # kappa_q: CUSUM drift in a still building, x the noise energy
+      sequential_safety_factor: 1.5  # kappa_e = this x the least excitation drift of the calibration
+      sequential_cap: 2.0            # S_i capped at this x its limit h_i (the alarm ends soon after a fault)
       stale_timeout_s: 0.5           # node: no complete sample this long (wall clock) -> STALE
       residual_input: merged         # node: /uio/residuals (merged) or /uio/residual_1..N (split)
       # constants of `calibrate` per uio.bank, each in a file of its own with the settings
