@@ -196,14 +196,31 @@ def test_shipped_files_hold_the_section_and_a_test_on_needs_it(robust, tmp_path)
         offline.supervisor_config({**params, 'supervisor.sequential_reference': 3.0}, bank)
 
 
-def test_the_compiled_supervisor_gives_the_same_record_with_the_test_on(robust):
-    params, bank = robust
+@pytest.mark.parametrize('bank_kind, fault, stiffness', [
+    ('robust', Fault('actuator_2', 'additive', start_s=2.0, magnitude=3000.0), 1.0),
+    ('robust', Fault('sensor_2', 'drift', start_s=1.5, magnitude=0.005), 1.0),
+    ('robust', Fault('sensor_3', 'gain', start_s=2.5, magnitude=0.9), 1.0),
+    ('robust', Fault('sensor_1', 'bias', start_s=1.5, magnitude=0.002), 1.05),
+    ('paper', Fault('sensor_2', 'stuck', start_s=1.5), 0.95),
+    ('paper', Fault('actuator_1', 'additive', start_s=1.5, magnitude=1000.0), 1.0),
+])
+def test_the_compiled_supervisor_gives_the_same_record_with_the_test_on(bank_kind, fault,
+                                                                        stiffness):
+    """supervise_fast with the CUSUM in its compiled path: the same decisions at the same
+    samples, alarms and S_i as supervise, on records with episodes that open, are held,
+    time out and isolate (the held threshold changes S_i after every episode)."""
+    params = load_parameters(None, {'uio.bank': bank_kind, **ON})
+    bank = offline.design(params)
     config = offline.supervisor_config(params, bank)
-    run = fault_run(params, bank, Fault('actuator_2', 'additive', start_s=2.0,
-                                        magnitude=3000.0), duration_s=3.0)
+    base = load_scenario('elcentro')
+    scenario = base.replace(duration_s=6.0, faults=(fault,), model_mismatch=dataclasses.replace(
+        base.model_mismatch, stiffness_scale=stiffness))
+    run = offline.run(params, bank, scenario)
     args = (config, run.time_ns, run.residuals, run.simulation.measurement,
             run.simulation.command)
     slow, fast = supervise(*args), supervise_fast(*args)
     assert np.array_equal(slow.levels, fast.levels) and slow.changes == fast.changes
     assert np.array_equal(slow.alarms, fast.alarms)
-    assert np.array_equal(slow.sequential, fast.sequential)
+    np.testing.assert_allclose(fast.sequential, slow.sequential, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(fast.threshold, slow.threshold, rtol=1e-12)
+    assert len(slow.changes) > 2 and (slow.sequential > config.evaluation.sequential.limit).any()

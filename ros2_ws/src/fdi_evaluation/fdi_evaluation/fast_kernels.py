@@ -7,7 +7,9 @@ arrays prepared by :mod:`fdi_evaluation.fast_chain`:
   ``FaultInjector`` and ``LqrController.step`` (current-estimate Kalman filter + LQR);
 * :func:`bank_kernel` - ``ResidualBank.step`` of every observer;
 * :func:`evaluation_kernel` - ``ResidualEvaluator.step`` (whitened window energy J_i,
-  excitation EWMAs e_y, e_u) and the supervisor's unheld threshold and alarms.
+  excitation EWMAs e_y, e_u) and the supervisor's unheld threshold and alarms;
+* :func:`sequential_statistic` - ``ResidualEvaluator.sequential`` (the CUSUM) over a
+  stretch of applied thresholds.
 
 The matrix-vector products are loops (a BLAS call per product costs ~100 ns here, four
 times the product itself), so sums are taken in another order than numpy's: results
@@ -262,3 +264,18 @@ def evaluation_kernel(ranks: tuple[int, ...], n_outputs: int, window_samples: in
             out_input_excitation[k] = previous_u
 
     return evaluation
+
+
+@njit(cache=True)
+def sequential_statistic(energy, threshold, theta, reference, drift_gain, capped, start, out):
+    """The supervisor's CUSUM (``ResidualEvaluator.sequential``) over a stretch: energies
+    eps (N, n_obs) and applied thresholds Th (N, n_obs) from the state ``start`` (n_obs,)
+    -> S (N, n_obs) in ``out``. The same operations in the same order as the Python step,
+    so the same bits for the same inputs."""
+    for i in range(energy.shape[1]):
+        s = start[i]
+        for k in range(energy.shape[0]):
+            scale = threshold[k, i] / theta[i]
+            drift = reference + drift_gain[i] * (scale * scale - 1.0)
+            s = min(capped[i], max(0.0, s + energy[k, i] - drift))
+            out[k, i] = s

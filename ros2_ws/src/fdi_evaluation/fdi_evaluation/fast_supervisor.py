@@ -23,10 +23,16 @@ Between those samples the decision is the previous one. Deciding a sample more t
 needed never changes a result (the supervisor's state is set as after the sample
 before), so the rule errs on that side. Exact for records of accepted samples only
 (finite, in order, no gap: what a simulated run is) of at most 63 observers; any other
-record goes through ``supervise``, and so does every record when the sequential test
-(CUSUM) is on: its statistic depends on the held threshold of every past episode, so
-its alarms cannot be found from the unheld evaluation (cost: benchmarks/bench_campaign.py
---sequential, docs/supervisor.md "Sequential test").
+record goes through ``supervise`` (and so does a record with the sequential test on and a
+release time > 0).
+
+The sequential test (CUSUM S_i, when on) depends on the threshold applied at every past
+sample, held in episodes: S_i is first computed on the unheld threshold (a compiled loop,
+:func:`fast_kernels.sequential_statistic`, the step's operations), its alarms S_i > h_i
+join the window's; an episode recomputes it from its first sample on its held threshold,
+and when an episode ends the rest of the record is recomputed from the state reached, on
+the unheld threshold again. The supervisor's own step is given S_i(k-1) and eps_i(k)
+before each decision.
 
 Written against the current ``Supervisor`` (``_decide``, ``_previous_excitation``,
 ``_held``, ``intake.accepted``; ``isolator.episode_open``, ``latched_fault``): the one
@@ -43,6 +49,7 @@ import numpy as np
 
 from fdi_evaluation import fast_kernels
 from fdi_supervisor.evaluation import threshold as evaluation_threshold
+from fdi_supervisor.evaluation import whitened_energy
 from fdi_supervisor.supervisor import DiagnosisRecord, Supervisor, SupervisorConfig, supervise
 
 MAX_OBSERVERS = 63      # one bit of an int64 alarm mask each
@@ -105,9 +112,10 @@ class _Episode:
     fall, not rise: running minimum of e(k-1) from the opening sample) and its alarms
     as bit masks, computed for a growing stretch of samples."""
 
-    def __init__(self, config, start, evaluation, previous_y, previous_u):
+    def __init__(self, config, start, evaluation, previous_y, previous_u, sequential=None):
         self.config, self.start = config, start
         self._evaluation, self._previous = evaluation, (previous_y, previous_u)
+        self._sequential = sequential     # _Sequential and its state S(start - 1), or None
         self.end = start
         self._extend(start + 4 * max(config.episode_timeout_ns // config.sample_time_ns, 256))
 
@@ -118,6 +126,10 @@ class _Episode:
         self.held_u = np.minimum.accumulate(self._previous[1][s:end])
         self.threshold = evaluation_threshold(c, self.held_y, self.held_u)
         self.mask = _alarm_masks(c, self._evaluation[s:end], self.threshold)
+        if self._sequential is not None:      # the CUSUM on the held threshold
+            sequential, state = self._sequential
+            self.statistic = sequential.path(s, end, self.threshold, state)
+            self.mask |= sequential.masks(self.statistic)
         changed = s + 1 + np.flatnonzero(self.mask[1:] != self.mask[:-1])
         # alarms too large for a model mismatch (the first refutes the hypothesis)
         large = (self._evaluation[s:end] > self.config.mismatch_bound
@@ -132,6 +144,34 @@ class _Episode:
         """Make the arrays reach sample ``index`` (doubling the stretch)."""
         while index >= self.end and self.end < self._evaluation.shape[0]:
             self._extend(self.start + 2 * (self.end - self.start))
+
+
+class _Sequential:
+    """The CUSUM of a record: energies eps_i(k) and the compiled recursion."""
+
+    def __init__(self, constants, residuals):
+        q = constants.sequential
+        self.constants = constants
+        self.energy = whitened_energy(constants, residuals)
+        theta = np.asarray(constants.noise_threshold, dtype=float)
+        self._arguments = (np.where(theta > 0, theta, 1.0), float(q.reference),
+                           np.ascontiguousarray(q.drift_gain, dtype=float),
+                           q.cap * np.asarray(q.limit, dtype=float))
+        self._limit = np.asarray(q.limit, dtype=float)
+        self._bits = np.left_shift(1, np.arange(constants.n_observers, dtype=np.int64))
+
+    def path(self, start: int, end: int, threshold: np.ndarray, state: np.ndarray):
+        """S over samples start..end-1 from S(start - 1) = ``state``, on the applied
+        ``threshold`` (end - start, n_obs)."""
+        out = np.empty((end - start, self.energy.shape[1]))
+        fast_kernels.sequential_statistic(
+            np.ascontiguousarray(self.energy[start:end]), np.ascontiguousarray(threshold),
+            *self._arguments, np.ascontiguousarray(state, dtype=float), out)
+        return out
+
+    def masks(self, statistic: np.ndarray) -> np.ndarray:
+        """Alarms S_i > h_i of usable observers, one bit per observer, per sample."""
+        return ((self.constants.usable & (statistic > self._limit)) * self._bits).sum(axis=1)
 
 
 def _alarm_masks(constants, evaluation, threshold) -> np.ndarray:
@@ -155,7 +195,7 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
     residuals = np.asarray(residuals, dtype=float)
     measurement = np.asarray(measurement, dtype=float)
     command = np.asarray(command, dtype=float)
-    if config.evaluation.sequential is not None or \
+    if (config.evaluation.sequential is not None and config.release_time_ns > 0) or \
             config.evaluation.n_observers > MAX_OBSERVERS or not _all_accepted(
             config, times, residuals, measurement, command):
         return supervise(config, time_ns, residuals, measurement, command)
@@ -175,7 +215,13 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
     # after the warm-up (STALE before it)
     candidates = np.union1d([0, warm], warm + 1 + np.flatnonzero(
         (shaking[warm + 1:] != shaking[warm:-1]) | (moving[warm + 1:] != moving[warm:-1])))
-    unheld_alarms = np.flatnonzero(unheld.alarm_mask)
+    alarm_mask = unheld.alarm_mask
+    sequential = statistic = None
+    if c.sequential is not None:
+        sequential = _Sequential(c, residuals)
+        statistic = sequential.path(0, n, threshold, np.zeros(c.n_observers))
+        alarm_mask = alarm_mask | sequential.masks(statistic)
+    unheld_alarms = np.flatnonzero(alarm_mask)
     unheld_alarms = unheld_alarms[unheld_alarms >= warm]
 
     supervisor = Supervisor(config)
@@ -188,8 +234,14 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
         if held is not None:
             supervisor._held = held
         supervisor.intake.accepted = k + 1
+        if sequential is not None:
+            supervisor.evaluator._energy = sequential.energy[k]
+            supervisor.evaluator._statistic = (statistic[k - 1] if k > 0
+                                               else np.zeros(c.n_observers))
         statuses, threshold[k] = supervisor._decide(int(times[k]), evaluation[k],
                                                     float(e_y[k]), float(e_u[k]))
+        if sequential is not None:
+            statistic[k] = supervisor._statistic
         if not changes or statuses != changes[-1][1]:
             changes.append((k, statuses))
 
@@ -208,12 +260,17 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
                 break
             decide(k)
             if isolator.episode_open:
-                episode = _Episode(config, k, evaluation, previous_y, previous_u)
+                episode = _Episode(config, k, evaluation, previous_y, previous_u,
+                                   None if sequential is None else (
+                                       sequential, statistic[k - 1].copy() if k > 0
+                                       else np.zeros(c.n_observers)))
                 pattern = since = last_alarm = None
         else:
             # open episode: its threshold is held; between the samples below its alarm
             # pattern, its clocks and the shaking flag stay as they are
             episode.cover(k + 1)
+            if sequential is not None:      # S on the held threshold, up to what it covers
+                statistic[episode.start:episode.end] = episode.statistic
             mask = int(episode.mask[k - episode.start])
             if mask:
                 last_alarm = k
@@ -229,6 +286,8 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
             stop = min(after, n)
             threshold[k + 1:stop] = episode.threshold[k + 1 - episode.start:
                                                       stop - episode.start]
+            if sequential is not None:
+                statistic[episode.start:episode.end] = episode.statistic
             if after >= n:
                 break
             k = after
@@ -236,10 +295,21 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
             decide(k, held=(float(episode.held_y[held]), float(episode.held_u[held])))
         if episode is not None and not isolator.episode_open:
             episode = None
+            if sequential is not None and k + 1 < n:
+                # the rest of the record on the unheld threshold, from the state reached
+                threshold[k + 1:] = unheld.threshold[k + 1:]
+                statistic[k + 1:] = sequential.path(k + 1, n, threshold[k + 1:], statistic[k])
+                alarm_mask = np.concatenate([alarm_mask[:k + 1], unheld.alarm_mask[k + 1:]
+                                             | sequential.masks(statistic[k + 1:])])
+                unheld_alarms = np.flatnonzero(alarm_mask)
+                unheld_alarms = unheld_alarms[unheld_alarms >= warm]
     names = config.status_names
     levels = np.zeros((n, len(names)), dtype=np.int8)
     bounds = [index for index, _ in changes] + [n]
     for (start, statuses), end in zip(changes, bounds[1:], strict=True):
         levels[start:end] = [s.level for s in statuses]
     alarms = c.usable & (evaluation > threshold)
-    return DiagnosisRecord(times, names, levels, evaluation, threshold, alarms, changes)
+    if sequential is not None:
+        alarms |= c.usable & (statistic > c.sequential.limit)
+    return DiagnosisRecord(times, names, levels, evaluation, threshold, alarms, changes,
+                           statistic)
