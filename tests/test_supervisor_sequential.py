@@ -224,3 +224,16 @@ def test_the_compiled_supervisor_gives_the_same_record_with_the_test_on(bank_kin
     np.testing.assert_allclose(fast.sequential, slow.sequential, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(fast.threshold, slow.threshold, rtol=1e-12)
     assert len(slow.changes) > 2 and (slow.sequential > config.evaluation.sequential.limit).any()
+
+
+def test_the_campaign_spec_compares_off_with_on():
+    from fdi_evaluation.campaign.spec import load_spec
+    spec = load_spec('sequential')
+    groups = {r['group'] for r in spec.runs}
+    assert groups == {f'{g}_{m}' for g in ('strong', 'quiet', 'still', 'fault_free')
+                      for m in ('off', 'on')}
+    files = {r['group'].rsplit('_', 1)[1]: r['parameters'] for r in spec.runs}
+    assert not load_parameters(files['off'])['supervisor.sequential_test']
+    assert load_parameters(files['on'])['supervisor.sequential_test']
+    assert {r['noise_seed'] for r in spec.runs} == set(range(1, 11))
+    assert len(spec.runs) == 1680

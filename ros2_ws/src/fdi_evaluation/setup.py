@@ -6,7 +6,7 @@ setup(
     name=package_name,
     version='0.2.0',
     packages=find_packages(exclude=['test']),
-    package_data={package_name: ['campaign/specs/*.yaml']},
+    package_data={package_name: ['campaign/specs/*.yaml', 'campaign/specs/params/*.yaml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
