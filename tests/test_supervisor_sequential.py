@@ -236,4 +236,4 @@ def test_the_campaign_spec_compares_off_with_on():
     assert not load_parameters(files['off'])['supervisor.sequential_test']
     assert load_parameters(files['on'])['supervisor.sequential_test']
     assert {r['noise_seed'] for r in spec.runs} == set(range(1, 11))
-    assert len(spec.runs) == 1680
+    assert len(spec.runs) == 2160     # 600 strong, 600 quiet, 840 at rest, 120 fault-free
