@@ -81,7 +81,7 @@
       # whitened residual energy beside the window test (an observer alarms if either does)
       sequential_test: false
       sequential_reference: 2.0      # kappa_q: CUSUM drift in a still building, x the noise energy
-      sequential_safety_factor: 1.5  # kappa_e = this x the least excitation drift of the calibration
+      sequential_safety_factor: 1.2  # kappa_e = this x the least excitation drift of the calibration
       sequential_cap: 2.0            # S_i capped at this x its limit h_i (the alarm ends soon after a fault)
       stale_timeout_s: 0.5           # node: no complete sample this long (wall clock) -> STALE
       residual_input: merged         # node: /uio/residuals (merged) or /uio/residual_1..N (split)
