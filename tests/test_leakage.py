@@ -105,3 +105,24 @@ def test_a_bad_ratio_is_one_line():
         params = load_parameters(None, {f'supervisor.{key}': 1.5})
         with pytest.raises(ParameterError, match=f'supervisor.{key}: must be in'):
             closed_loop.supervisor_config(params, closed_loop.design(params))
+
+
+def test_a_late_name_is_refused_after_the_isolation_window():
+    """One of the map's runs: a 2 mm/s bias on sensor 2 in the strong motion, the building
+    5 % softer than the model. Detected at once but not isolated, its episode stayed open
+    and gathered the mismatch's alarms until, 1.9 s after the onset, the pattern fitted
+    actuator_2. With the 1 s window no component is named then."""
+    base = load_scenario('elcentro')
+    scenario = dataclasses.replace(
+        base, duration_s=5.0, sensor_noise=dataclasses.replace(base.sensor_noise, seed=3),
+        faults=(Fault('sensor_2', 'bias', start_s=3.0, magnitude=2.0e-3),),
+        model_mismatch=ModelMismatch(stiffness_scale=0.95))
+    params = load_parameters(None, {'uio.bank': 'robust'})
+    named_without, _ = _isolated(dict(params, **{'supervisor.isolation_window_s': 0.0}),
+                                 scenario)
+    named, diagnosis = _isolated(params, scenario)
+    assert named_without == {'actuator_2'}
+    assert named <= {'sensor_2'}
+    fdi = diagnosis.status_names.index('fdi')
+    onset = np.searchsorted(diagnosis.time_ns, 3_000_000_000)
+    assert (diagnosis.levels[onset:, fdi] >= 1).any()      # still detected

@@ -49,7 +49,8 @@ def config_fields_equal(a, b):
     for name in ('structure', 'required', 'fault_names', 'sample_time_ns', 'warmup_samples',
                  'max_gap_samples', 'confirm_time_ns', 'episode_timeout_ns', 'release_time_ns',
                  'ground_motion_level_m_s', 'mismatch_signature', 'mismatch_level_m_s',
-                 'mismatch_bound', 'leakage_ratio', 'episode_hold_ns', 'ending_faults'):
+                 'mismatch_bound', 'leakage_ratio', 'isolation_window_ns', 'episode_hold_ns',
+                 'ending_faults'):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     for name in ('noise_threshold', 'output_gain', 'input_gain', 'usable', 'window_samples',
                  'excitation_time_constant_s', 'sample_time_s'):
@@ -179,6 +180,7 @@ def test_config_from_arrays_equals_the_parameter_adapter(shipped):
         confirm_time_s=0.05, episode_timeout_s=1.0, release_time_s=0.0,
         ground_motion_level_m_s=5e-3, mismatch_level_m_s=5e-4, mismatch_bound=200.0,
         peak_gain=bank.peak_gain, sensitivity_ratio=0.01, leakage_ratio=0.01,
+        isolation_window_s=1.0,
         episode_hold_s=1.0, dc_gain=bank.dc_gain)
     assert by_hand.ending_faults == ('sensor_1', 'sensor_2', 'sensor_3')
     adapted = offline.supervisor_config(dict(params, **{'supervisor.mismatch_hypothesis': True}),

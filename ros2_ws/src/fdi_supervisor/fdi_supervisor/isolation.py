@@ -99,7 +99,7 @@ class Isolator:
     def __init__(self, structure: np.ndarray, fault_names, usable, *, sample_time_ns: int,
                  confirm_time_ns: int, episode_timeout_ns: int, release_time_ns: int = 0,
                  required: np.ndarray | None = None, mismatch_signature=None,
-                 hold_time_ns: int = 0, ending_faults=None):
+                 hold_time_ns: int = 0, ending_faults=None, isolation_window_ns: int = 0):
         structure = np.asarray(structure, dtype=bool)
         names = list(fault_names)
         usable = np.asarray(usable, dtype=bool)
@@ -123,6 +123,8 @@ class Isolator:
         self.episode_timeout_ns = episode_timeout_ns
         self.release_time_ns = release_time_ns
         self.sample_time_ns = sample_time_ns
+        # an episode names a component only this long after its onset (0: any time)
+        self.isolation_window_ns = isolation_window_ns
         # faults whose isolated episode ends after hold_time without alarm (0: none ends)
         self.hold_time_ns = hold_time_ns
         self.ending_faults = frozenset(self.fault_names if ending_faults is None
@@ -233,7 +235,11 @@ class Isolator:
         complete = [name for name, required in consistent
                     if required and required & ~pattern == 0]
         stable = time_ns - self._pattern_since_ns >= self.confirm_time_ns
-        if len(consistent) == 1 or (len(complete) == 1 and stable):
+        # late in an open episode the pattern holds the model mismatch's alarms of the
+        # strong motion as well as the fault's: a name decided then may be the wrong one
+        in_window = (self.isolation_window_ns <= 0
+                     or time_ns - self._onset_ns <= self.isolation_window_ns)
+        if in_window and (len(consistent) == 1 or (len(complete) == 1 and stable)):
             fault = consistent[0][0] if len(consistent) == 1 else complete[0]
             self._isolated = fault
             return IsolationState(ISOLATED, fault, (fault,), self._onset_ns, observers, ended)

@@ -126,6 +126,7 @@ class SupervisorConfig:
     mismatch_level_m_s: float = math.inf   # e_y above this: the building moves (mismatch on)
     mismatch_bound: float = math.inf   # J_i above this x Th_i: more than a mismatch explains
     leakage_ratio: float = 0.0      # an alarm counts if J_i/Th_i >= this x the largest (0: all)
+    isolation_window_ns: int = 0    # an episode names a component only this long (0: always)
     episode_hold_ns: int = 0         # no alarm this long ends an isolated episode; 0: never
     ending_faults: tuple[str, ...] | None = None   # faults whose episodes end; None: all
 
@@ -191,7 +192,7 @@ class SupervisorConfig:
 SETTINGS = ('window_s', 'excitation_time_constant_s', 'warmup_s', 'max_gap_samples',
             'confirm_time_s', 'episode_timeout_s', 'release_time_s', 'required_gain_ratio',
             'ground_motion_level_m_s', 'mismatch_level_m_s', 'mismatch_bound',
-            'sensitivity_ratio', 'leakage_ratio', 'episode_hold_s')
+            'sensitivity_ratio', 'leakage_ratio', 'isolation_window_s', 'episode_hold_s')
 # arguments of make_supervisor_config that come from the calibration file
 CALIBRATED = ('residual_covariance_m2_s2', 'noise_threshold', 'output_gain_s_per_m',
               'input_gain_per_N', 'sequential_drift_gain', 'sequential_limit')
@@ -216,7 +217,8 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
                            mismatch_level_m_s: float | None = None,
                            mismatch_bound: float = math.inf,
                            sensitivity_ratio: float = 0.0,
-                           leakage_ratio: float = 0.0, episode_hold_s: float = 0.0,
+                           leakage_ratio: float = 0.0, isolation_window_s: float = 0.0,
+                           episode_hold_s: float = 0.0,
                            dc_gain=None,
                            sequential_reference: float | None = None,
                            sequential_drift_gain=None, sequential_limit=None,
@@ -237,6 +239,8 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
     tell it from a fault it is decoupled from. ``required_gain_ratio`` applies after it.
     ``leakage_ratio`` lambda in [0, 1): an observer's alarm counts only if J_i/Th_i is at
     least lambda x the largest J_j/Th_j of the sample (``evaluation.leakage_threshold``).
+    ``isolation_window_s``: an episode names a component only within this long of its
+    onset (0: at any time); later it stays "detected, not isolated".
     ``episode_hold_s``: no alarm this long ends an isolated episode (0: it never ends); only
     a fault with a persistent signature ends so: ``dc_gain`` (n_obs, n_faults, with
     ``peak_gain``) >= ``PERSISTENT_GAIN_RATIO`` x peak gain on some usable sensitive
@@ -342,6 +346,7 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
                             else mismatch_signature(structure, names)),
         mismatch_level_m_s=math.inf if mismatch_level_m_s is None else float(mismatch_level_m_s),
         mismatch_bound=float(mismatch_bound), leakage_ratio=float(leakage_ratio),
+        isolation_window_ns=samples('isolation_window_s', isolation_window_s) * ts_ns,
         episode_hold_ns=samples('episode_hold_s', episode_hold_s) * ts_ns,
         ending_faults=(None if dc_gain is None else persistent_faults(
             structure & per_observer['usable'][:, None], names, dc_gain, peak_gain)))
@@ -469,7 +474,8 @@ class Supervisor:
                                  required=c.required,
                                  mismatch_signature=c.mismatch_signature,
                                  hold_time_ns=c.episode_hold_ns,
-                                 ending_faults=c.ending_faults)
+                                 ending_faults=c.ending_faults,
+                                 isolation_window_ns=c.isolation_window_ns)
         n_outputs = c.evaluation.whitening[0].shape[1] if c.evaluation.whitening else 0
         self.intake = SampleIntake(c.evaluation.n_observers, n_outputs, c.sample_time_ns,
                                    c.max_gap_samples)

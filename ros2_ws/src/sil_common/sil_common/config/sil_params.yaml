@@ -87,6 +87,11 @@
       # fault leaks into the observers decoupled from it when the model is a few percent off
       # (docs/supervisor.md "Weak sensitivities and leakage"); 0 counts every alarm (the paper's)
       leakage_ratio: 0.01
+      # an episode names a component only within this long of its onset, later it stays
+      # "detected, not isolated": in the map the only wrong names left came 1.9 s after the
+      # onset of small sensor faults in the strong motion, the pattern by then holding the
+      # model mismatch's alarms too (docs/supervisor.md); 0: at any time
+      isolation_window_s: 1.0
       # sequential test (docs/supervisor.md "Sequential test"): a CUSUM of each observer's
       # whitened residual energy beside the window test (an observer alarms if either does)
       sequential_test: false
