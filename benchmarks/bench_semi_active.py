@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from building_sim import mr_damper
 from building_sim.scenario import SensorNoise, load_scenario
 from building_sim.simulation import BuildingSimulator, SimulationRecord
 from fdi_evaluation.closed_loop import simulate
+from sil_common import mr_damper
 from sil_common.model import BuildingModel, load_model
 from sil_common.parameters import load_parameters
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from building_sim.mr_damper import DamperSettings
 from building_sim.scenario import load_scenario
 from fdi_evaluation.closed_loop import simulate
 from lqr_controller.clipped_optimal import (
@@ -16,6 +15,7 @@ from lqr_controller.clipped_optimal import (
 )
 from lqr_controller.lqr import LqrController, LqrDesign
 from sil_common.model import load_model
+from sil_common.mr_damper import DamperSettings
 from sil_common.parameters import ParameterError, load_parameters
 
 PARAMS = load_parameters()

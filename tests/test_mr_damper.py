@@ -1,4 +1,4 @@
-"""MR damper model (building_sim.mr_damper) against solve_ivp (Radau), closed forms and the
+"""MR damper model (sil_common.mr_damper) against solve_ivp (Radau), closed forms and the
 published table; the MR plant (building_sim.simulation, building.actuator: mr) against a
 second computation of its coupling."""
 
@@ -13,11 +13,11 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 
-from building_sim import mr_damper as mr
 from building_sim.faults import Fault
 from building_sim.ground_motion import GroundMotion
 from building_sim.scenario import Scenario, SensorNoise, load_scenario
 from building_sim.simulation import BuildingSimulator, damper_kinematics, simulate
+from sil_common import mr_damper as mr
 from sil_common.model import load_model
 from sil_common.parameters import ParameterError, load_parameters
 
@@ -211,7 +211,7 @@ def test_bad_damper_files_and_settings_are_one_line_errors(tmp_path):
     bad.write_text('c0a: 21.0\n')
     with pytest.raises(mr.DamperModelError, match='missing c0b'):
         mr.published_parameters(bad)
-    text = (resources.files('building_sim') / 'data' / 'mr_damper_spencer1997.yaml').read_text()
+    text = (resources.files('sil_common') / 'data' / 'mr_damper_spencer1997.yaml').read_text()
     bad.write_text(text.replace('beta: 363.0', 'beta: 400.0'))
     with pytest.raises(mr.DamperModelError, match='gamma < beta'):
         mr.published_parameters(bad)

@@ -5,7 +5,7 @@ object with a given command law in a plain loop, so a run over topics and an off
 compute exactly the same numbers.
 
 Actuators (``building.actuator``): ``ideal`` (the paper) applies the commanded force (N)
-exactly; ``mr`` puts an MR damper (building_sim.mr_damper, ``damper.*``) at each damper
+exactly; ``mr`` puts an MR damper (sil_common.mr_damper, ``damper.*``) at each damper
 location: the command is its voltage (V, clipped to [0, V_max]), the force comes from the
 damper model driven by the plant's true drift and inter-story velocity at the damper, and
 a load cell per damper measures it.
@@ -36,9 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from building_sim import mr_damper
 from building_sim.faults import MR_KINDS, FaultInjector
 from building_sim.scenario import Scenario
+from sil_common import mr_damper
 from sil_common.contract import component_names, sample_time_ns
 from sil_common.model import BuildingModel, discretise, load_model
 from sil_common.parameters import get_str

@@ -15,7 +15,6 @@ from typing import Any
 
 import numpy as np
 
-from building_sim.mr_damper import DamperSettings
 from building_sim.scenario import Scenario
 from building_sim.simulation import ACTUATORS, SimulationRecord
 from building_sim.simulation import simulate as simulate_plant
@@ -30,6 +29,7 @@ from fdi_supervisor.supervisor import DiagnosisRecord, SupervisorConfig, supervi
 from lqr_controller.clipped_optimal import ClippedOptimalController
 from lqr_controller.lqr import LqrController
 from sil_common.model import load_model
+from sil_common.mr_damper import DamperSettings
 from sil_common.parameters import ParameterError, get_float, get_str
 from uio_bank.bank import BANK_KINDS, bank_from_parameters
 from uio_bank.runtime import run_bank

@@ -36,7 +36,7 @@
         state_weight: 3.0e+10        # an LQR (same estimator) with these weights, Q = q I, R = r I
         input_weight: 1.0            # (docs/mr_damper.md: chosen so that f_c is the damper's size)
     damper:                          # MR dampers (building.actuator: mr), docs/mr_damper.md
-      model: spencer1997             # building_sim/data/mr_damper_<model>.yaml (published values)
+      model: spencer1997             # sil_common/data/mr_damper_<model>.yaml (published values)
       force_scale: 10.0              # multiplies every force parameter of the published device:
                                      # 12.6 kN at V_max and 0.1 m/s, 2.9 kN at 0 V (docs)
       substeps: 2                    # backward Euler sub-steps of the damper model per sample

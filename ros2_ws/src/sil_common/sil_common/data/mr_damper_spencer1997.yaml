@@ -1,4 +1,4 @@
-# Modified Bouc-Wen model of a magnetorheological damper (building_sim/mr_damper.py).
+# Modified Bouc-Wen model of a magnetorheological damper (sil_common/mr_damper.py).
 # Values of Table 1 of B. F. Spencer Jr., S. J. Dyke, M. K. Sain, J. D. Carlson,
 # "Phenomenological model for magnetorheological dampers", Journal of Engineering
 # Mechanics 123(3), 230-238, 1997: a prototype Lord damper of about 1.5 kN at 2.25 V.

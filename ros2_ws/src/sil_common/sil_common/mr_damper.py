@@ -40,6 +40,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from sil_common.parameters import ParameterError, get_float, get_str
+
 # parameters that carry a force: multiplied by the force scale (z, y and x0 are lengths)
 FORCE_PARAMETERS = ('c0a', 'c0b', 'k0', 'c1a', 'c1b', 'k1', 'alpha_a', 'alpha_b')
 NEWTON_ITERATIONS = 1      # per sub-step: the linearly implicit Euler (docs/mr_damper.md)
@@ -102,11 +104,11 @@ def rest_state(n_dampers: int) -> MrDamperState:
 
 
 def published_parameters(model: str | Path = 'spencer1997') -> MrDamperParameters:
-    """Parameters (SI) of ``building_sim/data/mr_damper_<model>.yaml``, or of a file of
+    """Parameters (SI) of ``sil_common/data/mr_damper_<model>.yaml``, or of a file of
     that format (values in N, cm, s, V as published)."""
     path = Path(model)
     if path.suffix not in ('.yaml', '.yml'):
-        path = Path(str(resources.files('building_sim') / 'data' / f'mr_damper_{model}.yaml'))
+        path = Path(str(resources.files('sil_common') / 'data' / f'mr_damper_{model}.yaml'))
     try:
         document = yaml.safe_load(path.read_text())
     except OSError as error:
@@ -219,7 +221,6 @@ class DamperSettings:
 
     @classmethod
     def from_parameters(cls, params: Mapping[str, Any]) -> DamperSettings:
-        from sil_common.parameters import ParameterError, get_float, get_str
         model = get_str(params, 'damper.model')
         scale = get_float(params, 'damper.force_scale')
         if scale <= 0:
