@@ -28,7 +28,6 @@ there), so the plant uses x0 = 0.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -41,6 +40,7 @@ from building_sim.scenario import Scenario
 from sil_common import mr_damper
 from sil_common.contract import component_names, sample_time_ns
 from sil_common.model import BuildingModel, discretise, load_model
+from sil_common.mr_damper import damper_kinematics  # noqa: F401 (re-exported: the plant's G)
 from sil_common.parameters import get_str
 
 ACTUATORS = ('ideal', 'mr')
@@ -57,18 +57,6 @@ class Sample:
     ground_acceleration: float     # m/s^2
     measured_force: np.ndarray     # (m,) load-cell readings at t_k (N, sign of the input u):
                                    # noise + faults; (0,) with ideal actuators (no load cells)
-
-
-def damper_kinematics(model: BuildingModel) -> np.ndarray:
-    """G (m x n): the displacement of each damper from the drifts, x_damper = G d.
-
-    The input u_i pushes the floors with -L_u[:, i] u_i, so it works on the displacement
-    -L_u[:, i]^T q (q the floor displacements, q = T^-1 d): a damper that dissipates
-    applies u_i = -f_i (f_i its resisting force, f ~ +c x'). The paper's L_u gives G = I.
-    """
-    n = model.n_stories
-    difference = model.drift_transform[:n, :n]
-    return -model.damper_location.T @ np.linalg.inv(difference)
 
 
 class BuildingSimulator:
@@ -92,7 +80,7 @@ class BuildingSimulator:
         if self.mr:
             self.damper = mr_damper.DamperSettings.from_parameters(params)
             # preload balanced at installation (module docstring)
-            self.damper_parameters = dataclasses.replace(self.damper.parameters, x0=0.0)
+            self.damper_parameters = self.damper.installed
             self.kinematics = damper_kinematics(self.model)
             v_max = self.damper_parameters.voltage_max_V
             for fault in scenario.faults:

@@ -26,6 +26,7 @@ from fdi_supervisor.calibration import write_calibration_file
 from sil_common.parameters import (
     ParameterError,
     default_parameter_file,
+    get_float,
     get_str,
     load_parameters,
 )
@@ -35,6 +36,12 @@ CALIBRATION_SEED = 1000
 
 def quiet_and_excited(params, bank, runs: int, stiffness: list[float], duration_s=None):
     quiet_base, excited_base = load_scenario('fault_free'), load_scenario('elcentro')
+    if get_str(params, 'building.actuator') == 'mr':
+        # the load cells' noise the damper-model residuals are designed for (the shipped
+        # scenarios have none)
+        std = get_float(params, 'uio.damper_residual.load_cell_noise_std_N')
+        quiet_base, excited_base = (s.replace(sensor_noise=dataclasses.replace(
+            s.sensor_noise, load_cell_std_N=std)) for s in (quiet_base, excited_base))
     if duration_s:
         quiet_base = quiet_base.replace(duration_s=duration_s)
         excited_base = excited_base.replace(duration_s=duration_s)
@@ -77,11 +84,12 @@ def main(argv=None) -> int:
         base = load_parameters(args.params_file)
         for kind in args.bank:
             params = dict(base, **{'uio.bank': kind})
+            bank = offline.design(params)     # with MR dampers: kind robust_mr / paper_mr
+            kind = bank.kind
             target = output_path(params, kind, Path(args.params_file), args.output_dir)
             if not target.parent.is_dir():
                 raise ParameterError(f'{target.parent}: no such directory for the {kind} '
                                      f'calibration file')
-            bank = offline.design(params)
             quiet, excited = quiet_and_excited(params, bank, args.runs, args.stiffness,
                                                args.duration_s)
             cal = offline.calibrate_bank(params, bank, quiet, excited)

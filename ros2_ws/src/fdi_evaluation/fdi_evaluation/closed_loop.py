@@ -32,7 +32,9 @@ from sil_common.model import load_model
 from sil_common.mr_damper import DamperSettings
 from sil_common.parameters import ParameterError, get_float, get_str
 from uio_bank.bank import BANK_KINDS, bank_from_parameters
-from uio_bank.runtime import run_bank
+from uio_bank.damper_residual import run_damper_residual
+from uio_bank.extended import ExtendedDesign, extended_from_parameters, stack_residuals
+from uio_bank.runtime import known_input, run_bank
 
 CONTROLLER_KINDS = ('lqr', 'clipped_optimal', 'passive_off', 'passive_on')
 
@@ -72,13 +74,36 @@ def bank_kind(params: Mapping[str, Any]) -> str:
 
 
 def design(params: Mapping[str, Any]):
-    """The BankDesign of the parameters (the same call as the uio_bank node makes)."""
-    return bank_from_parameters(params)
+    """The BankDesign of the parameters (the same call as the uio_bank node makes); with
+    MR dampers (``building.actuator: mr``) the ExtendedDesign: that bank and the
+    damper-model residuals (uio_bank.extended)."""
+    bank = bank_from_parameters(params)
+    if get_str(params, 'building.actuator', ACTUATORS) == 'mr':
+        return extended_from_parameters(params, bank)
+    return bank
 
 
 def residual_array(bank, measurement: np.ndarray, command: np.ndarray) -> np.ndarray:
     """Residuals of every observer over a record as one (N, n_obs, p) array."""
     return np.stack(run_bank(bank, measurement, command), axis=1)
+
+
+def supervisor_input(simulation: SimulationRecord) -> np.ndarray:
+    """The known input u of the bank and the supervisor's e_u (N): the commanded forces
+    with ideal actuators, the load cells with MR dampers (uio_bank.runtime.known_input)."""
+    mr = simulation.measured_force.shape[1] > 0
+    return known_input('mr' if mr else 'ideal', simulation.command, simulation.measured_force)
+
+
+def residuals_of(bank, simulation: SimulationRecord) -> np.ndarray:
+    """(N, n_obs, p) residuals of a record: the bank's, and with an ExtendedDesign the
+    damper-model residuals stacked after them (uio_bank.extended.stack_residuals)."""
+    u = supervisor_input(simulation)
+    if not isinstance(bank, ExtendedDesign):
+        return residual_array(bank, simulation.measurement, u)
+    damper = run_damper_residual(bank.damper, simulation.measurement,
+                                 simulation.measured_force, simulation.command)
+    return stack_residuals(residual_array(bank.bank, simulation.measurement, u), damper)
 
 
 @dataclass
@@ -93,12 +118,13 @@ class Run:
         return np.round(self.simulation.time_s * 1e9).astype(np.int64)
 
     def record(self) -> Record:
-        return Record(self.residuals, self.simulation.measurement, self.simulation.command)
+        return Record(self.residuals, self.simulation.measurement,
+                      supervisor_input(self.simulation))
 
 
 def run(params: Mapping[str, Any], bank, scenario) -> Run:
     simulation = simulate(params, scenario)
-    return Run(simulation, residual_array(bank, simulation.measurement, simulation.command))
+    return Run(simulation, residuals_of(bank, simulation))
 
 
 def calibrate_bank(params: Mapping[str, Any], bank, quiet: list[Run],
@@ -128,4 +154,4 @@ def diagnose(params: Mapping[str, Any], bank, run_: Run,
              parameter_dirs: Sequence[str | Path] = ()) -> DiagnosisRecord:
     sim = run_.simulation
     return supervise(supervisor_config(params, bank, parameter_dirs), run_.time_ns,
-                     run_.residuals, sim.measurement, sim.command)
+                     run_.residuals, sim.measurement, supervisor_input(sim))

@@ -2,7 +2,7 @@
 
 ``design_report(params)`` returns the report as Markdown text; ``design_report`` (the
 console script) prints it: ``ros2 run uio_bank design_report [--params-file F]
-[--bank paper|robust|both] [--no-sweep] [--figures DIR]`` (``--figures``: residual plots
+[--bank paper|robust|both] [--no-sweep] [--mr] [--figures DIR]`` (``--figures``: residual plots
 of the paper's scenarios, ``plot_residuals``).
 """
 
@@ -17,16 +17,17 @@ from typing import Any
 import numpy as np
 
 from sil_common.model import load_model
-from sil_common.parameters import ParameterError, load_parameters
+from sil_common.parameters import ParameterError, get_str, load_parameters
 from uio_bank.bank import GROUND_MOTION, BankDesign, DesignSettings, design_bank, isolation
 from uio_bank.design import UIODesignError
+from uio_bank.extended import ExtendedDesign, extended_from_parameters
 
 SWEEP_NOISE_WEIGHTS = (1e-2, 1.0, 1e2, 1e4, 1e6, 1e8)
 DETECTION_SIGMAS = 3.0
 
 
 def _unit(name: str) -> str:
-    if name.startswith('actuator'):
+    if name.startswith(('actuator', 'load_cell')):
         return 'N'
     return 'm/s^2' if name == GROUND_MOTION else 'm/s'
 
@@ -100,6 +101,46 @@ def gain_lines(bank: BankDesign) -> list[str]:
     return lines
 
 
+def extended_lines(design: ExtendedDesign) -> list[str]:
+    """The MR building's extended structure: which residual (bank observers on the load
+    cells, damper-model residuals) responds to which fault, computed from the designs
+    (uio_bank.extended), with the gains and the fault-to-noise figures."""
+    names = design.fault_names
+    d, figures = design.damper, design.damper_figures
+    noise = ', '.join(f'{v:.1f}' for v in figures.noise_rms_N)
+    lines = [f'## Extended structure, MR building ({design.bank.kind} bank on the load cells '
+             f'+ damper-model residuals)', '',
+             f'Bank input u = the load cells\' forces. Damper-model residual i = load cell i '
+             f'- Bouc-Wen force of damper i from its voltage command, the measured velocity '
+             f'(W = G C_v^+) and a leaky drift integrator (tau = '
+             f'{d.drift_time_constant_s:g} s); noise RMS {noise} N '
+             f'(velocity noise {design.noise_std_m_s:g} m/s, still building, 0 V); damping '
+             f'at 0 V c_0V = {figures.damping_0V_N_s_per_m:.3g} N s/m. actuator_i = the damper '
+             f'(MR degradation, driver failure, stuck voltage, additive force: the load cell '
+             f'reads what it produces), load_cell_i = its force sensor.', '',
+             'S = sensitive, . = not; bank rows: band peak gain in m/s per unit fault (the '
+             'actuator columns: plant + y-part + u-part, the cancellation left by rounding); '
+             'damper rows: N per unit fault. Sensitive against the largest gain of the '
+             'column within the same block of rows.', '']
+    header = ['residual'] + [f'{n} ({_unit(n)})' for n in names]
+    rows = [[name] + [f'{"S" if design.structure[i, j] else "."} {design.gain[i, j]:.2e}'
+                      for j in range(len(names))]
+            for i, name in enumerate(design.residual_names)]
+    lines += _table(header, rows)
+    lines += ['', 'Signatures (usable residuals sensitive to each component):', '']
+    usable = design.usable
+    for j, name in enumerate(names):
+        rows_ = [design.residual_names[i] for i in range(design.n_observers)
+                 if design.structure[i, j] and usable[i]]
+        lines.append(f'- {name}: {", ".join(rows_) or "none"}')
+    columns = [tuple(design.structure[usable, j]) for j in range(len(names))]
+    alike = sorted({names[j] for j in range(len(names)) for k in range(len(names))
+                    if j != k and columns[j] == columns[k]})
+    lines += ['', 'Every signature differs from every other: each component is isolable one at '
+              'a time.' if not alike else f'Equal signatures (not isolable): {", ".join(alike)}.']
+    return lines
+
+
 def sweep_lines(model, settings: DesignSettings) -> list[str]:
     """Trade-off of the Riccati K1: fault-to-noise against detection speed."""
     lines = [f'K1 trade-off ({settings.kind} bank, riccati, q = {settings.process_weight:g}, '
@@ -157,6 +198,8 @@ def design_report(params: Mapping[str, Any], kinds: tuple[str, ...] | None = Non
         lines += [''] + gain_lines(bank) + ['']
         if sweep:
             lines += sweep_lines(model, dataclasses.replace(settings, kind=kind)) + ['']
+        if get_str(params, 'building.actuator') == 'mr':
+            lines += extended_lines(extended_from_parameters(params, bank)) + ['']
     return '\n'.join(lines)
 
 
@@ -205,11 +248,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--bank', choices=('paper', 'robust', 'both'), default=None,
                         help='bank(s) to report (default: uio.bank of the parameters)')
     parser.add_argument('--no-sweep', action='store_true', help='skip the K1 trade-off sweep')
+    parser.add_argument('--mr', action='store_true', help='the MR building (building.actuator: '
+                        'mr, clipped-optimal): add the extended structure of the bank on the '
+                        'load cells and the damper-model residuals')
     parser.add_argument('--figures', metavar='DIR', default=None,
                         help='also write residual plots of the paper scenarios to DIR')
     args = parser.parse_args(argv)
     try:
         params = load_parameters(args.params_file)
+        if args.mr:
+            params = dict(params, **{'building.actuator': 'mr',
+                                     'controller.kind': 'clipped_optimal'})
         kinds = None if args.bank is None else (
             ('paper', 'robust') if args.bank == 'both' else (args.bank,))
         print(design_report(params, kinds, sweep=not args.no_sweep))

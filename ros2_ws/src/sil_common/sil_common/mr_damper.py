@@ -209,6 +209,18 @@ def _substep_ends(substeps: int) -> tuple[np.ndarray, np.ndarray]:
     return ends, ends / substeps
 
 
+def damper_kinematics(model) -> np.ndarray:
+    """G (m x n) of a sil_common.model.BuildingModel: each damper's displacement from the
+    drifts, x_damper = G d.
+
+    The input u_i pushes the floors with -L_u[:, i] u_i, so it works on the displacement
+    -L_u[:, i]^T q (q the floor displacements, q = T^-1 d): a damper that dissipates
+    applies u_i = -f_i (f_i its resisting force, f ~ +c x'). The paper's L_u gives G = I.
+    """
+    n = model.n_stories
+    return -model.damper_location.T @ np.linalg.inv(model.drift_transform[:n, :n])
+
+
 @dataclass(frozen=True)
 class DamperSettings:
     """The ``damper.*`` section of the parameter file, resolved."""
@@ -218,6 +230,14 @@ class DamperSettings:
     force_scale: float
     substeps: int
     model: str
+
+    @property
+    def installed(self) -> MrDamperParameters:
+        """The scaled parameters with x0 = 0: the accumulator preload k1 x0 taken as balanced
+        by the building's static deflection when the dampers were installed (the states are
+        deviations from that equilibrium, the load cells tared there): what the plant and
+        the damper-model residual use."""
+        return dataclasses.replace(self.parameters, x0=0.0)
 
     @classmethod
     def from_parameters(cls, params: Mapping[str, Any]) -> DamperSettings:

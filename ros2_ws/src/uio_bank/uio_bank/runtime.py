@@ -165,3 +165,17 @@ def run_bank(bank: BankDesign, measurement, command) -> list[np.ndarray]:
     """
     w = _check_record(measurement, command, bank.n_outputs, bank.n_inputs)
     return [_run_generator(o.design.generator, w) for o in bank.observers]
+
+
+def known_input(actuator: str, command, measured_force):
+    """The bank's known input u (N): the commanded forces with ideal actuators (the paper:
+    the actuator applies them exactly), the load cells' measured damper forces with MR
+    dampers (``building.actuator: mr``: the command is a voltage, and the force the
+    dampers really apply is what the plant model needs; a damper that produces the wrong
+    force then leaves the bank consistent, which the damper-model residual sees instead,
+    uio_bank.damper_residual). Per sample or a whole record alike."""
+    if actuator == 'ideal':
+        return command
+    if actuator == 'mr':
+        return measured_force
+    raise ValueError(f'actuator must be ideal or mr, got {actuator!r}')

@@ -58,6 +58,10 @@
       structure_threshold: 1.0e-6    # sensitive if band gain > this * max over observers
       band_hz: [0.1, 20.0]           # band of the structure and fault-to-noise gains
       measurement_noise_std_m_s: 1.0e-4   # sensor noise std for residual RMS / FNR figures
+      damper_residual:               # MR building (building.actuator: mr): Bouc-Wen force vs load cell
+        drift_time_constant_s: 5.0   # tau of the leaky integrator of the measured velocity that
+                                     # gives the damper's drift (docs/mr_damper.md, Monitoring)
+        load_cell_noise_std_N: 10.0  # load-cell noise std (N) for the residual's noise figures
     supervisor:                      # residual evaluation and isolation (docs/supervisor.md)
       window_s: 0.01                 # N_w Ts: window of the RMS evaluation J_i
       excitation_time_constant_s: 0.2   # tau_e of the excitation EWMA e_y, e_u
@@ -86,3 +90,5 @@
       calibration_files:
         paper: calibration_paper.yaml
         robust: calibration_robust.yaml
+        paper_mr: calibration_paper_mr.yaml     # MR building: bank + damper-model residuals
+        robust_mr: calibration_robust_mr.yaml
