@@ -68,8 +68,9 @@ def one_run(job):
     errors = {name: diagnosis.first_time_s(name, ERROR) for name in components}
     wrong = sorted(name for name, t in errors.items() if t is not None and name != target)
     summary = levels[:, names.index('fdi')]
-    alarm = np.flatnonzero(summary >= WARN)
-    after = np.flatnonzero((summary >= WARN) & (time_s >= (onset or 0.0) - 1e-9))
+    warned = (summary == WARN) | (summary == ERROR)        # not STALE (the warm-up)
+    alarm = np.flatnonzero(warned)
+    after = np.flatnonzero(warned & (time_s >= (onset or 0.0) - 1e-9))
     pattern = ''
     if target is not None and errors.get(target) is None and after.size:
         k = min(after[0] + int(round(1.0 / 1e-3)), len(time_s) - 1)
@@ -108,6 +109,27 @@ def fault_jobs(args):
     return jobs, bias
 
 
+def step_cost_us(samples: int = 2000) -> tuple[float, float]:
+    """Process time per sample (us) of the per-sample cores a node calls: the damper-model
+    residuals alone, and bank + damper residuals (ExtendedResiduals.step), best of 3."""
+    from uio_bank.damper_residual import DamperResidual
+    from uio_bank.extended import ExtendedResiduals
+    params, design, _ = _setup(MR)
+    run = offline.simulate(params, _scenario(1, 1.0, (), samples / 1000.0, True))
+    y, f, v = run.measurement, run.measured_force, run.command
+    costs = []
+    for make in (lambda: DamperResidual(design.damper), lambda: ExtendedResiduals(design)):
+        best = np.inf
+        for _ in range(3):
+            core = make()
+            t0 = time.process_time()
+            for k in range(samples):
+                core.step(y[k], f[k], v[k])
+            best = min(best, time.process_time() - t0)
+        costs.append(1e6 * best / samples)
+    return costs[0], costs[1]
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--seeds', type=int, default=20)
@@ -115,6 +137,7 @@ def main(argv=None) -> int:
     parser.add_argument('--workers', type=int, default=2)
     parser.add_argument('--duration-s', type=float, default=12.0)
     parser.add_argument('--onsets', type=float, nargs='+', default=[3.0])
+    parser.add_argument('--verbose', action='store_true', help='a line per run as it ends')
     args = parser.parse_args(argv)
     warnings.filterwarnings('ignore', module='scipy')
     start = time.time()
@@ -122,7 +145,14 @@ def main(argv=None) -> int:
             for k in (0.95, 1.0, 1.05) for seed in range(1, args.seeds + 1)]
     faults, bias = fault_jobs(args)
     with multiprocessing.get_context('fork').Pool(args.workers) as pool:
-        results = pool.map(one_run, free + faults, chunksize=1)
+        results = []
+        for done, result in enumerate(pool.imap(one_run, faults + free), start=1):
+            results.append(result)
+            if args.verbose:
+                (label, _, seed, stiffness, fault, _, _), outcome = result
+                print(f'  {done}/{len(free) + len(faults)} {time.time() - start:.0f} s: {label} '
+                      f'{fault[0].component if fault else ""} seed {seed} k {stiffness}: '
+                      f'{outcome}', flush=True)
     wall = time.time() - start
     print(f'{len(results)} runs in {wall:.0f} s on {args.workers} workers\n')
     print('| fault-free, stiffness | runs | false isolations | runs with an alarm |')
@@ -151,6 +181,9 @@ def main(argv=None) -> int:
         print(f'| {label} | {component} | {len(delays)}/{len(rows)} | {delay_text} | {det_text} '
               f'| {", ".join(wrong) or 0} | {"; ".join(misses)[:160]} |')
     print(f'\nload-cell bias = 5 % of the capacity at V_max and 0.1 m/s = {bias:.0f} N')
+    damper_us, extended_us = step_cost_us()
+    print(f'per-sample cost (process time, best of 3): damper-model residuals {damper_us:.0f} us,'
+          f' bank + damper residuals {extended_us:.0f} us')
     return 0
 
 

@@ -174,3 +174,14 @@ def test_supervisor_isolates_over_the_extended_structure(design, fault, expected
     assert named == (set() if expected is None else {expected})
     if expected is not None:
         assert diagnosis.first_time_s(expected, ERROR) - fault.start_s <= 1.0
+
+
+def test_design_report_shows_the_extended_structure_with_mr_dampers_only():
+    from fdi_evaluation.design_report import design_report
+    mr = design_report(PARAMS, sweep=False)
+    assert '## Extended structure, MR building (robust bank' in mr
+    assert '- actuator_2: damper model 2\n' in mr
+    assert '- load_cell_1: observer 2, observer 3, observer 4, observer 5, observer 6, ' \
+           'observer 7, observer 8, damper model 1\n' in mr
+    assert 'Every signature differs from every other' in mr
+    assert 'Extended structure' not in design_report(load_parameters(), sweep=False)
