@@ -127,8 +127,10 @@ def test_extended_structure_follows_from_the_design(design):
         np.testing.assert_array_equal(s[:n, col[f'sensor_{j}']],
                                       bank.structure[:, bank.fault_names.index(f'sensor_{j}')])
     assert not s[n:, col['ground_motion']].any()
-    # every component's signature differs from every other's: each is isolable
-    columns = [tuple(s[:, j]) for j, name in enumerate(names) if name != 'ground_motion']
+    # every component's signature on the usable rows differs from every other's
+    usable = design.usable
+    assert not usable[:n][bank.structure[:, bank.fault_names.index('ground_motion')]].any()
+    columns = [tuple(s[usable, j]) for j, name in enumerate(names) if name != 'ground_motion']
     assert len(set(columns)) == len(columns)
 
 
@@ -181,7 +183,8 @@ def test_design_report_shows_the_extended_structure_with_mr_dampers_only():
     mr = design_report(PARAMS, sweep=False)
     assert '## Extended structure, MR building (robust bank' in mr
     assert '- actuator_2: damper model 2\n' in mr
+    # observer 8 sees the ground motion: not usable in the MR design (uio_bank.extended)
     assert '- load_cell_1: observer 2, observer 3, observer 4, observer 5, observer 6, ' \
-           'observer 7, observer 8, damper model 1\n' in mr
+           'observer 7, damper model 1\n' in mr
     assert 'Every signature differs from every other' in mr
     assert 'Extended structure' not in design_report(load_parameters(), sweep=False)

@@ -23,6 +23,15 @@ Every entry is computed from the designs, not written down:
   force per m/s = |W_ij| c_0V), not the ground motion (the model is driven by the measured
   motion).
 
+Usable: the bank observers that are decoupled from the ground motion, and the damper rows.
+A row that sees the ground motion (the robust bank's plain observer 8) carries its
+threshold on the excitation (measured: b e_u = 253 against theta = 1.9 in the strong
+motion); while an episode is open the supervisor holds the excitation at its pre-onset
+value, so the ground motion's own growth crosses that threshold within tens of ms and
+corrupts the nested signature of a damper fault (measured: a 50 % degradation at 4.5 s
+read as "sensor_1 or load_cell_1"). Every component's signature stays distinct without
+those rows (design report), so they do not take part in the isolation.
+
 Sensitive = the gain above ``structure_threshold`` x the largest gain of that column
 *within the same block* (bank rows in m/s, damper rows in N: not comparable). The
 ``peak_gain`` the supervisor gets is the fault-to-noise ratio (gain / residual noise RMS,
@@ -127,7 +136,10 @@ class ExtendedDesign:
 
     @property
     def usable(self) -> np.ndarray:
-        return np.concatenate([self.bank.usable, np.ones(self.n_dampers, bool)])
+        """Residuals the supervisor may alarm on: the bank's usable observers that are
+        decoupled from the ground motion, and every damper row (see the module doc)."""
+        ground = self.bank.structure[:, self.bank.fault_names.index(GROUND_MOTION)]
+        return np.concatenate([self.bank.usable & ~ground, np.ones(self.n_dampers, bool)])
 
     @property
     def peak_gain(self) -> np.ndarray:
