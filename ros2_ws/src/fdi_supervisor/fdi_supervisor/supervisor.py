@@ -179,7 +179,9 @@ class SupervisorConfig:
                 output_gain_s_per_m=calibration.output_gain,
                 input_gain_per_N=calibration.input_gain,
                 structure=bank.structure, fault_names=bank.fault_names, usable=bank.usable,
-                peak_gain=bank.peak_gain, dc_gain=bank.dc_gain,
+                peak_gain=bank.peak_gain,
+                # a design without DC gains (the MR extended one): every episode may end
+                dc_gain=getattr(bank, 'dc_gain', None),
                 sample_time_s=get_float(params, 'sample_time_s'),
                 **{key: settings[key] for key in SETTINGS}, **sequential)
         except SupervisorConfigError as error:
