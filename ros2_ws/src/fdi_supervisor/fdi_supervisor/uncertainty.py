@@ -1,0 +1,278 @@
+"""Thresholds matched to the model uncertainty (issue 12, point 2; no rclpy).
+
+A stiffness or damping scale error of the plant, ``K_true = (1 + delta_K) K`` and
+``C_true = (1 + delta_C) C``, changes its ZOH transition matrix by
+``A(1 + delta) - A = delta dA/ds + O(Ts^2 delta^2)`` (exact derivative of the matrix
+exponential by Van Loan's block formula, ``scale_directions``). The true state then obeys
+``x(k+1) = A x + B u + B_d a_g + v(k)`` with ``v = delta dA/ds x``: in drift coordinates the
+rows of ``dA/ds`` are story forces proportional to the drifts (stiffness) or the
+inter-story velocities (damping). Each observer's residual is linear in y and u and blind
+to u by construction, so its response to the mismatch is its generator's y-part driven by
+the plant's output response to ``v``:
+
+    xi_j(k+1) = A xi_j(k) + dA_j x_hat(k)        y_delta,j = C xi_j            (per parameter j)
+    r_delta,j,i = G_y,i(z) y_delta,j                                           (per observer i)
+
+and ``r_i(k) - r_i,nominal(k) = sum_j delta_j r_delta,j,i(k)`` to first order in delta (test:
+closed-loop runs at stiffness 1.05 and 1.00, noise-free, sample by sample).
+
+``x_hat`` is the state read from the measurement: in drift coordinates ``x = [d; v]``,
+``y = v`` (all inter-story velocities are measured) and ``d' = v``, so
+``d_hat(k) = lambda d_hat(k-1) + Ts (y(k) + y(k-1)) / 2`` (trapezoid; ``lambda`` =
+exp(-Ts / ``drift_time_constant_s``), a leak that keeps sensor noise and a sensor bias
+from integrating for ever). ``r_delta(k)`` uses y up to k-1 only (the plant filter is
+strictly proper), the same timing as the excitation part of the threshold.
+
+Threshold generator (Ding, *Model-based Fault Diagnosis Techniques*, ch. 10: the residual
+evaluation function of the fault-free residual bounded by the noise bound plus the
+uncertainty bound times the norm of the uncertainty response). With J the windowed RMS of
+the whitened residual (``evaluation.py``), a norm over the window, the triangle inequality
+gives ``J_i(r) <= J_i(noise) + sum_j |delta_j| J_i(r_delta,j)``, hence
+
+    Th_i(k) = theta_i + a'_i e_y(k-1) + b'_i e_u(k-1) + sum_j delta_max,j J_delta,j,i(k)
+    J_delta,j,i(k) = sqrt( sum_{l=k-N_w+1..k} |W_i r_delta,j,i(l)|^2 / (N_w rho_i) )
+
+(theta_i, W_i, N_w of the calibration; ``delta_max`` the ``supervisor.uncertainty_*_bound``
+parameters; a', b' = ``uncertainty_excitation_scale`` x the calibrated a, b, for what the
+uncertainty response does not model).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.linalg import block_diag, expm
+
+from sil_common.model import BuildingModel
+from sil_common.parameters import ParameterError, get_float
+
+UNCERTAIN_PARAMETERS = ('stiffness', 'damping')
+
+
+def scale_directions(building: BuildingModel, sample_time_s: float) -> dict[str, np.ndarray]:
+    """dA/ds at s = 1 of the ZOH transition matrix A = expm(A_c(s) Ts) for a scale s of
+    K ('stiffness') and of C ('damping'), each (2n, 2n), exactly (Van Loan: the top-right
+    block of expm([[A_c, dA_c], [0, A_c]] Ts); A_c is linear in K and C)."""
+    A_c = building.A_c
+    n_x = A_c.shape[0]
+    directions = {}
+    for name, scaled in (('stiffness', building.scaled(2.0, 1.0)),
+                         ('damping', building.scaled(1.0, 2.0))):
+        dA_c = scaled.A_c - A_c          # exact: A_c(s) = A_c + (s - 1) dA_c
+        block = np.block([[A_c, dA_c], [np.zeros((n_x, n_x)), A_c]])
+        directions[name] = expm(block * sample_time_s)[:n_x, n_x:]
+    return directions
+
+
+@dataclass(frozen=True)
+class UncertaintyResponse:
+    """The LTI system y (p,) -> r_delta (n_par, n_obs, p), m/s per unit scale error.
+
+    ``s(k+1) = A s(k) + B y(k)``, ``r_delta(k) = C s(k)`` (no feedthrough: r_delta(k) uses
+    y up to k-1). State: [xi_j (2n each), generator states per (j, i), d_hat(k-1) (n),
+    y(k-1) (p)]. ``parameters`` names the j axis.
+    """
+
+    parameters: tuple[str, ...]
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    n_observers: int
+    n_outputs: int
+
+    @property
+    def order(self) -> int:
+        return self.A.shape[0]
+
+
+def uncertainty_response_system(bank, building: BuildingModel, drift_time_constant_s: float,
+                                parameters: Sequence[str] = UNCERTAIN_PARAMETERS
+                                ) -> UncertaintyResponse:
+    """The uncertainty-to-residual system of every observer of ``bank`` (a uio_bank
+    ``BankDesign`` designed for ``building``'s nominal model)."""
+    model = bank.model
+    Ts = model.sample_time
+    n_x, p = model.n_states, model.n_outputs
+    n = n_x // 2
+    if p != n or not np.array_equal(model.C, np.hstack([np.zeros((n, n)), np.eye(n)])):
+        raise ValueError('the uncertainty response reads the state from the measurement: '
+                         'it needs every inter-story velocity measured (C = [0 I])')
+    if not drift_time_constant_s > 0:
+        raise ValueError(f'drift_time_constant_s must be > 0, got {drift_time_constant_s}')
+    unknown = [name for name in parameters if name not in UNCERTAIN_PARAMETERS]
+    if unknown or not parameters:
+        raise ValueError(f'uncertain parameters must be among {UNCERTAIN_PARAMETERS}, '
+                         f'got {tuple(parameters)}')
+    directions = scale_directions(building, Ts)
+    generators = [o.design.generator for o in bank.observers]
+    # the generators' y-parts, stacked: input y_delta (p), output all residuals (n_obs p)
+    g_A = block_diag(*[g.A.reshape(g.order, g.order) for g in generators])
+    g_B = np.vstack([g.B[:, :p].reshape(g.order, p) for g in generators])
+    g_C = block_diag(*[g.C.reshape(p, g.order) for g in generators])
+    g_D = np.vstack([g.D[:, :p] for g in generators])
+    n_g, n_par, n_obs = g_A.shape[0], len(parameters), len(generators)
+    leak = math.exp(-Ts / drift_time_constant_s)
+    half = Ts / 2
+    # x_hat(k) = P [d_hat(k-1); y(k-1)] + Q y(k)
+    P = np.block([[leak * np.eye(n), half * np.eye(n)], [np.zeros((n, 2 * n))]])
+    Q = np.vstack([half * np.eye(n), np.eye(n)])
+    size = n_par * (n_x + n_g) + n + p
+    A = np.zeros((size, size))
+    B = np.zeros((size, p))
+    C = np.zeros((n_par * n_obs * p, size))
+    memory = slice(n_par * (n_x + n_g), size)            # [d_hat(k-1); y(k-1)]
+    for j, name in enumerate(parameters):
+        xi = slice(j * n_x, (j + 1) * n_x)
+        g = slice(n_par * n_x + j * n_g, n_par * n_x + (j + 1) * n_g)
+        dA = directions[name]
+        A[xi, xi] = model.A
+        A[xi, memory] = dA @ P
+        B[xi] = dA @ Q
+        A[g, g] = g_A
+        A[g, xi] = g_B @ model.C
+        rows = slice(j * n_obs * p, (j + 1) * n_obs * p)
+        C[rows, g] = g_C
+        C[rows, xi] = g_D @ model.C
+    # memory update: d_hat(k) = leak d_hat(k-1) + half (y(k) + y(k-1)), then y(k)
+    A[memory.start:memory.start + n, memory] = P[:n]
+    B[memory.start:memory.start + n] = Q[:n]
+    B[memory.start + n:] = np.eye(p)
+    return UncertaintyResponse(tuple(parameters), A, B, C, n_obs, p)
+
+
+def uncertainty_response(system: UncertaintyResponse, measurement: np.ndarray) -> np.ndarray:
+    """r_delta over a record: measurement (N, p) m/s -> (N, n_par, n_obs, p) m/s per unit
+    scale error, from zero initial state (a building at rest)."""
+    Y = np.asarray(measurement, dtype=float)
+    if Y.ndim != 2 or Y.shape[1] != system.n_outputs:
+        raise ValueError(f'measurement must be (N, {system.n_outputs}), got {Y.shape}')
+    state = np.zeros(system.order)
+    out = np.empty((Y.shape[0], system.C.shape[0]))
+    for k, y in enumerate(Y):
+        out[k] = system.C @ state
+        state = system.A @ state + system.B @ y
+    return out.reshape(Y.shape[0], len(system.parameters), system.n_observers,
+                       system.n_outputs)
+
+
+@dataclass(frozen=True)
+class UncertaintyThreshold:
+    """Constants of the uncertainty part of Th_i (module docstring).
+
+    ``system`` with its output whitened: ``whitened_output`` (n_par sum_i rho_i, order),
+    ``segments`` (n_obs,) start of each observer's rho_i rows in one parameter's block,
+    ``rank`` rho_i (0: an observer that never alarms), ``bounds`` delta_max,j (1),
+    ``window_samples`` N_w, ``excitation_scale`` the factor on the calibrated a_i, b_i.
+    """
+
+    system: UncertaintyResponse
+    whitened_output: np.ndarray
+    segments: np.ndarray
+    rank: np.ndarray
+    bounds: np.ndarray
+    window_samples: int
+    excitation_scale: float
+
+    @property
+    def n_observers(self) -> int:
+        return self.system.n_observers
+
+
+def make_uncertainty_threshold(system: UncertaintyResponse, whitening: Sequence[np.ndarray],
+                               usable, bounds: Mapping[str, float], window_samples: int,
+                               excitation_scale: float) -> UncertaintyThreshold:
+    """Whitening W_i of the calibration folded into the system's output."""
+    n_obs, p = system.n_observers, system.n_outputs
+    if len(whitening) != n_obs:
+        raise ValueError(f'whitening: expected {n_obs} matrices, got {len(whitening)}')
+    for name in system.parameters:
+        if not (name in bounds and bounds[name] >= 0 and math.isfinite(bounds[name])):
+            raise ValueError(f'bound of {name}: need a finite number >= 0, got '
+                             f'{bounds.get(name)}')
+    if not excitation_scale >= 0:
+        raise ValueError(f'excitation_scale must be >= 0, got {excitation_scale}')
+    usable = np.asarray(usable, dtype=bool)
+    W = [w if usable[i] else np.zeros((0, p)) for i, w in enumerate(whitening)]
+    rank = np.array([w.shape[0] for w in W], dtype=int)
+    W_block = block_diag(*[w.reshape(-1, p) for w in W]) if rank.sum() else \
+        np.zeros((0, n_obs * p))
+    W_block = W_block.reshape(int(rank.sum()), n_obs * p)
+    whitened = np.vstack([W_block @ system.C[j * n_obs * p:(j + 1) * n_obs * p]
+                          for j in range(len(system.parameters))])
+    segments = np.concatenate([[0], np.cumsum(rank)[:-1]]).astype(int)
+    return UncertaintyThreshold(system, whitened, segments, rank,
+                                np.array([float(bounds[n]) for n in system.parameters]),
+                                int(window_samples), float(excitation_scale))
+
+
+class UncertaintyEvaluator:
+    """Per-sample uncertainty part of Th_i: :meth:`step` (y) once per accepted sample."""
+
+    def __init__(self, constants: UncertaintyThreshold):
+        self.constants = c = constants
+        self._n_par = len(c.system.parameters)
+        total = int(c.rank.sum())
+        # sums the squared whitened rows of each (parameter, observer)
+        self._sum = np.zeros((self._n_par * c.n_observers, self._n_par * total))
+        for j in range(self._n_par):
+            for i in range(c.n_observers):
+                start = j * total + c.segments[i]
+                self._sum[j * c.n_observers + i, start:start + c.rank[i]] = 1.0
+        scale = np.where(c.rank > 0, 1.0 / (c.window_samples * np.maximum(c.rank, 1)), 0.0)
+        self._scale = np.tile(scale, self._n_par).reshape(self._n_par, c.n_observers)
+        self.reset()
+
+    def reset(self) -> None:
+        """A building at rest and an empty window (after a restart of the evaluation)."""
+        c = self.constants
+        self._state = np.zeros(c.system.order)
+        self._window = np.zeros((c.window_samples, self._n_par * c.n_observers))
+        self._slot = 0
+
+    def response(self) -> np.ndarray:
+        """J_delta (n_par, n_obs) of the window ending at the current sample."""
+        return np.sqrt(self._window.sum(axis=0).reshape(self._n_par, -1) * self._scale)
+
+    def step(self, measurement) -> np.ndarray:
+        """y(k) (p,) m/s -> sum_j delta_max,j J_delta,j,i(k) (n_obs,), from y up to k-1."""
+        c = self.constants
+        whitened = c.whitened_output @ self._state
+        self._window[self._slot] = self._sum @ (whitened * whitened)
+        self._slot = (self._slot + 1) % c.window_samples
+        self._state = c.system.A @ self._state + c.system.B @ np.asarray(measurement, float)
+        return c.bounds @ self.response()
+
+
+# supervisor.* keys of the uncertainty threshold (read when uncertainty_threshold is true)
+PARAMETER_KEYS = ('uncertainty_stiffness_bound', 'uncertainty_damping_bound',
+                  'uncertainty_drift_time_constant_s', 'uncertainty_excitation_scale')
+
+
+def uncertainty_from_parameters(params: Mapping[str, Any], bank, building: BuildingModel,
+                                whitening, usable, window_samples: int
+                                ) -> UncertaintyThreshold | None:
+    """The uncertainty threshold of the ``supervisor.uncertainty_*`` parameters, or None
+    when ``supervisor.uncertainty_threshold`` is false (the default: thresholds as
+    calibrated)."""
+    switch = params.get('supervisor.uncertainty_threshold', False)
+    if not isinstance(switch, bool):
+        raise ParameterError(f'parameter supervisor.uncertainty_threshold: expected true or '
+                             f'false, got {switch!r}')
+    if not switch:
+        return None
+    values = {key: get_float(params, 'supervisor.' + key) for key in PARAMETER_KEYS}
+    for key, value in values.items():
+        if value < 0 or (key == 'uncertainty_drift_time_constant_s' and value == 0):
+            raise ParameterError(f'parameter supervisor.{key}: must be '
+                                 f'{"> 0" if "time" in key else ">= 0"}, got {value:g}')
+    system = uncertainty_response_system(bank, building,
+                                         values['uncertainty_drift_time_constant_s'])
+    return make_uncertainty_threshold(
+        system, whitening, usable,
+        {'stiffness': values['uncertainty_stiffness_bound'],
+         'damping': values['uncertainty_damping_bound']},
+        window_samples, values['uncertainty_excitation_scale'])
