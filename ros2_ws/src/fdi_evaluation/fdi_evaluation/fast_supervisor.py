@@ -152,8 +152,9 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
     residuals = np.asarray(residuals, dtype=float)
     measurement = np.asarray(measurement, dtype=float)
     command = np.asarray(command, dtype=float)
-    if config.evaluation.n_observers > MAX_OBSERVERS or not _all_accepted(
-            config, times, residuals, measurement, command):
+    # (the uncertainty threshold runs on the per-sample path only)
+    if config.uncertainty is not None or config.evaluation.n_observers > MAX_OBSERVERS or \
+            not _all_accepted(config, times, residuals, measurement, command):
         return supervise(config, time_ns, residuals, measurement, command)
     c = config.evaluation
     n = times.size

@@ -47,6 +47,11 @@ from fdi_supervisor.isolation import (
     IsolationState,
     Isolator,
 )
+from fdi_supervisor.uncertainty import (
+    UncertaintyEvaluator,
+    UncertaintyThreshold,
+    with_uncertainty_threshold,
+)
 from sil_common.contract import MODEL_MISMATCH
 from sil_common.parameters import ParameterError, get_float, get_str
 
@@ -109,6 +114,7 @@ class SupervisorConfig:
     mismatch_signature: np.ndarray | None = None   # n_obs bool, M; None: no hypothesis
     mismatch_level_m_s: float = math.inf   # e_y above this: the building moves (mismatch on)
     mismatch_bound: float = math.inf   # J_i above this x Th_i: more than a mismatch explains
+    uncertainty: UncertaintyThreshold | None = None   # Th_i part matched to the model error
 
     @property
     def components(self) -> list[str]:
@@ -143,7 +149,7 @@ class SupervisorConfig:
         if not params.get('supervisor.mismatch_hypothesis', False):
             settings['mismatch_level_m_s'] = None     # the hypothesis off: decided as before
         try:
-            return make_supervisor_config(
+            config = make_supervisor_config(
                 residual_covariance_m2_s2=calibration.covariance,
                 noise_threshold=calibration.noise_threshold,
                 output_gain_s_per_m=calibration.output_gain,
@@ -155,6 +161,7 @@ class SupervisorConfig:
             where = (f'{path}: {error.argument}' if error.argument in CALIBRATED
                      else f'parameter supervisor.{error.argument}')
             raise ParameterError(f'{where}: {error.problem}') from None
+        return with_uncertainty_threshold(config, params, bank)
 
 
 # supervisor.* settings that make_supervisor_config takes (the adapter reads each once)
@@ -382,6 +389,8 @@ class Supervisor:
         self._not_evaluated = np.full(c.evaluation.n_observers, np.nan)
         self._not_evaluated.flags.writeable = False
         self._cache: dict[Any, tuple[ComponentStatus, ...]] = {}
+        self.uncertainty = None if c.uncertainty is None else UncertaintyEvaluator(c.uncertainty)
+        self._uncertainty_part = None
 
     def step(self, time_ns: int, residuals, measurement, command) -> Diagnosis:
         """One sample: residuals (n_obs, p) m/s, measurement y (p,) m/s, command u (m,) N.
@@ -395,11 +404,17 @@ class Supervisor:
         if sample is None:
             if kind == INVALID:
                 self.evaluator.reset()
+                if self.uncertainty is not None:
+                    self.uncertainty.reset()
             return self._emit(time_ns, self._stale(reason), self._not_evaluated,
                               self._not_evaluated)
         if kind == RESTART:
             self.evaluator.reset()
+            if self.uncertainty is not None:
+                self.uncertainty.reset()
         evaluation, e_y, e_u = self.evaluator.step(*sample)
+        if self.uncertainty is not None:    # from y up to k-1, like the excitation part
+            self._uncertainty_part = self.uncertainty.step(sample[1])
         statuses, threshold = self._decide(time_ns, evaluation, e_y, e_u)
         return self._emit(time_ns, statuses, evaluation, threshold)
 
@@ -427,6 +442,8 @@ class Supervisor:
         e_u = min(previous_u, self._held[1])
         self._held = (e_y, e_u)
         threshold = evaluation_threshold(c.evaluation, e_y, e_u)
+        if self.uncertainty is not None:
+            threshold = threshold + self._uncertainty_part
         if self.intake.accepted <= c.warmup_samples:
             detail = self.intake.problem
             return self._stale(f'warming up ({detail})' if detail else 'warming up'), threshold

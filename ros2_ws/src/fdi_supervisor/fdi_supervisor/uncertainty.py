@@ -41,13 +41,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from scipy.linalg import block_diag, expm
 
-from sil_common.model import BuildingModel
+from sil_common.model import BuildingModel, load_model
 from sil_common.parameters import ParameterError, get_float
 
 UNCERTAIN_PARAMETERS = ('stiffness', 'damping')
@@ -166,7 +166,10 @@ class UncertaintyThreshold:
     ``system`` with its output whitened: ``whitened_output`` (n_par sum_i rho_i, order),
     ``segments`` (n_obs,) start of each observer's rho_i rows in one parameter's block,
     ``rank`` rho_i (0: an observer that never alarms), ``bounds`` delta_max,j (1),
-    ``window_samples`` N_w, ``excitation_scale`` the factor on the calibrated a_i, b_i.
+    ``window_samples`` N_w, ``excitation_scale`` the factor on the calibrated a_i, b_i of
+    the observers it ``applies`` to (n_obs bool: those decoupled from the ground motion;
+    the others keep their calibrated threshold, which bounds the ground motion they see
+    and the mismatch with it).
     """
 
     system: UncertaintyResponse
@@ -176,6 +179,7 @@ class UncertaintyThreshold:
     bounds: np.ndarray
     window_samples: int
     excitation_scale: float
+    applies: np.ndarray
 
     @property
     def n_observers(self) -> int:
@@ -184,9 +188,13 @@ class UncertaintyThreshold:
 
 def make_uncertainty_threshold(system: UncertaintyResponse, whitening: Sequence[np.ndarray],
                                usable, bounds: Mapping[str, float], window_samples: int,
-                               excitation_scale: float) -> UncertaintyThreshold:
-    """Whitening W_i of the calibration folded into the system's output."""
+                               excitation_scale: float, applies=None) -> UncertaintyThreshold:
+    """Whitening W_i of the calibration folded into the system's output; ``applies``
+    (n_obs bool, default all): the observers whose threshold gets the uncertainty part."""
     n_obs, p = system.n_observers, system.n_outputs
+    applies = np.ones(n_obs, bool) if applies is None else np.asarray(applies, dtype=bool)
+    if applies.shape != (n_obs,):
+        raise ValueError(f'applies: expected {n_obs} values, got shape {applies.shape}')
     if len(whitening) != n_obs:
         raise ValueError(f'whitening: expected {n_obs} matrices, got {len(whitening)}')
     for name in system.parameters:
@@ -195,7 +203,7 @@ def make_uncertainty_threshold(system: UncertaintyResponse, whitening: Sequence[
                              f'{bounds.get(name)}')
     if not excitation_scale >= 0:
         raise ValueError(f'excitation_scale must be >= 0, got {excitation_scale}')
-    usable = np.asarray(usable, dtype=bool)
+    usable = np.asarray(usable, dtype=bool) & applies
     W = [w if usable[i] else np.zeros((0, p)) for i, w in enumerate(whitening)]
     rank = np.array([w.shape[0] for w in W], dtype=int)
     W_block = block_diag(*[w.reshape(-1, p) for w in W]) if rank.sum() else \
@@ -206,7 +214,7 @@ def make_uncertainty_threshold(system: UncertaintyResponse, whitening: Sequence[
     segments = np.concatenate([[0], np.cumsum(rank)[:-1]]).astype(int)
     return UncertaintyThreshold(system, whitened, segments, rank,
                                 np.array([float(bounds[n]) for n in system.parameters]),
-                                int(window_samples), float(excitation_scale))
+                                int(window_samples), float(excitation_scale), applies)
 
 
 class UncertaintyEvaluator:
@@ -257,7 +265,7 @@ def uncertainty_from_parameters(params: Mapping[str, Any], bank, building: Build
                                 ) -> UncertaintyThreshold | None:
     """The uncertainty threshold of the ``supervisor.uncertainty_*`` parameters, or None
     when ``supervisor.uncertainty_threshold`` is false (the default: thresholds as
-    calibrated)."""
+    calibrated). It applies to the observers decoupled from the ground motion."""
     switch = params.get('supervisor.uncertainty_threshold', False)
     if not isinstance(switch, bool):
         raise ParameterError(f'parameter supervisor.uncertainty_threshold: expected true or '
@@ -275,4 +283,26 @@ def uncertainty_from_parameters(params: Mapping[str, Any], bank, building: Build
         system, whitening, usable,
         {'stiffness': values['uncertainty_stiffness_bound'],
          'damping': values['uncertainty_damping_bound']},
-        window_samples, values['uncertainty_excitation_scale'])
+        window_samples, values['uncertainty_excitation_scale'],
+        applies=~bank.structure[:, list(bank.fault_names).index('ground_motion')])
+
+
+def with_uncertainty_threshold(config, params: Mapping[str, Any], bank):
+    """``config`` (a SupervisorConfig) with the uncertainty threshold of ``params``, its
+    calibrated a_i, b_i scaled by ``uncertainty_excitation_scale``; ``config`` itself when
+    ``supervisor.uncertainty_threshold`` is false."""
+    evaluation = config.evaluation
+    try:
+        uncertainty = uncertainty_from_parameters(
+            params, bank, load_model(params)[0], evaluation.whitening, evaluation.usable,
+            evaluation.window_samples)
+    except ValueError as error:
+        if isinstance(error, ParameterError):
+            raise
+        raise ParameterError(f'parameter supervisor.uncertainty_threshold: {error}') from None
+    if uncertainty is None:
+        return config
+    scale = np.where(uncertainty.applies, uncertainty.excitation_scale, 1.0)
+    evaluation = replace(evaluation, output_gain=scale * evaluation.output_gain,
+                         input_gain=scale * evaluation.input_gain)
+    return replace(config, evaluation=evaluation, uncertainty=uncertainty)

@@ -77,6 +77,14 @@
       mismatch_hypothesis: false
       mismatch_level_m_s: 5.0e-4     # e_y above this: alarms within the damper directions may be model mismatch
       mismatch_bound: 200.0          # ... unless a J_i > this x Th_i in the episode (+-30 % gives <= 74)
+      # thresholds matched to the model uncertainty (docs/supervisor.md "Thresholds matched
+      # to the uncertainty"): Th_i += sum_j bound_j x the windowed RMS of the residual's
+      # response to a scale error of K (j = stiffness) and C (damping), and a_i, b_i x scale
+      uncertainty_threshold: false
+      uncertainty_stiffness_bound: 0.05     # |delta_K| max (1)
+      uncertainty_damping_bound: 0.0        # |delta_C| max (1)
+      uncertainty_drift_time_constant_s: 10.0   # leak of the drift read from the velocities
+      uncertainty_excitation_scale: 0.0     # factor on the calibrated a_i, b_i when on
       stale_timeout_s: 0.5           # node: no complete sample this long (wall clock) -> STALE
       residual_input: merged         # node: /uio/residuals (merged) or /uio/residual_1..N (split)
       # constants of `calibrate` per uio.bank, each in a file of its own with the settings
