@@ -81,7 +81,7 @@
       # to the uncertainty"): Th_i += sum_j bound_j x the windowed RMS of the residual's
       # response to a scale error of K (j = stiffness) and C (damping), and a_i, b_i x scale
       uncertainty_threshold: false
-      uncertainty_stiffness_bound: 0.05     # |delta_K| max (1)
+      uncertainty_stiffness_bound: 0.06     # |delta_K| max (1): the calibrated +-5 % x 1.2
       uncertainty_damping_bound: 0.0        # |delta_C| max (1)
       uncertainty_drift_time_constant_s: 10.0   # leak of the drift read from the velocities
       uncertainty_excitation_scale: 0.0     # factor on the calibrated a_i, b_i when on
