@@ -103,6 +103,9 @@ def main() -> int:
     residuals, y, u = run.residuals, sim.measurement, sim.command
     n = len(times)
     config = offline.supervisor_config(params, bank)
+    # the uncertainty threshold (docs/supervisor.md "Thresholds matched to the uncertainty")
+    config_on = offline.supervisor_config(
+        load_parameters(overrides={'supervisor.uncertainty_threshold': True}), bank)
 
     def node_steps(module, cfg):
         supervisor = module.Supervisor(cfg)
@@ -119,8 +122,13 @@ def main() -> int:
     batch_s = cpu_seconds(lambda: supervise(config, times, residuals, y, u), args.repeats)
     node_s = cpu_seconds(lambda: node_steps(sys.modules['fdi_supervisor.supervisor'], config),
                          args.repeats)
+    on_batch_s = cpu_seconds(lambda: supervise(config_on, times, residuals, y, u), args.repeats)
+    on_node_s = cpu_seconds(
+        lambda: node_steps(sys.modules['fdi_supervisor.supervisor'], config_on), args.repeats)
     rows = [('supervise (batch, offline diagnosis)', batch_s),
             ('Supervisor.step one by one (node)', node_s),
+            ('supervise, uncertainty threshold on', on_batch_s),
+            ('Supervisor.step one by one, uncertainty threshold on', on_node_s),
             ('evaluate_segment (vectorised J, e; calibration)',
              cpu_seconds(lambda: evaluate_segment(config.evaluation, residuals, y, u),
                          args.repeats)),
@@ -139,6 +147,8 @@ def main() -> int:
     for label, seconds in rows:
         print(f'{label:50s} {seconds:7.3f} {seconds / n * 1e6:10.1f} '
               f'{args.seconds / seconds:12.0f}')
+    print(f'ratio uncertainty threshold on / off: supervise {on_batch_s / batch_s:.2f}, '
+          f'node step {on_node_s / node_s:.2f}')
     if args.before:
         print(f'ratio now / {args.before}: supervise {batch_s / old_batch_s:.2f}, '
               f'node step {node_s / old_node_s:.2f}')
