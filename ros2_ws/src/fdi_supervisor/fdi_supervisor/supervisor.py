@@ -412,10 +412,15 @@ class Supervisor:
             self.evaluator.reset()
             if self.uncertainty is not None:
                 self.uncertainty.reset()
+        if self.uncertainty is not None:    # tracking: minus delta_hat x r_delta
+            sample = (self.uncertainty.correct(sample[0]),) + sample[1:]
         evaluation, e_y, e_u = self.evaluator.step(*sample)
         if self.uncertainty is not None:    # from y up to k-1, like the excitation part
             self._uncertainty_part = self.uncertainty.step(sample[1])
         statuses, threshold = self._decide(time_ns, evaluation, e_y, e_u)
+        if self.uncertainty is not None and not (self.isolator.episode_open
+                                                 or self.isolator.latched_fault):
+            self.uncertainty.learn()        # never from a sample of an alarm episode
         return self._emit(time_ns, statuses, evaluation, threshold)
 
     def stale(self, time_ns: int, reason: str) -> Diagnosis:

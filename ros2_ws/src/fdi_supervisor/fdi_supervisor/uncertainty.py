@@ -35,6 +35,13 @@ gives ``J_i(r) <= J_i(noise) + sum_j |delta_j| J_i(r_delta,j)``, hence
 (theta_i, W_i, N_w of the calibration; ``delta_max`` the ``supervisor.uncertainty_*_bound``
 parameters; a', b' = ``uncertainty_excitation_scale`` x the calibrated a, b, for what the
 uncertainty response does not model).
+
+Tracking (optional, ``uncertainty_tracking_time_constant_s`` > 0): delta is estimated on
+line by recursive least squares with forgetting lambda = exp(-Ts / tau_t) on the whitened
+residuals of the observers the part applies to, ``w(k) = Phi(k) delta + noise`` with
+Phi(k) = [W r_delta,j(k)]_j, learning only while no alarm episode is open and no fault is
+latched (a fault must not be learnt as a softer building); the evaluated residual is then
+``r_i - sum_j delta_hat_j r_delta,j,i`` and ``delta_max`` bounds the tracking error.
 """
 
 from __future__ import annotations
@@ -83,6 +90,7 @@ class UncertaintyResponse:
     C: np.ndarray
     n_observers: int
     n_outputs: int
+    sample_time_s: float
 
     @property
     def order(self) -> int:
@@ -141,7 +149,7 @@ def uncertainty_response_system(bank, building: BuildingModel, drift_time_consta
     A[memory.start:memory.start + n, memory] = P[:n]
     B[memory.start:memory.start + n] = Q[:n]
     B[memory.start + n:] = np.eye(p)
-    return UncertaintyResponse(tuple(parameters), A, B, C, n_obs, p)
+    return UncertaintyResponse(tuple(parameters), A, B, C, n_obs, p, Ts)
 
 
 def uncertainty_response(system: UncertaintyResponse, measurement: np.ndarray) -> np.ndarray:
@@ -180,6 +188,9 @@ class UncertaintyThreshold:
     window_samples: int
     excitation_scale: float
     applies: np.ndarray
+    whitening_block: np.ndarray | None = None   # (sum rho_i, n_obs p): W_i stacked
+    tracking_pole: float = 0.0      # lambda of the RLS (0: no tracking)
+    tracking_prior: float = 1.0     # ridge on the RLS information (whitened units)
 
     @property
     def n_observers(self) -> int:
@@ -188,7 +199,8 @@ class UncertaintyThreshold:
 
 def make_uncertainty_threshold(system: UncertaintyResponse, whitening: Sequence[np.ndarray],
                                usable, bounds: Mapping[str, float], window_samples: int,
-                               excitation_scale: float, applies=None) -> UncertaintyThreshold:
+                               excitation_scale: float, applies=None,
+                               tracking_time_constant_s: float = 0.0) -> UncertaintyThreshold:
     """Whitening W_i of the calibration folded into the system's output; ``applies``
     (n_obs bool, default all): the observers whose threshold gets the uncertainty part."""
     n_obs, p = system.n_observers, system.n_outputs
@@ -212,9 +224,16 @@ def make_uncertainty_threshold(system: UncertaintyResponse, whitening: Sequence[
     whitened = np.vstack([W_block @ system.C[j * n_obs * p:(j + 1) * n_obs * p]
                           for j in range(len(system.parameters))])
     segments = np.concatenate([[0], np.cumsum(rank)[:-1]]).astype(int)
+    if not tracking_time_constant_s >= 0:
+        raise ValueError(f'tracking_time_constant_s must be >= 0, got '
+                         f'{tracking_time_constant_s}')
+    Ts = system.sample_time_s
+    pole = math.exp(-Ts / tracking_time_constant_s) if tracking_time_constant_s > 0 else 0.0
     return UncertaintyThreshold(system, whitened, segments, rank,
                                 np.array([float(bounds[n]) for n in system.parameters]),
-                                int(window_samples), float(excitation_scale), applies)
+                                int(window_samples), float(excitation_scale), applies,
+                                W_block, pole)
+
 
 
 class UncertaintyEvaluator:
@@ -232,6 +251,11 @@ class UncertaintyEvaluator:
                 self._sum[j * c.n_observers + i, start:start + c.rank[i]] = 1.0
         scale = np.where(c.rank > 0, 1.0 / (c.window_samples * np.maximum(c.rank, 1)), 0.0)
         self._scale = np.tile(scale, self._n_par).reshape(self._n_par, c.n_observers)
+        self._tracking = c.tracking_pole > 0
+        self.estimate = np.zeros(self._n_par)      # delta_hat (1), kept across resets
+        self._information = np.zeros((self._n_par, self._n_par))
+        self._moment = np.zeros(self._n_par)
+        self._regressor = self._target = None
         self.reset()
 
     def reset(self) -> None:
@@ -240,6 +264,32 @@ class UncertaintyEvaluator:
         self._state = np.zeros(c.system.order)
         self._window = np.zeros((c.window_samples, self._n_par * c.n_observers))
         self._slot = 0
+        self._regressor = self._target = None
+
+    def correct(self, residuals: np.ndarray) -> np.ndarray:
+        """(n_obs, p) residuals minus delta_hat x r_delta(k) where the part applies (call
+        before :meth:`step` of the same sample; the residuals unchanged without tracking)."""
+        if not self._tracking:
+            return residuals
+        c = self.constants
+        response = (c.system.C @ self._state).reshape(self._n_par, c.n_observers, -1)
+        self._regressor = (c.whitened_output @ self._state).reshape(self._n_par, -1)
+        self._target = c.whitening_block @ np.ravel(residuals)
+        offset = np.tensordot(self.estimate, response, axes=1)
+        return residuals - np.where(c.applies[:, None], offset, 0.0)
+
+    def learn(self) -> None:
+        """RLS update of delta_hat with the sample of the last :meth:`correct` (the
+        supervisor calls it only while no episode is open and no fault latched)."""
+        if self._regressor is None:
+            return
+        c = self.constants
+        phi, pole = self._regressor, c.tracking_pole
+        self._information = pole * self._information + phi @ phi.T
+        self._moment = pole * self._moment + phi @ self._target
+        self.estimate = np.linalg.solve(
+            self._information + c.tracking_prior * np.eye(self._n_par), self._moment)
+        self._regressor = None
 
     def response(self) -> np.ndarray:
         """J_delta (n_par, n_obs) of the window ending at the current sample."""
@@ -257,7 +307,8 @@ class UncertaintyEvaluator:
 
 # supervisor.* keys of the uncertainty threshold (read when uncertainty_threshold is true)
 PARAMETER_KEYS = ('uncertainty_stiffness_bound', 'uncertainty_damping_bound',
-                  'uncertainty_drift_time_constant_s', 'uncertainty_excitation_scale')
+                  'uncertainty_drift_time_constant_s', 'uncertainty_excitation_scale',
+                  'uncertainty_tracking_time_constant_s')
 
 
 def uncertainty_from_parameters(params: Mapping[str, Any], bank, building: BuildingModel,
@@ -276,7 +327,7 @@ def uncertainty_from_parameters(params: Mapping[str, Any], bank, building: Build
     for key, value in values.items():
         if value < 0 or (key == 'uncertainty_drift_time_constant_s' and value == 0):
             raise ParameterError(f'parameter supervisor.{key}: must be '
-                                 f'{"> 0" if "time" in key else ">= 0"}, got {value:g}')
+                                 f'{"> 0" if "drift" in key else ">= 0"}, got {value:g}')
     system = uncertainty_response_system(bank, building,
                                          values['uncertainty_drift_time_constant_s'])
     return make_uncertainty_threshold(
@@ -284,7 +335,8 @@ def uncertainty_from_parameters(params: Mapping[str, Any], bank, building: Build
         {'stiffness': values['uncertainty_stiffness_bound'],
          'damping': values['uncertainty_damping_bound']},
         window_samples, values['uncertainty_excitation_scale'],
-        applies=~bank.structure[:, list(bank.fault_names).index('ground_motion')])
+        applies=~bank.structure[:, list(bank.fault_names).index('ground_motion')],
+        tracking_time_constant_s=values['uncertainty_tracking_time_constant_s'])
 
 
 def with_uncertainty_threshold(config, params: Mapping[str, Any], bank):

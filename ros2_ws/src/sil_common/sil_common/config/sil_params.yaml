@@ -85,6 +85,7 @@
       uncertainty_damping_bound: 0.0        # |delta_C| max (1)
       uncertainty_drift_time_constant_s: 10.0   # leak of the drift read from the velocities
       uncertainty_excitation_scale: 0.0     # factor on the calibrated a_i, b_i when on
+      uncertainty_tracking_time_constant_s: 0.0   # > 0: RLS of delta (forgetting), 0: no tracking
       stale_timeout_s: 0.5           # node: no complete sample this long (wall clock) -> STALE
       residual_input: merged         # node: /uio/residuals (merged) or /uio/residual_1..N (split)
       # constants of `calibrate` per uio.bank, each in a file of its own with the settings
