@@ -147,3 +147,49 @@ def test_default_off_and_bad_parameters(setting):
         with pytest.raises(ParameterError, match=text) as error:
             closed_loop.supervisor_config(load_parameters(overrides=overrides), bank)
         assert '\n' not in str(error.value)
+
+
+TRACKING = ON | {'supervisor.uncertainty_tracking_time_constant_s': 2.0,
+                 'supervisor.uncertainty_stiffness_bound': 0.02,
+                 'supervisor.uncertainty_damping_bound': 0.02}
+
+
+def tracked(chain, bank, run_scenario):
+    """(supervisor, estimates (N, 2), summary levels (N,)) of a run with tracking on."""
+    config = closed_loop.supervisor_config(load_parameters(overrides=TRACKING), bank)
+    simulation = chain.simulate(run_scenario)
+    residuals = chain.residuals(simulation.measurement, simulation.command)
+    supervisor = Supervisor(config)
+    estimates, levels, episode = [], [], []
+    for k, (r, y, u) in enumerate(zip(residuals, simulation.measurement, simulation.command,
+                                      strict=True)):
+        diagnosis = supervisor.step(k * 1_000_000, r, y, u)
+        estimates.append(supervisor.uncertainty.estimate.copy())
+        levels.append(diagnosis.status('fdi').level)
+        episode.append(supervisor.isolator.episode_open
+                       or supervisor.isolator.latched_fault is not None)
+    return np.array(estimates), np.array(levels), np.array(episode)
+
+
+def test_tracking_finds_the_plant_scales(setting):
+    _, bank, _, chain = setting
+    estimates, levels, _ = tracked(chain, bank, scenario(1.2, 0.75, noise_std=1e-4,
+                                                         duration_s=3.0))
+    # the simulated plant has K x 1.2 and C x 0.75: delta = (0.2, -0.25); measured over
+    # the last second: stiffness within 1e-3, damping within 0.017
+    error = np.abs(estimates[-1000:] - [0.2, -0.25]).max(axis=0)
+    assert error[0] < 0.003 and error[1] < 0.025, error
+    assert set(levels[500:].tolist()) == {0}        # tracked: no alarm, bound 0.02 only
+
+
+def test_tracking_is_frozen_during_an_alarm_episode(setting):
+    _, bank, _, chain = setting
+    faulty = dataclasses.replace(scenario(1.1, noise_std=1e-4, duration_s=3.0), faults=(
+        dataclasses.replace(load_scenario('elcentro_actuator_fault').faults[0], start_s=2.0),))
+    estimates, levels, frozen = tracked(chain, bank, faulty)
+    start = int(np.argmax(frozen))
+    assert 2000 <= start < 2050 and frozen[start:].all()     # isolated and latched
+    assert np.abs(estimates[start - 1] - [0.1, 0.0]).max() < 0.01
+    # learning stops with the sample of the first alarm: delta_hat constant from there
+    assert (estimates[start:] == estimates[start - 1]).all()
+    assert (levels[start:] != 0).all()
