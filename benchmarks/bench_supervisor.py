@@ -106,6 +106,9 @@ def main() -> int:
     # the uncertainty threshold (docs/supervisor.md "Thresholds matched to the uncertainty")
     config_on = offline.supervisor_config(
         load_parameters(overrides={'supervisor.uncertainty_threshold': True}), bank)
+    config_tracking = offline.supervisor_config(load_parameters(overrides={
+        'supervisor.uncertainty_threshold': True,
+        'supervisor.uncertainty_tracking_time_constant_s': 2.0}), bank)
 
     def node_steps(module, cfg):
         supervisor = module.Supervisor(cfg)
@@ -125,10 +128,13 @@ def main() -> int:
     on_batch_s = cpu_seconds(lambda: supervise(config_on, times, residuals, y, u), args.repeats)
     on_node_s = cpu_seconds(
         lambda: node_steps(sys.modules['fdi_supervisor.supervisor'], config_on), args.repeats)
+    tracking_s = cpu_seconds(lambda: supervise(config_tracking, times, residuals, y, u),
+                             args.repeats)
     rows = [('supervise (batch, offline diagnosis)', batch_s),
             ('Supervisor.step one by one (node)', node_s),
             ('supervise, uncertainty threshold on', on_batch_s),
             ('Supervisor.step one by one, uncertainty threshold on', on_node_s),
+            ('supervise, uncertainty threshold and tracking on', tracking_s),
             ('evaluate_segment (vectorised J, e; calibration)',
              cpu_seconds(lambda: evaluate_segment(config.evaluation, residuals, y, u),
                          args.repeats)),
@@ -148,7 +154,8 @@ def main() -> int:
         print(f'{label:50s} {seconds:7.3f} {seconds / n * 1e6:10.1f} '
               f'{args.seconds / seconds:12.0f}')
     print(f'ratio uncertainty threshold on / off: supervise {on_batch_s / batch_s:.2f}, '
-          f'node step {on_node_s / node_s:.2f}')
+          f'node step {on_node_s / node_s:.2f}; '
+          f'with tracking: supervise {tracking_s / batch_s:.2f}')
     if args.before:
         print(f'ratio now / {args.before}: supervise {batch_s / old_batch_s:.2f}, '
               f'node step {node_s / old_node_s:.2f}')
