@@ -255,7 +255,16 @@ class UncertaintyEvaluator:
         self.estimate = np.zeros(self._n_par)      # delta_hat (1), kept across resets
         self._information = np.zeros((self._n_par, self._n_par))
         self._moment = np.zeros(self._n_par)
-        self._regressor = self._target = None
+        self._regressor = self._target = self._whitened = None
+        if self._tracking:
+            # one mat-vec gives the whitened response (regressor) and r_delta where the part
+            # applies (zero rows elsewhere: the other observers' residuals are not corrected)
+            system = c.system
+            rows = np.repeat(c.applies, system.n_outputs)
+            response = system.C.reshape(self._n_par, rows.size, system.order)
+            masked = np.where(rows[None, :, None], response, 0.0)
+            self._stacked = np.vstack([c.whitened_output, masked.reshape(-1, system.order)])
+            self._split = c.whitened_output.shape[0]
         self.reset()
 
     def reset(self) -> None:
@@ -264,19 +273,19 @@ class UncertaintyEvaluator:
         self._state = np.zeros(c.system.order)
         self._window = np.zeros((c.window_samples, self._n_par * c.n_observers))
         self._slot = 0
-        self._regressor = self._target = None
+        self._regressor = self._target = self._whitened = None
 
     def correct(self, residuals: np.ndarray) -> np.ndarray:
         """(n_obs, p) residuals minus delta_hat x r_delta(k) where the part applies (call
         before :meth:`step` of the same sample; the residuals unchanged without tracking)."""
         if not self._tracking:
             return residuals
-        c = self.constants
-        response = (c.system.C @ self._state).reshape(self._n_par, c.n_observers, -1)
-        self._regressor = (c.whitened_output @ self._state).reshape(self._n_par, -1)
-        self._target = c.whitening_block @ np.ravel(residuals)
-        offset = np.tensordot(self.estimate, response, axes=1)
-        return residuals - np.where(c.applies[:, None], offset, 0.0)
+        out = self._stacked @ self._state
+        self._whitened = out[:self._split]          # reused by step() for this state
+        self._regressor = self._whitened.reshape(self._n_par, -1)
+        self._target = self.constants.whitening_block @ np.ravel(residuals)
+        offset = self.estimate @ out[self._split:].reshape(self._n_par, -1)
+        return residuals - offset.reshape(np.shape(residuals))
 
     def learn(self) -> None:
         """RLS update of delta_hat with the sample of the last :meth:`correct` (the
@@ -287,8 +296,14 @@ class UncertaintyEvaluator:
         phi, pole = self._regressor, c.tracking_pole
         self._information = pole * self._information + phi @ phi.T
         self._moment = pole * self._moment + phi @ self._target
-        self.estimate = np.linalg.solve(
-            self._information + c.tracking_prior * np.eye(self._n_par), self._moment)
+        information = self._information + c.tracking_prior * np.eye(self._n_par)
+        if self._n_par == 2:        # closed form: numpy's solve costs more than the rest
+            (a, b), (_, d) = information.tolist()
+            m0, m1 = self._moment.tolist()
+            det = a * d - b * b
+            self.estimate = np.array([(d * m0 - b * m1) / det, (a * m1 - b * m0) / det])
+        else:
+            self.estimate = np.linalg.solve(information, self._moment)
         self._regressor = None
 
     def response(self) -> np.ndarray:
@@ -298,7 +313,8 @@ class UncertaintyEvaluator:
     def step(self, measurement) -> np.ndarray:
         """y(k) (p,) m/s -> sum_j delta_max,j J_delta,j,i(k) (n_obs,), from y up to k-1."""
         c = self.constants
-        whitened = c.whitened_output @ self._state
+        whitened = c.whitened_output @ self._state if self._whitened is None else self._whitened
+        self._whitened = None
         self._window[self._slot] = self._sum @ (whitened * whitened)
         self._slot = (self._slot + 1) % c.window_samples
         self._state = c.system.A @ self._state + c.system.B @ np.asarray(measurement, float)
