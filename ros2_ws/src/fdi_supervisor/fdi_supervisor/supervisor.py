@@ -60,6 +60,11 @@ from fdi_supervisor.isolation import (
     IsolationState,
     Isolator,
 )
+from fdi_supervisor.uncertainty import (
+    UncertaintyEvaluator,
+    UncertaintyThreshold,
+    with_uncertainty_threshold,
+)
 from sil_common.contract import MODEL_MISMATCH
 from sil_common.parameters import ParameterError, get_float, get_str
 
@@ -129,6 +134,7 @@ class SupervisorConfig:
     isolation_window_ns: int = 0    # an episode names a component only this long (0: always)
     episode_hold_ns: int = 0         # no alarm this long ends an isolated episode; 0: never
     ending_faults: tuple[str, ...] | None = None   # faults whose episodes end; None: all
+    uncertainty: UncertaintyThreshold | None = None   # Th_i part matched to the model error
 
     @property
     def components(self) -> list[str]:
@@ -173,7 +179,7 @@ class SupervisorConfig:
         if not params.get('supervisor.mismatch_hypothesis', False):
             settings['mismatch_level_m_s'] = None     # the hypothesis off: decided as before
         try:
-            return make_supervisor_config(
+            config = make_supervisor_config(
                 residual_covariance_m2_s2=calibration.covariance,
                 noise_threshold=calibration.noise_threshold,
                 output_gain_s_per_m=calibration.output_gain,
@@ -188,6 +194,7 @@ class SupervisorConfig:
             where = (f'{path}: {error.argument}' if error.argument in CALIBRATED
                      else f'parameter supervisor.{error.argument}')
             raise ParameterError(f'{where}: {error.problem}') from None
+        return with_uncertainty_threshold(config, params, bank)
 
 
 # supervisor.* settings that make_supervisor_config takes (the adapter reads each once)
@@ -488,6 +495,8 @@ class Supervisor:
         self._not_evaluated.flags.writeable = False
         self._cache: dict[Any, tuple[ComponentStatus, ...]] = {}
         self._statistic: np.ndarray | None = None     # CUSUM S_i of the last sample
+        self.uncertainty = None if c.uncertainty is None else UncertaintyEvaluator(c.uncertainty)
+        self._uncertainty_part = None
 
     def step(self, time_ns: int, residuals, measurement, command) -> Diagnosis:
         """One sample: residuals (n_obs, p) m/s, measurement y (p,) m/s, command u (m,) N.
@@ -501,12 +510,23 @@ class Supervisor:
         if sample is None:
             if kind == INVALID:
                 self.evaluator.reset()
+                if self.uncertainty is not None:
+                    self.uncertainty.reset()
             return self._emit(time_ns, self._stale(reason), self._not_evaluated,
                               self._not_evaluated)
         if kind == RESTART:
             self.evaluator.reset()
+            if self.uncertainty is not None:
+                self.uncertainty.reset()
+        if self.uncertainty is not None:    # tracking: minus delta_hat x r_delta
+            sample = (self.uncertainty.correct(sample[0]),) + sample[1:]
         evaluation, e_y, e_u = self.evaluator.step(*sample)
+        if self.uncertainty is not None:    # from y up to k-1, like the excitation part
+            self._uncertainty_part = self.uncertainty.step(sample[1])
         statuses, threshold = self._decide(time_ns, evaluation, e_y, e_u)
+        if self.uncertainty is not None and not (self.isolator.episode_open
+                                                 or self.isolator.latched_fault):
+            self.uncertainty.learn()        # never from a sample of an alarm episode
         return self._emit(time_ns, statuses, evaluation, threshold, self._statistic)
 
     def reset(self) -> None:
@@ -553,6 +573,8 @@ class Supervisor:
         e_u = min(previous_u, self._held[1])
         self._held = (e_y, e_u)
         base_threshold = evaluation_threshold(c.evaluation, e_y, e_u)
+        if self.uncertainty is not None:
+            base_threshold = base_threshold + self._uncertainty_part
         threshold = leakage_threshold(base_threshold, evaluation, c.evaluation.usable,
                                       c.leakage_ratio)
         sequential = c.evaluation.sequential

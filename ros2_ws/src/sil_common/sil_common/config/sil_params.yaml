@@ -102,6 +102,15 @@
       sequential_reference: 2.0      # kappa_q: CUSUM drift in a still building, x the noise energy
       sequential_safety_factor: 1.2  # kappa_e = this x the least excitation drift of the calibration
       sequential_cap: 2.0            # S_i capped at this x its limit h_i (the alarm ends soon after a fault)
+      # thresholds matched to the model uncertainty (docs/supervisor.md "Thresholds matched
+      # to the uncertainty"): Th_i += sum_j bound_j x the windowed RMS of the residual's
+      # response to a scale error of K (j = stiffness) and C (damping), and a_i, b_i x scale
+      uncertainty_threshold: false
+      uncertainty_stiffness_bound: 0.06     # |delta_K| max (1): the calibrated +-5 % x 1.2
+      uncertainty_damping_bound: 0.0        # |delta_C| max (1)
+      uncertainty_drift_time_constant_s: 10.0   # leak of the drift read from the velocities
+      uncertainty_excitation_scale: 0.0     # factor on the calibrated a_i, b_i when on
+      uncertainty_tracking_time_constant_s: 0.0   # > 0: RLS of delta (forgetting), 0: no tracking
       stale_timeout_s: 0.5           # node: no complete sample this long (wall clock) -> STALE
       residual_input: merged         # node: /uio/residuals (merged) or /uio/residual_1..N (split)
       # constants of `calibrate` per uio.bank, each in a file of its own with the settings
