@@ -288,12 +288,20 @@ def test_the_failed_driver_leaves_damper_2_at_0_v_whatever_the_command(runs):
 
 
 def test_residuals_and_diagnoses_equal_the_offline_chain(runs):
-    """The bank and supervisor nodes got the command's force field (the desired force, as
-    the offline chain's bank): their residuals equal the offline chain's to rounding."""
+    """The bank and supervisor nodes run the damper-aware monitor of the offline chain (the
+    bank on the load cells, a damper-model residual per damper fed the voltages, e_u = the
+    load cells): their residuals equal the offline chain's to rounding, the damper rows
+    last (observer_<n_obs+i>) with their value in column story_1."""
     _, graph, offline, chain, _ = runs
     node = read_joint_states(graph.raw(contract.RESIDUALS))
+    n_rows, p = chain.residuals.shape[1:]
+    n_bank = contract.n_observers(3, 3)
+    assert n_rows == n_bank + 3
+    assert list(node.names) == contract.residual_names(n_rows, p)
+    rows = node.velocity.reshape(chain.residuals.shape)
+    assert np.all(rows[:, n_bank:, 1:] == 0) and np.abs(rows[:, n_bank:, 0]).max() > 100
     scale = np.abs(chain.residuals).max(axis=(0, 2))
-    difference = np.abs(node.velocity.reshape(chain.residuals.shape) - chain.residuals)
+    difference = np.abs(rows - chain.residuals)
     assert np.all(difference.max(axis=(0, 2)) <= 1e-9 * scale + 1e-18)
     def decisions(bag):     # not the wall-clock watchdog's STALE after the run
         out = []
@@ -313,12 +321,23 @@ def test_residuals_and_diagnoses_equal_the_offline_chain(runs):
 
 
 def test_the_run_summary_shows_the_diagnosis_and_the_bag_reads_back(runs):
-    stdout, _, _, chain, path = runs
-    rows = {line.split()[0]: line for line in stdout.splitlines()
+    """The damper-aware diagnosis, as the offline chain decides it: damper 2's driver
+    failure isolated (its first ERROR sample); the isolated damper fault stays ERROR until
+    reset, so the later load-cell bias is not named (the offline chain names it neither)."""
+    stdout, _, offline, chain, path = runs
+    diagnosis = closed_loop.diagnose(MR, closed_loop.design(MR), chain)
+    isolated_s = diagnosis.first_time_s('actuator_2', contract.ERROR)
+    assert isolated_s is not None and 1.2 < isolated_s < 1.2 + 1.0     # within the 1 s target
+    assert diagnosis.first_time_s('load_cell_3', contract.ERROR) is None
+    rows = {line.split()[0]: line.split() for line in stdout.splitlines()
             if line.startswith(('actuator_2 ', 'load_cell_3 '))}
-    assert rows['actuator_2'].split()[1] == '1.200'
-    assert rows['load_cell_3'].split()[1] == '1.800'
-    assert 'last decision (t = 2.499 s)' in stdout
+    assert rows['actuator_2'][1:4] == ['1.200', f'{isolated_s:.3f}', f'{isolated_s - 1.2:.3f}s']
+    assert rows['actuator_2'][-1] == 'isolated'
+    assert rows['load_cell_3'][1:3] == ['1.800', '-'] and rows['load_cell_3'][-1] == 'MISSED'
+    _, statuses = cdr.decode_diagnostic_array(offline.raw(contract.DIAGNOSIS).data[-1])
+    assert statuses[-1].message.startswith('fault isolated: actuator_2 (onset ')
+    assert (f'last decision (t = 2.499 s): ERROR - {statuses[-1].message}'
+            in stdout.splitlines())
     record = load_record(path)
     np.testing.assert_array_equal(record.measured_force, chain.simulation.measured_force)
     np.testing.assert_array_equal(record.voltage, chain.simulation.command)

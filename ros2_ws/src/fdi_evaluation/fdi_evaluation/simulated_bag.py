@@ -29,18 +29,24 @@ def write_simulated_bag(path: Path | str, params: Mapping[str, Any], scenario, *
     """Simulate ``scenario`` in closed loop with the monitor and write its bag.
 
     ``residuals``: ``'merged'`` records /uio/residuals (the one-node bank), ``'split'``
-    /uio/residual_1..N (the eight-node form)."""
+    /uio/residual_1..N (the eight-node form). With MR dampers the monitor is the
+    damper-aware one (``closed_loop.design``: an ExtendedDesign), its /uio/residuals of
+    n_obs + m observers (the damper rows last, their value in column story_1), the merged
+    form only, as on the graph."""
     from fdi_evaluation.closed_loop import design, diagnose, run
 
     _, model = load_model(params)
     if get_str(params, 'building.actuator', ACTUATORS) == 'mr':   # before simulating
         contract.check_load_cells(model.n_outputs, model.n_inputs)
+        if residuals != 'merged':
+            raise ValueError("residuals='split' (the eight-node form) needs ideal actuators: "
+                             'with MR dampers the graph runs the one-node bank')
     bank = design(params)
     closed_loop = run(params, bank, scenario)
     diagnosis = diagnose(params, bank, closed_loop)
     sim = closed_loop.simulation
     n, m = sim.measurement.shape[1], sim.command.shape[1]
-    n_obs = len(bank.observers)
+    n_obs = closed_loop.residuals.shape[1]     # MR: the bank's observers + the damper rows
     stories = contract.story_names(n)
     # MR dampers: load cells in the measurement's effort, voltages in the command's
     # position, the desired force in its effort (docs/interfaces.md)

@@ -15,6 +15,13 @@ latched WARN): the service ``/fdi/reset`` (std_srvs/srv/Trigger) at once, or the
 parameter ``supervisor.reset_at_s`` (sim time, s; negative: none) before the first sample
 stamped at or after it (``ros2 param set /supervisor supervisor.reset_at_s 0.0``: the
 next sample).
+
+MR dampers (``building.actuator: mr``): the damper-aware monitor (docs/mr_damper.md
+"Monitoring"): the config of the ExtendedDesign (``uio_bank.extended``, calibration
+``supervisor.calibration_files.robust_mr`` / ``paper_mr``), residuals of n_obs + m rows,
+and e_u = the measured damper forces, read with y_k from the one /building/measurement
+message (``velocity`` and ``effort``): no /control/command subscription, two deliveries
+per sample. The merged residual input only (the eight-node form runs ideal actuators).
 """
 
 from __future__ import annotations
@@ -43,11 +50,13 @@ from sil_common.contract import (
     RESET,
     WAITING_FOR_DATA,
 )
+from sil_common.mr_damper import ACTUATORS
 from sil_common.pairing import StampPairer
 from sil_common.parameters import ParameterError, get_float, get_str
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 from sil_common.ros_diagnostics import node_updater
 from uio_bank.bank import bank_from_parameters
+from uio_bank.extended import extended_from_parameters
 
 WATCHDOG_PERIOD_S = 0.1       # wall clock
 RESIDUAL_INPUTS = ('merged', 'split')
@@ -66,23 +75,35 @@ class SupervisorNode(Node):
                          **kwargs)
         params = node_parameters(self)
         bank = bank_from_parameters(params)
+        # MR dampers: the supervisor of the extended design, e_u = the load cells
+        self.mr = get_str(params, 'building.actuator', ACTUATORS) == 'mr'
+        if self.mr:
+            bank = extended_from_parameters(params, bank)
         # relative calibration file names: beside the --params-file first
         self.supervisor = Supervisor(SupervisorConfig.from_parameters(
             params, bank, params_file_dirs(sys.argv)))
         self.stale_timeout_s = get_float(params, 'supervisor.stale_timeout_s')
         self.n_observers, self.n_outputs = len(bank.usable), bank.n_outputs
         self.merged = get_str(params, 'supervisor.residual_input', RESIDUAL_INPUTS) == 'merged'
+        if self.mr and not self.merged:
+            raise ParameterError('supervisor.residual_input: split needs ideal actuators (the '
+                                 'eight-node form); with MR dampers (building.actuator: mr) '
+                                 'the one-node bank\'s merged /uio/residuals')
         residual_topics = ([contract.RESIDUALS] if self.merged
                            else contract.residual_topics(self.n_observers))
-        self.topics = residual_topics + [MEASUREMENT, COMMAND]
+        # the excitation's inputs: y_k and e_u (the commanded forces; MR: the load cells,
+        # in the measurement message itself)
+        self.input_topics = [MEASUREMENT] if self.mr else [MEASUREMENT, COMMAND]
+        self.topics = residual_topics + self.input_topics
         # values unchecked: the supervisor answers a bad one with a STALE diagnosis
         self.pairer = StampPairer(self.topics,
                                   sample_time_ns=self.supervisor.config.sample_time_ns)
         self.publisher = self.create_publisher(DiagnosticArray, DIAGNOSIS, SAMPLE_QOS)
         for topic in self.topics:
-            field = 'effort' if topic == COMMAND else 'velocity'
+            fields = (('velocity', 'effort') if self.mr and topic == MEASUREMENT
+                      else ('effort',) if topic == COMMAND else ('velocity',))
             self.create_subscription(JointState, topic,
-                                     lambda data, t=topic, f=field: self.on_message(t, f, data),
+                                     lambda data, t=topic, f=fields: self.on_message(t, f, data),
                                      SAMPLE_QOS, raw=True)
         self.samples = 0
         self.undecodable = 0
@@ -117,10 +138,11 @@ class SupervisorNode(Node):
                 'data gaps (gaps)': self.supervisor.intake.counts['gaps']}),
             health.LagTask('lag', self.lag_samples, self.sample_time_ns / 1e9))
 
-    def on_message(self, topic: str, field: str, data: bytes) -> None:
-        # bytes that do not decode give an empty vector: that sample is STALE like NaN;
+    def on_message(self, topic: str, fields: tuple[str, ...], data: bytes) -> None:
+        # bytes that do not decode give empty vectors: that sample is STALE like NaN;
         # without a readable stamp the message is dropped (the watchdog reports STALE)
-        stamp, values, problem = cdr.joint_state_values(data, field)
+        stamp, arrays, problem = cdr.joint_state_arrays(data, fields)
+        values = arrays if len(arrays) > 1 else arrays[0]
         if problem is not None:
             self.undecodable += 1
             self.get_logger().warning(f'{topic}: {problem} ({self.undecodable} undecodable '
@@ -137,9 +159,13 @@ class SupervisorNode(Node):
             if self.reset_at_ns is not None and time_ns >= self.reset_at_ns:
                 self.reset_at_ns = None
                 self.get_logger().info(f'{self.reset()} ({RESET_AT})')
-            residuals = self.residual_array([parts[t] for t in self.topics[:-2]])
+            n_inputs = len(self.input_topics)
+            residuals = self.residual_array([parts[t] for t in self.topics[:-n_inputs]])
+            # MR: (velocities, load cells) of the one measurement message
+            measurement, command = (parts[MEASUREMENT] if self.mr
+                                    else (parts[MEASUREMENT], parts[COMMAND]))
             diagnosis = self.last_diagnosis = self.supervisor.step(
-                time_ns, residuals, parts[MEASUREMENT], parts[COMMAND])
+                time_ns, residuals, measurement, command)
             if contract.diagnosis_due(self.samples, diagnosis.changed):
                 self.publisher.publish(to_bytes(diagnosis))
             self.samples += 1
@@ -213,8 +239,8 @@ class SupervisorNode(Node):
         return 0 if newest is None else max(0, newest - self.last_time_ns) // self.sample_time_ns
 
 
-# off the command path: its three streams of a few samples are taken per wake-up (at most
-# one per 5 ms: sil_common.ros.SampleLoop), at up to 5 ms of diagnosis latency
+# off the command path: its three streams (two with MR dampers) of a few samples are taken
+# per wake-up (at most one per 5 ms: sil_common.ros.SampleLoop), at up to 5 ms of diagnosis latency
 BATCH_PERIOD_S = 0.005
 
 

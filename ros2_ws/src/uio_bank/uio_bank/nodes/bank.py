@@ -6,6 +6,14 @@ observer_<i>/story_<j>, ``velocity`` = every observer's r_k (m/s), stamp t_k. Th
 single-observer node (observer.py) publishes its /uio/residual_<i> instead (``name``
 story_1..n). The bank design comes from the ``uio.*`` parameters. All streams are CDR
 bytes (``sil_common.cdr``): no rclpy message conversion per sample.
+
+MR dampers (``building.actuator: mr``): the damper-aware monitor of the offline chain
+(``uio_bank.extended``, docs/mr_damper.md "Monitoring"): the bank runs on the measured
+forces (the measurement's ``effort``, read in the same decoding as its ``velocity``) and
+one Bouc-Wen damper-model residual per damper is fed the command's ``position``
+(voltages); /uio/residuals then has n_obs + m observers, the damper rows
+observer_<n_obs+i> with their value (N) in column story_1 and zeros after it. The
+one-node bank only: the eight-node form is refused with a one-line error.
 """
 
 from __future__ import annotations
@@ -16,10 +24,13 @@ from sensor_msgs.msg import JointState
 
 from sil_common import cdr, contract
 from sil_common import diagnostics as health
+from sil_common.mr_damper import ACTUATORS
 from sil_common.pairing import StampPairer
+from sil_common.parameters import ParameterError, get_str
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 from sil_common.ros_diagnostics import node_updater
 from uio_bank.bank import bank_from_parameters
+from uio_bank.extended import ExtendedResiduals, extended_from_parameters
 from uio_bank.runtime import ResidualBank
 
 
@@ -30,12 +41,23 @@ class UioBankNode(Node):
         params = node_parameters(self)
         self.design = bank_from_parameters(params)
         model = self.design.model
-        self.bank = ResidualBank(self.design, observers if observers is not None
-                                 else self.selected_observers(params))
-        p = model.n_outputs
+        self.mr = get_str(params, 'building.actuator', ACTUATORS) == 'mr'
+        p, m = model.n_outputs, model.n_inputs
+        if self.mr:
+            if observers is not None or self.selected_observers(params) is not None:
+                raise ParameterError('the eight-node form (uio_observer) runs ideal actuators '
+                                     'only: with MR dampers (building.actuator: mr) run the '
+                                     'one-node bank (uio_bank)')
+            self.extended = extended_from_parameters(params, self.design)
+            self.bank = ExtendedResiduals(self.extended)
+            n_residuals = self.extended.n_observers
+        else:
+            self.bank = ResidualBank(self.design, observers if observers is not None
+                                     else self.selected_observers(params))
+            n_residuals = len(self.bank.observers)
         if observers is None and self.selected_observers(params) is None:
             # the one-node bank: every residual of a sample in one message
-            names = contract.residual_names(len(self.bank.observers), p)
+            names = contract.residual_names(n_residuals, p)
             self.publishers_ = [self.create_publisher(JointState, contract.RESIDUALS,
                                                       SAMPLE_QOS)]
         else:
@@ -43,16 +65,24 @@ class UioBankNode(Node):
             self.publishers_ = [self.create_publisher(JointState, contract.residual_topic(i),
                                                       SAMPLE_QOS) for i in self.bank.observers]
         self.residual_bytes = cdr.JointStateEncoder(names, n_velocity=len(names))
-        self.pairer = StampPairer({contract.MEASUREMENT: model.n_outputs,
-                                   contract.COMMAND: model.n_inputs},
+        # MR: the measurement is [y_k, f_k] (p + m), the command the voltages v_k (m)
+        self.pairer = StampPairer({contract.MEASUREMENT: p + m if self.mr else p,
+                                   contract.COMMAND: m},
                                   sample_time_ns=contract.sample_time_ns(model.sample_time))
         self.rejected = 0
-        self.create_subscription(JointState, contract.MEASUREMENT,
-                                 lambda data: self.on_bytes(data, 'velocity', True), SAMPLE_QOS,
-                                 raw=True)
-        self.create_subscription(JointState, contract.COMMAND,
-                                 lambda data: self.on_bytes(data, 'effort', False), SAMPLE_QOS,
-                                 raw=True)
+        if self.mr:
+            self.create_subscription(JointState, contract.MEASUREMENT, self.on_mr_measurement,
+                                     SAMPLE_QOS, raw=True)
+            self.create_subscription(JointState, contract.COMMAND,
+                                     lambda data: self.on_bytes(data, 'position', False),
+                                     SAMPLE_QOS, raw=True)
+        else:
+            self.create_subscription(JointState, contract.MEASUREMENT,
+                                     lambda data: self.on_bytes(data, 'velocity', True),
+                                     SAMPLE_QOS, raw=True)
+            self.create_subscription(JointState, contract.COMMAND,
+                                     lambda data: self.on_bytes(data, 'effort', False),
+                                     SAMPLE_QOS, raw=True)
         counters = self.pairer.counters
         self.sample_time_ns = contract.sample_time_ns(model.sample_time)
         self.health = node_updater(
@@ -63,8 +93,12 @@ class UioBankNode(Node):
                 'invalid: NaN or wrong size (messages)': counters.invalid}),
             health.LagTask('lag', self.pairing_lag_samples, model.sample_time))
         blind = [o.number for o in self.design.observers if not self.design.usable[o.number - 1]]
-        self.get_logger().info(f'{self.design.kind} bank, observers {list(self.bank.observers)}'
-                               + (f'; blind (residual identically zero): {blind}' if blind else ''))
+        observed = (f'{self.extended.kind}: bank on the load cells, observers 1..'
+                    f'{self.design.n_observers}, damper models {self.design.n_observers + 1}..'
+                    f'{n_residuals}' if self.mr
+                    else f'{self.design.kind} bank, observers {list(self.bank.observers)}')
+        self.get_logger().info(observed + (f'; blind (residual identically zero): {blind}'
+                                           if blind else ''))
 
     def selected_observers(self, params) -> tuple[int, ...] | None:
         return None
@@ -86,6 +120,21 @@ class UioBankNode(Node):
         # undecodable values arrive empty: the pairer counts them invalid like NaN
         self.on_values(stamp, values, is_measurement)
 
+    def on_mr_measurement(self, data: bytes) -> None:
+        """The MR measurement: velocities and load cells from one decoding, paired as one
+        vector [y_k, f_k]; a message without its p + m values is counted invalid."""
+        stamp, (velocity, force), problem = cdr.joint_state_arrays(data, ('velocity', 'effort'))
+        if stamp is None:
+            self.pairer.reject('invalid', problem)
+            self.warn_skipped()
+            return
+        model = self.design.model
+        if velocity.size == model.n_outputs and force.size == model.n_inputs:
+            values = np.concatenate([velocity, force])
+        else:      # e.g. no load cells (an ideal-actuator simulator): the wrong size
+            values = velocity[:0]
+        self.on_values(stamp, values, True)
+
     def on_sample(self, msg: JointState, values, is_measurement: bool) -> None:
         """Typed entry point (benchmarks/bench_uio.py hands messages over directly)."""
         self.on_values(contract.stamp_to_ns(msg.header.stamp), values, is_measurement)
@@ -98,7 +147,11 @@ class UioBankNode(Node):
             self.bank.reset()
             self.get_logger().warning(f'{self.pairer.last_problem}; observers reset')
         for time_ns, parts in released:
-            residuals = self.bank.step(parts[contract.MEASUREMENT], parts[contract.COMMAND])
+            if self.mr:
+                measured, p = parts[contract.MEASUREMENT], self.design.n_outputs
+                residuals = self.bank.step(measured[:p], measured[p:], parts[contract.COMMAND])
+            else:
+                residuals = self.bank.step(parts[contract.MEASUREMENT], parts[contract.COMMAND])
             if len(self.publishers_) == 1:
                 self.publishers_[0].publish(self.residual_bytes.encode(
                     time_ns, velocity=np.concatenate(residuals).tolist()))
