@@ -190,6 +190,10 @@ def main() -> int:
         simulator = BuildingSimulator(params, scenario)
         if simulator.mr:     # the measurement carries one load cell per story name
             check_load_cells(simulator.model.n_stories, simulator.model.n_dampers)
+            if args.bank == 'eight' and not args.single_process:
+                raise ValueError('--bank eight: the eight-node form runs ideal actuators only; '
+                                 'with MR dampers the one-node bank runs the damper-aware '
+                                 'monitor (--bank one)')
         args.mode = args.mode or params['simulator.mode']
         if args.mode not in ('lockstep', 'realtime'):
             raise ValueError(f'{params_file}: simulator.mode {args.mode!r} is not lockstep or '

@@ -21,12 +21,14 @@ from building_sim.scenario import load_scenario
 from fdi_evaluation import closed_loop
 from fdi_evaluation.bag_analysis import load_record
 from fdi_evaluation.simulated_bag import write_simulated_bag
+from fdi_supervisor.supervisor import supervise
 from lqr_controller.clipped_optimal import ClippedOptimalController, clipped_optimal_voltage
 from sil_bag.reader import read_bag, read_joint_states
+from sil_bag.topics import contract_topics
 from sil_common import cdr, contract, mr_damper
 from sil_common.model import load_model
 from sil_common.mr_damper import DamperSettings
-from sil_common.parameters import default_parameter_file, load_parameters
+from sil_common.parameters import ParameterError, default_parameter_file, load_parameters
 
 ROOT = Path(__file__).resolve().parent.parent
 MR_FILE = default_parameter_file().parent / 'sil_params_mr.yaml'
@@ -190,6 +192,114 @@ def test_simulator_node_applies_the_command_s_position_as_volts(tmp_path):
         np.testing.assert_array_equal(node.sim.damper_state.u_V, reference.damper_state.u_V)
         assert np.all(reference.damper_state.u_V[[0, 1]] > 0)     # the volts did act
         node.destroy_node()
+
+
+# -- the bank and supervisor nodes in MR mode: the damper-aware monitor -----------------------
+@pytest.fixture(scope='module')
+def short_mr():
+    """0.3 s of the shipped MR scenario offline, with the extended residuals and decisions."""
+    design = closed_loop.design(MR)
+    scenario = load_scenario(MR['simulator.scenario']).replace(duration_s=0.3)
+    chain = closed_loop.run(MR, design, scenario)
+    sim = chain.simulation
+    batch = supervise(closed_loop.supervisor_config(MR, design), chain.time_ns,
+                      chain.residuals, sim.measurement, sim.measured_force)
+    return design, chain, batch
+
+
+def _deliver(node, topic: str, data: bytes) -> None:
+    """Through the node's own subscription callback of ``topic``."""
+    (subscription,) = [s for s in node.subscriptions if s.topic_name == topic]
+    subscription.callback(data)
+
+
+def test_bank_node_runs_the_extended_residuals_on_load_cells_and_voltages(ros, short_mr):
+    """Residuals = the offline chain's (bank on the measured forces by the batch recursion,
+    damper models fed the voltages): n_obs + m rows per message; a measurement without its
+    load cells is counted invalid; the eight-node form is refused in one line."""
+    from uio_bank.nodes.bank import UioBankNode
+    design, chain, _ = short_mr
+    sim = chain.simulation
+    node = UioBankNode()
+    node.publishers_ = [Published()]
+    measurement, command = contract.measurement_encoder(3, 3), contract.command_encoder(3, True)
+    for k, t in enumerate(chain.time_ns.tolist()):
+        _deliver(node, contract.MEASUREMENT, measurement.encode(
+            t, velocity=sim.measurement[k], effort=sim.measured_force[k]))
+        _deliver(node, contract.COMMAND, command.encode(
+            t, position=sim.command[k], effort=sim.desired_force[k]))
+    end = int(chain.time_ns[-1]) + 10**6
+    _deliver(node, contract.MEASUREMENT,
+             contract.measurement_encoder(3).encode(end, velocity=sim.measurement[-1]))
+    assert node.pairer.counters.invalid == 1
+    published = [cdr.decode_joint_state(d) for d in node.publishers_[0]]
+    assert [m.stamp_ns for m in published] == chain.time_ns.tolist()
+    assert {m.names for m in published} == {tuple(contract.residual_names(design.n_observers,
+                                                                          3))}
+    got = np.array([m.velocity for m in published]).reshape(chain.residuals.shape)
+    scale = np.abs(chain.residuals).max(axis=(0, 2))
+    assert np.all(np.abs(got - chain.residuals).max(axis=(0, 2)) <= 1e-9 * scale + 1e-18)
+    node.destroy_node()
+
+
+def test_the_eight_node_form_is_refused_with_mr_dampers_in_one_line():
+    """Its per-observer topics have no place for the damper rows: the observer node and a
+    split-input supervisor refuse (run_sil.py --bank eight too, before any node starts)."""
+    from ros_harness import ros_graph
+
+    from fdi_supervisor.nodes.supervisor import SupervisorNode
+    from uio_bank.nodes.observer import UioObserverNode
+    with ros_graph('building.actuator:=mr', 'controller.kind:=clipped_optimal', 'observer:=5',
+                   'supervisor.residual_input:=split'):
+        for node, words in ((UioObserverNode, 'eight-node form'), (SupervisorNode, 'split')):
+            with pytest.raises(ParameterError, match=words) as error:
+                node()
+            assert '\n' not in str(error.value)
+    run = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_sil.py'), '--params',
+                          str(MR_FILE), '--bank', 'eight', '--no-record'],
+                         text=True, capture_output=True, timeout=120)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == [
+        'error: --bank eight: the eight-node form runs ideal actuators only; with MR dampers '
+        'the one-node bank runs the damper-aware monitor (--bank one)']
+
+
+def test_supervisor_node_takes_e_u_from_the_measurement_s_load_cells(ros, short_mr):
+    """Two subscriptions (/uio/residuals, /building/measurement: no /control/command), the
+    config of the extended design: every sample's J_i, Th_i and statuses equal the batch
+    supervisor's on (residuals, y, load cells); a measurement without load cells is STALE."""
+    from fdi_supervisor.nodes.supervisor import SupervisorNode
+    _, chain, batch = short_mr
+    sim = chain.simulation
+    node = SupervisorNode()
+    node.publisher = Published()
+    topics = {s.topic_name for s in node.subscriptions} & set(contract_topics(0, clock=True))
+    assert topics == {contract.RESIDUALS, contract.MEASUREMENT}
+    n_rows = chain.residuals.shape[1]
+    residual_bytes = cdr.JointStateEncoder(contract.residual_names(n_rows, 3),
+                                           n_velocity=n_rows * 3)
+    measurement = contract.measurement_encoder(3, 3)
+    evaluated = 0
+    for k, t in enumerate(chain.time_ns.tolist()):
+        _deliver(node, contract.RESIDUALS, residual_bytes.encode(
+            t, velocity=chain.residuals[k].ravel()))
+        _deliver(node, contract.MEASUREMENT, measurement.encode(
+            t, velocity=sim.measurement[k], effort=sim.measured_force[k]))
+        assert node.samples == k + 1
+        decided = node.last_diagnosis
+        np.testing.assert_array_equal(decided.evaluation, batch.evaluation[k])
+        np.testing.assert_array_equal(decided.threshold, batch.threshold[k])
+        assert decided.statuses == batch.statuses_at(k), k
+        evaluated += bool(np.isfinite(decided.evaluation).all())
+    assert evaluated > 100
+    end = int(chain.time_ns[-1]) + 10**6
+    _deliver(node, contract.RESIDUALS, residual_bytes.encode(
+        end, velocity=chain.residuals[-1].ravel()))
+    _deliver(node, contract.MEASUREMENT,
+             contract.measurement_encoder(3).encode(end, velocity=sim.measurement[-1]))
+    assert node.samples == len(chain.time_ns) + 1
+    assert node.last_diagnosis.statuses[-1].level == contract.STALE
+    node.destroy_node()
 
 
 # -- the lockstep graph against the offline chain ----------------------------------------------
