@@ -19,7 +19,7 @@ from building_variants import FIVE_STORY
 
 from building_sim.scenario import load_scenario
 from fdi_evaluation import closed_loop
-from fdi_evaluation.bag_analysis import load_record
+from fdi_evaluation.bag_analysis import analyze_bag, load_record
 from fdi_evaluation.simulated_bag import write_simulated_bag
 from fdi_supervisor.supervisor import supervise
 from lqr_controller.clipped_optimal import ClippedOptimalController, clipped_optimal_voltage
@@ -452,3 +452,24 @@ def test_the_run_summary_shows_the_diagnosis_and_the_bag_reads_back(runs):
     np.testing.assert_array_equal(record.measured_force, chain.simulation.measured_force)
     np.testing.assert_array_equal(record.voltage, chain.simulation.command)
     np.testing.assert_array_equal(record.command, chain.simulation.desired_force)
+
+
+def test_analyze_recomputes_the_graph_bag_with_the_damper_aware_monitor(runs, tmp_path):
+    """fdi_evaluation analyze on the MR bag: the extended residuals and the decisions from
+    the bag's own streams (load cells, voltages) equal what the graph recorded; an ideal
+    building's bag analysed with the MR parameters is a one-line error."""
+    _, graph, _, chain, path = runs
+    analysis, _ = analyze_bag(path, MR)
+    assert analysis.residuals.shape == chain.residuals.shape
+    recorded = read_joint_states(graph.raw(contract.RESIDUALS)).velocity.reshape(
+        chain.residuals.shape)
+    scale = np.abs(recorded).max(axis=(0, 2))
+    assert np.all(analysis.residual_difference <= 1e-9 * scale + 1e-18)
+    assert analysis.levels_compared > 100 and analysis.level_mismatches == 0
+    assert analysis.diagnosed == analysis.diagnosed_in_bag
+    assert set(analysis.diagnosed) == {'actuator_2'}
+    ideal = write_simulated_bag(tmp_path / 'ideal', load_parameters(),
+                                load_scenario('elcentro').replace(duration_s=0.05))
+    with pytest.raises(ValueError, match='no load-cell forces') as error:
+        analyze_bag(ideal, MR)
+    assert '\n' not in str(error.value)

@@ -257,13 +257,23 @@ class Analysis:
 def analyze(record: BagRecord, params: Mapping[str, Any], bank=None) -> Analysis:
     """Residuals and diagnoses of the bag recomputed by the batch cores, and compared;
     ``bank``: the uio_bank design of ``params`` if already made."""
-    from fdi_evaluation.closed_loop import design, residual_array, supervisor_config
+    from fdi_evaluation.closed_loop import design, monitor_residuals, supervisor_config
     from fdi_supervisor.supervisor import supervise
+    from uio_bank.extended import ExtendedDesign
 
     bank = bank if bank is not None else design(params)
-    residuals = residual_array(bank, record.measurement, record.command)
+    # MR dampers (an ExtendedDesign): u and e_u = the load cells, the damper models on the
+    # voltages (as the graph's nodes); ideal actuators: the commanded forces
+    known_input = (record.measured_force if isinstance(bank, ExtendedDesign)
+                   else record.command)
+    if known_input.shape != record.command.shape:
+        raise ValueError(f'{record.path}: the parameters are of the MR building but the bag '
+                         'has no load-cell forces (give the parameter file it was recorded '
+                         'with)')
+    residuals = monitor_residuals(bank, record.measurement, known_input,
+                                  record.measured_force, record.voltage)
     diagnosis = supervise(supervisor_config(params, bank), record.time_ns, residuals,
-                          record.measurement, record.command)
+                          record.measurement, known_input)
     recorded = record.residuals
     difference = np.full(recorded.shape[1], np.nan)
     for o in range(min(recorded.shape[1], residuals.shape[1])):

@@ -92,12 +92,19 @@ def supervisor_input(simulation: SimulationRecord) -> np.ndarray:
 def residuals_of(bank, simulation: SimulationRecord) -> np.ndarray:
     """(N, n_obs, p) residuals of a record: the bank's, and with an ExtendedDesign the
     damper-model residuals stacked after them (uio_bank.extended.stack_residuals)."""
-    u = supervisor_input(simulation)
+    return monitor_residuals(bank, simulation.measurement, supervisor_input(simulation),
+                             simulation.measured_force, simulation.command)
+
+
+def monitor_residuals(bank, measurement: np.ndarray, known_input: np.ndarray,
+                      measured_force: np.ndarray, voltage: np.ndarray) -> np.ndarray:
+    """:func:`residuals_of` on arrays (a simulated record's or a bag's): y (N, p) m/s, the
+    bank's known input u (N, m) N, and for an ExtendedDesign the load cells (N, m) N and
+    the voltage commands (N, m) V of the damper models."""
     if not isinstance(bank, ExtendedDesign):
-        return residual_array(bank, simulation.measurement, u)
-    damper = run_damper_residual(bank.damper, simulation.measurement,
-                                 simulation.measured_force, simulation.command)
-    return stack_residuals(residual_array(bank.bank, simulation.measurement, u), damper)
+        return residual_array(bank, measurement, known_input)
+    damper = run_damper_residual(bank.damper, measurement, measured_force, voltage)
+    return stack_residuals(residual_array(bank.bank, measurement, known_input), damper)
 
 
 @dataclass
