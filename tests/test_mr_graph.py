@@ -19,14 +19,16 @@ from building_variants import FIVE_STORY
 
 from building_sim.scenario import load_scenario
 from fdi_evaluation import closed_loop
-from fdi_evaluation.bag_analysis import load_record
+from fdi_evaluation.bag_analysis import analyze_bag, load_record
 from fdi_evaluation.simulated_bag import write_simulated_bag
+from fdi_supervisor.supervisor import supervise
 from lqr_controller.clipped_optimal import ClippedOptimalController, clipped_optimal_voltage
 from sil_bag.reader import read_bag, read_joint_states
+from sil_bag.topics import contract_topics
 from sil_common import cdr, contract, mr_damper
 from sil_common.model import load_model
 from sil_common.mr_damper import DamperSettings
-from sil_common.parameters import default_parameter_file, load_parameters
+from sil_common.parameters import ParameterError, default_parameter_file, load_parameters
 
 ROOT = Path(__file__).resolve().parent.parent
 MR_FILE = default_parameter_file().parent / 'sil_params_mr.yaml'
@@ -192,6 +194,114 @@ def test_simulator_node_applies_the_command_s_position_as_volts(tmp_path):
         node.destroy_node()
 
 
+# -- the bank and supervisor nodes in MR mode: the damper-aware monitor -----------------------
+@pytest.fixture(scope='module')
+def short_mr():
+    """0.3 s of the shipped MR scenario offline, with the extended residuals and decisions."""
+    design = closed_loop.design(MR)
+    scenario = load_scenario(MR['simulator.scenario']).replace(duration_s=0.3)
+    chain = closed_loop.run(MR, design, scenario)
+    sim = chain.simulation
+    batch = supervise(closed_loop.supervisor_config(MR, design), chain.time_ns,
+                      chain.residuals, sim.measurement, sim.measured_force)
+    return design, chain, batch
+
+
+def _deliver(node, topic: str, data: bytes) -> None:
+    """Through the node's own subscription callback of ``topic``."""
+    (subscription,) = [s for s in node.subscriptions if s.topic_name == topic]
+    subscription.callback(data)
+
+
+def test_bank_node_runs_the_extended_residuals_on_load_cells_and_voltages(ros, short_mr):
+    """Residuals = the offline chain's (bank on the measured forces by the batch recursion,
+    damper models fed the voltages): n_obs + m rows per message; a measurement without its
+    load cells is counted invalid; the eight-node form is refused in one line."""
+    from uio_bank.nodes.bank import UioBankNode
+    design, chain, _ = short_mr
+    sim = chain.simulation
+    node = UioBankNode()
+    node.publishers_ = [Published()]
+    measurement, command = contract.measurement_encoder(3, 3), contract.command_encoder(3, True)
+    for k, t in enumerate(chain.time_ns.tolist()):
+        _deliver(node, contract.MEASUREMENT, measurement.encode(
+            t, velocity=sim.measurement[k], effort=sim.measured_force[k]))
+        _deliver(node, contract.COMMAND, command.encode(
+            t, position=sim.command[k], effort=sim.desired_force[k]))
+    end = int(chain.time_ns[-1]) + 10**6
+    _deliver(node, contract.MEASUREMENT,
+             contract.measurement_encoder(3).encode(end, velocity=sim.measurement[-1]))
+    assert node.pairer.counters.invalid == 1
+    published = [cdr.decode_joint_state(d) for d in node.publishers_[0]]
+    assert [m.stamp_ns for m in published] == chain.time_ns.tolist()
+    assert {m.names for m in published} == {tuple(contract.residual_names(design.n_observers,
+                                                                          3))}
+    got = np.array([m.velocity for m in published]).reshape(chain.residuals.shape)
+    scale = np.abs(chain.residuals).max(axis=(0, 2))
+    assert np.all(np.abs(got - chain.residuals).max(axis=(0, 2)) <= 1e-9 * scale + 1e-18)
+    node.destroy_node()
+
+
+def test_the_eight_node_form_is_refused_with_mr_dampers_in_one_line():
+    """Its per-observer topics have no place for the damper rows: the observer node and a
+    split-input supervisor refuse (run_sil.py --bank eight too, before any node starts)."""
+    from ros_harness import ros_graph
+
+    from fdi_supervisor.nodes.supervisor import SupervisorNode
+    from uio_bank.nodes.observer import UioObserverNode
+    with ros_graph('building.actuator:=mr', 'controller.kind:=clipped_optimal', 'observer:=5',
+                   'supervisor.residual_input:=split'):
+        for node, words in ((UioObserverNode, 'eight-node form'), (SupervisorNode, 'split')):
+            with pytest.raises(ParameterError, match=words) as error:
+                node()
+            assert '\n' not in str(error.value)
+    run = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_sil.py'), '--params',
+                          str(MR_FILE), '--bank', 'eight', '--no-record'],
+                         text=True, capture_output=True, timeout=120)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == [
+        'error: --bank eight: the eight-node form runs ideal actuators only; with MR dampers '
+        'the one-node bank runs the damper-aware monitor (--bank one)']
+
+
+def test_supervisor_node_takes_e_u_from_the_measurement_s_load_cells(ros, short_mr):
+    """Two subscriptions (/uio/residuals, /building/measurement: no /control/command), the
+    config of the extended design: every sample's J_i, Th_i and statuses equal the batch
+    supervisor's on (residuals, y, load cells); a measurement without load cells is STALE."""
+    from fdi_supervisor.nodes.supervisor import SupervisorNode
+    _, chain, batch = short_mr
+    sim = chain.simulation
+    node = SupervisorNode()
+    node.publisher = Published()
+    topics = {s.topic_name for s in node.subscriptions} & set(contract_topics(0, clock=True))
+    assert topics == {contract.RESIDUALS, contract.MEASUREMENT}
+    n_rows = chain.residuals.shape[1]
+    residual_bytes = cdr.JointStateEncoder(contract.residual_names(n_rows, 3),
+                                           n_velocity=n_rows * 3)
+    measurement = contract.measurement_encoder(3, 3)
+    evaluated = 0
+    for k, t in enumerate(chain.time_ns.tolist()):
+        _deliver(node, contract.RESIDUALS, residual_bytes.encode(
+            t, velocity=chain.residuals[k].ravel()))
+        _deliver(node, contract.MEASUREMENT, measurement.encode(
+            t, velocity=sim.measurement[k], effort=sim.measured_force[k]))
+        assert node.samples == k + 1
+        decided = node.last_diagnosis
+        np.testing.assert_array_equal(decided.evaluation, batch.evaluation[k])
+        np.testing.assert_array_equal(decided.threshold, batch.threshold[k])
+        assert decided.statuses == batch.statuses_at(k), k
+        evaluated += bool(np.isfinite(decided.evaluation).all())
+    assert evaluated > 100
+    end = int(chain.time_ns[-1]) + 10**6
+    _deliver(node, contract.RESIDUALS, residual_bytes.encode(
+        end, velocity=chain.residuals[-1].ravel()))
+    _deliver(node, contract.MEASUREMENT,
+             contract.measurement_encoder(3).encode(end, velocity=sim.measurement[-1]))
+    assert node.samples == len(chain.time_ns) + 1
+    assert node.last_diagnosis.statuses[-1].level == contract.STALE
+    node.destroy_node()
+
+
 # -- the lockstep graph against the offline chain ----------------------------------------------
 @pytest.fixture(scope='module')
 def runs(tmp_path_factory):
@@ -288,12 +398,20 @@ def test_the_failed_driver_leaves_damper_2_at_0_v_whatever_the_command(runs):
 
 
 def test_residuals_and_diagnoses_equal_the_offline_chain(runs):
-    """The bank and supervisor nodes got the command's force field (the desired force, as
-    the offline chain's bank): their residuals equal the offline chain's to rounding."""
+    """The bank and supervisor nodes run the damper-aware monitor of the offline chain (the
+    bank on the load cells, a damper-model residual per damper fed the voltages, e_u = the
+    load cells): their residuals equal the offline chain's to rounding, the damper rows
+    last (observer_<n_obs+i>) with their value in column story_1."""
     _, graph, offline, chain, _ = runs
     node = read_joint_states(graph.raw(contract.RESIDUALS))
+    n_rows, p = chain.residuals.shape[1:]
+    n_bank = contract.n_observers(3, 3)
+    assert n_rows == n_bank + 3
+    assert list(node.names) == contract.residual_names(n_rows, p)
+    rows = node.velocity.reshape(chain.residuals.shape)
+    assert np.all(rows[:, n_bank:, 1:] == 0) and np.abs(rows[:, n_bank:, 0]).max() > 100
     scale = np.abs(chain.residuals).max(axis=(0, 2))
-    difference = np.abs(node.velocity.reshape(chain.residuals.shape) - chain.residuals)
+    difference = np.abs(rows - chain.residuals)
     assert np.all(difference.max(axis=(0, 2)) <= 1e-9 * scale + 1e-18)
     def decisions(bag):     # not the wall-clock watchdog's STALE after the run
         out = []
@@ -313,13 +431,45 @@ def test_residuals_and_diagnoses_equal_the_offline_chain(runs):
 
 
 def test_the_run_summary_shows_the_diagnosis_and_the_bag_reads_back(runs):
-    stdout, _, _, chain, path = runs
-    rows = {line.split()[0]: line for line in stdout.splitlines()
+    """The damper-aware diagnosis, as the offline chain decides it: damper 2's driver
+    failure isolated (its first ERROR sample); the isolated damper fault stays ERROR until
+    reset, so the later load-cell bias is not named (the offline chain names it neither)."""
+    stdout, _, offline, chain, path = runs
+    diagnosis = closed_loop.diagnose(MR, closed_loop.design(MR), chain)
+    isolated_s = diagnosis.first_time_s('actuator_2', contract.ERROR)
+    assert isolated_s is not None and 1.2 < isolated_s < 1.2 + 1.0     # within the 1 s target
+    assert diagnosis.first_time_s('load_cell_3', contract.ERROR) is None
+    rows = {line.split()[0]: line.split() for line in stdout.splitlines()
             if line.startswith(('actuator_2 ', 'load_cell_3 '))}
-    assert rows['actuator_2'].split()[1] == '1.200'
-    assert rows['load_cell_3'].split()[1] == '1.800'
-    assert 'last decision (t = 2.499 s)' in stdout
+    assert rows['actuator_2'][1:4] == ['1.200', f'{isolated_s:.3f}', f'{isolated_s - 1.2:.3f}s']
+    assert rows['actuator_2'][-1] == 'isolated'
+    assert rows['load_cell_3'][1:3] == ['1.800', '-'] and rows['load_cell_3'][-1] == 'MISSED'
+    _, statuses = cdr.decode_diagnostic_array(offline.raw(contract.DIAGNOSIS).data[-1])
+    assert statuses[-1].message.startswith('fault isolated: actuator_2 (onset ')
+    assert (f'last decision (t = 2.499 s): ERROR - {statuses[-1].message}'
+            in stdout.splitlines())
     record = load_record(path)
     np.testing.assert_array_equal(record.measured_force, chain.simulation.measured_force)
     np.testing.assert_array_equal(record.voltage, chain.simulation.command)
     np.testing.assert_array_equal(record.command, chain.simulation.desired_force)
+
+
+def test_analyze_recomputes_the_graph_bag_with_the_damper_aware_monitor(runs, tmp_path):
+    """fdi_evaluation analyze on the MR bag: the extended residuals and the decisions from
+    the bag's own streams (load cells, voltages) equal what the graph recorded; an ideal
+    building's bag analysed with the MR parameters is a one-line error."""
+    _, graph, _, chain, path = runs
+    analysis, _ = analyze_bag(path, MR)
+    assert analysis.residuals.shape == chain.residuals.shape
+    recorded = read_joint_states(graph.raw(contract.RESIDUALS)).velocity.reshape(
+        chain.residuals.shape)
+    scale = np.abs(recorded).max(axis=(0, 2))
+    assert np.all(analysis.residual_difference <= 1e-9 * scale + 1e-18)
+    assert analysis.levels_compared > 100 and analysis.level_mismatches == 0
+    assert analysis.diagnosed == analysis.diagnosed_in_bag
+    assert set(analysis.diagnosed) == {'actuator_2'}
+    ideal = write_simulated_bag(tmp_path / 'ideal', load_parameters(),
+                                load_scenario('elcentro').replace(duration_s=0.05))
+    with pytest.raises(ValueError, match='no load-cell forces') as error:
+        analyze_bag(ideal, MR)
+    assert '\n' not in str(error.value)
