@@ -85,7 +85,8 @@ def test_recover_refuses_to_write_over_its_input(tmp_path, capsys):
 
 
 def _closed_loop_bag_copy(tmp_path, keep) -> Path:
-    """A 1 s closed-loop bag (sensor fault at 0.5 s) copied with only the messages
+    """A 1 s closed-loop bag (the paper's sensor fault at 0.5 s, on sensor 2: the robust bank
+    does not tell sensor_1 from actuator_1) copied with only the messages
     ``keep(topic, log_time_ns)`` accepts."""
     from building_sim.scenario import load_scenario
     from fdi_evaluation.simulated_bag import write_simulated_bag
@@ -93,7 +94,7 @@ def _closed_loop_bag_copy(tmp_path, keep) -> Path:
     from sil_bag.writer import BagWriter
     shipped = load_scenario('paper_sensor_fault')
     scenario = shipped.replace(duration_s=1.0, faults=tuple(
-        dataclasses.replace(f, start_s=0.5) for f in shipped.faults))
+        dataclasses.replace(f, start_s=0.5, component='sensor_2') for f in shipped.faults))
     full = read_bag(write_simulated_bag(tmp_path / 'full', load_parameters(), scenario))
     with BagWriter(tmp_path / 'copy', full.types) as writer:
         for log_time_ns, topic, data in iter_time_ordered(full):
