@@ -95,7 +95,9 @@ def test_model_mismatch_episodes_match_the_python_chain(params, stiffness_scale,
                                                         damping_scale, fault):
     """The model_mismatch hypothesis (judged at an episode's first alarm) decided by the
     compiled chain as by the supervisor at every sample."""
-    on = dict(params, **{'supervisor.mismatch_hypothesis': True})
+    # the hypothesis alone (the default tracking removes the mismatch's alarms it decides on)
+    on = dict(params, **{'supervisor.mismatch_hypothesis': True,
+                         'supervisor.uncertainty_threshold': False})
     robust = fast_chain.FastChain(on, closed_loop.design(on))
     base = load_scenario('elcentro')
     scenario = dataclasses.replace(

@@ -360,6 +360,10 @@ def with_uncertainty_threshold(config, params: Mapping[str, Any], bank):
     calibrated a_i, b_i scaled by ``uncertainty_excitation_scale``; ``config`` itself when
     ``supervisor.uncertainty_threshold`` is false."""
     evaluation = config.evaluation
+    if not hasattr(bank, 'model'):
+        # the MR building's extended design (bank + damper-model rows): the uncertainty
+        # response of its damper rows is not derived, so its thresholds stay calibrated
+        return config
     try:
         uncertainty = uncertainty_from_parameters(
             params, bank, load_model(params)[0], evaluation.whitening, evaluation.usable,

@@ -138,9 +138,11 @@ class SupervisorNode(Node):
                 'data gaps (gaps)': self.supervisor.intake.counts['gaps']}),
             health.LagTask('lag', self.lag_samples, self.sample_time_ns / 1e9))
 
-    def on_message(self, topic: str, fields: tuple[str, ...], data: bytes) -> None:
+    def on_message(self, topic: str, fields: str | tuple[str, ...], data: bytes) -> None:
         # bytes that do not decode give empty vectors: that sample is STALE like NaN;
         # without a readable stamp the message is dropped (the watchdog reports STALE)
+        if isinstance(fields, str):       # one field named alone
+            fields = (fields,)
         stamp, arrays, problem = cdr.joint_state_arrays(data, fields)
         values = arrays if len(arrays) > 1 else arrays[0]
         if problem is not None:
