@@ -105,15 +105,12 @@
       # thresholds matched to the model uncertainty (docs/supervisor.md "Thresholds matched
       # to the uncertainty"): Th_i += sum_j bound_j x the windowed RMS of the residual's
       # response to a scale error of K (j = stiffness) and C (damping), and a_i, b_i x scale
-      # On by default with tracking: the only setting measured with no false alarm over
-      # stiffness 0.70-1.30 x damping 0.5-2 (195 runs) and no wrong name; the thresholds
-      # alone (tracking 0, bound 0.06) and off (false) are the earlier settings
-      uncertainty_threshold: true
-      uncertainty_stiffness_bound: 0.02     # |delta_K| max (1): the tracking error (0.06 without tracking)
-      uncertainty_damping_bound: 0.02       # |delta_C| max (1)
+      uncertainty_threshold: false
+      uncertainty_stiffness_bound: 0.06     # |delta_K| max (1): the calibrated +-5 % x 1.2
+      uncertainty_damping_bound: 0.0        # |delta_C| max (1)
       uncertainty_drift_time_constant_s: 10.0   # leak of the drift read from the velocities
       uncertainty_excitation_scale: 0.0     # factor on the calibrated a_i, b_i when on
-      uncertainty_tracking_time_constant_s: 2.0   # > 0: RLS of delta (forgetting), 0: no tracking
+      uncertainty_tracking_time_constant_s: 0.0   # > 0: RLS of delta (forgetting), 0: no tracking
       stale_timeout_s: 0.5           # node: no complete sample this long (wall clock) -> STALE
       residual_input: merged         # node: /uio/residuals (merged) or /uio/residual_1..N (split)
       # constants of `calibrate` per uio.bank, each in a file of its own with the settings

@@ -1,0 +1,10 @@
+# The uncertainty threshold with on-line tracking of the stiffness and damping scale
+# errors (RLS, 2 s forgetting, frozen during alarm episodes): the bound is then that of
+# the tracking error.
+/**:
+  ros__parameters:
+    supervisor:
+      uncertainty_threshold: true
+      uncertainty_tracking_time_constant_s: 2.0
+      uncertainty_stiffness_bound: 0.02
+      uncertainty_damping_bound: 0.02
