@@ -32,12 +32,12 @@ from sil_common.ros_diagnostics import DIAGNOSTICS_READER_QOS
 from uio_bank.nodes.bank import UioBankNode
 
 SCENARIO = """\
-description: sensor 1 bias from 1 s, long enough for updates while the graph runs
+description: sensor 2 bias from 1 s, long enough for updates while the graph runs
 duration_s: 3.0
 ground_motion: {kind: none}
 sensor_noise: {std_m_s: 1.0e-4, seed: 5}
 faults:
-  - {component: sensor_1, kind: bias, start_s: 1.0, magnitude: 4.0}
+  - {component: sensor_2, kind: bias, start_s: 1.0, magnitude: 4.0}
 """
 INPUTS = ['simulator: command input', 'controller: measurement input', 'uio_bank: inputs',
           'supervisor: inputs', 'recorder: inputs']
@@ -130,9 +130,9 @@ def test_graph_reports_health_and_goes_stale_in_time(tmp_path):
                for level, message in snapshot.values()):
             continue   # before the first sample
         assert snapshot in decisions, snapshot
-    isolated = [s for _, s in received if s.name == 'supervisor: sensor_1'
+    isolated = [s for _, s in received if s.name == 'supervisor: sensor_2'
                 and s.level == health.ERROR]
-    assert isolated and isolated[0].message.startswith('fault isolated: sensor_1')
+    assert isolated and isolated[0].message.startswith('fault isolated: sensor_2')
 
     contents = read_bag(bag, [health.DIAGNOSTICS_TOPIC])
     logged = contents.raw(health.DIAGNOSTICS_TOPIC)

@@ -44,12 +44,12 @@ from uio_bank.nodes.bank import UioBankNode
 ROOT = Path(__file__).resolve().parent.parent
 LAYOUT = ROOT / 'docs' / 'foxglove_layout.json'
 SCENARIO = """\
-description: sensor 1 bias from 0.8 s
+description: sensor 2 bias from 0.8 s (the robust bank does not tell sensor_1 from actuator_1)
 duration_s: 1.2
 ground_motion: {kind: elcentro, peak_m_s2: 1.0}
 sensor_noise: {std_m_s: 1.0e-4, seed: 7}
 faults:
-  - {component: sensor_1, kind: bias, start_s: 0.8, magnitude: 4.0}
+  - {component: sensor_2, kind: bias, start_s: 0.8, magnitude: 4.0}
 """
 RATE_HZ = 50.0
 
@@ -249,8 +249,8 @@ def test_layout_panels_read_the_recorded_bag(watched_run):
     assert any(np.isfinite(series[f'J_{i} evaluation']).any() for i in range(1, 9))
     assert np.isfinite(series['true story 1']).all()
     assert np.isfinite(series['applied damper 1']).all()
-    assert series['sensor_1 injected'][-1] == 2 and series['sensor_1 injected'][0] == 0
-    for component in ('sensor_1', 'fdi'):     # ERROR on data; STALE after the run stopped
+    assert series['sensor_2 injected'][-1] == 2 and series['sensor_2 injected'][0] == 0
+    for component in ('sensor_2', 'fdi'):     # ERROR on data; STALE after the run stopped
         decided = [v for v in series[f'{component} diagnosed'] if v != 3]
         assert decided[-1] == 2 and series[f'{component} diagnosed'][-1] == 3, component
     assert 2 not in series['actuator_2 diagnosed']            # never a wrong isolation

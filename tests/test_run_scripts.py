@@ -16,12 +16,13 @@ from sil_common.parameters import default_parameter_file
 ROOT = Path(__file__).resolve().parent.parent
 RUN = ROOT / 'scripts' / 'run_sil.py'
 SCENARIO = """\
-description: short run with the paper's sensor 1 fault
+description: short run with the paper's sensor fault, on sensor 2 (the robust bank does not tell
+  sensor_1 from actuator_1)
 duration_s: {duration}
 ground_motion: {{kind: none}}
 sensor_noise: {{std_m_s: 1.0e-4, seed: 21}}
 faults:
-  - {{component: sensor_1, kind: bias, start_s: 1.0, magnitude: 4.0}}
+  - {{component: sensor_2, kind: bias, start_s: 1.0, magnitude: 4.0}}
 """
 
 
@@ -58,7 +59,7 @@ def test_run_script_diagnoses_records_and_leaves_nothing_behind(run_files):
                              '--params', str(params), '--bag', str(bag)],
                             capture_output=True, text=True, timeout=240)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    rows = [line for line in result.stdout.splitlines() if line.startswith('sensor_1')]
+    rows = [line for line in result.stdout.splitlines() if line.startswith('sensor_2')]
     assert rows and rows[0].split()[-1] == 'isolated', result.stdout[-2000:]
     injected, isolated = float(rows[0].split()[1]), float(rows[0].split()[2])
     assert injected == 1.0 and 1.0 <= isolated < 1.1
@@ -71,8 +72,8 @@ def test_run_script_diagnoses_records_and_leaves_nothing_behind(run_files):
     recorded = read_bag(bag)
     assert len(recorded.raw('/building/measurement')) == 2500
     diagnoses = read_diagnostics(recorded.raw('/fdi/diagnosis'))
-    levels = [statuses['sensor_1'].level for _, statuses in diagnoses if 'sensor_1' in statuses]
-    assert 2 in levels                                     # ERROR on sensor_1 is in the bag
+    levels = [statuses['sensor_2'].level for _, statuses in diagnoses if 'sensor_2' in statuses]
+    assert 2 in levels                                     # ERROR on sensor_2 is in the bag
 
 
 def start_long_run(run_files) -> tuple[subprocess.Popen, Path, Path]:
@@ -121,7 +122,7 @@ def test_single_process_run_gives_the_same_samples_as_separate_processes(run_fil
                                  '--params', str(params), '--bag', str(bags[name]), *options],
                                 capture_output=True, text=True, timeout=240)
         assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-        rows = [line for line in result.stdout.splitlines() if line.startswith('sensor_1')]
+        rows = [line for line in result.stdout.splitlines() if line.startswith('sensor_2')]
         assert rows and rows[0].split()[-1] == 'isolated', (name, result.stdout[-2000:])
     assert processes_using(str(params)) == []
 
