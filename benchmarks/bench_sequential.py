@@ -13,20 +13,10 @@ supervisor: what a campaign run costs) off and on, with the ratios.
 from __future__ import annotations
 
 import argparse
-import time
 import warnings
 
 import numpy as np
-
-
-def cpu_seconds(function, repeats: int) -> float:
-    """The least CPU time of ``repeats`` calls (load on other cores inflates wall time)."""
-    best = np.inf
-    for _ in range(repeats):
-        start = time.process_time()
-        function()
-        best = min(best, time.process_time() - start)
-    return best
+from bench_supervisor import cpu_seconds  # the one CPU-time helper of the benchmarks
 
 
 def main() -> int:
