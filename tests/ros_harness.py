@@ -6,9 +6,13 @@ holds; the wall-clock limit only turns a hang into a failure.
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 import rclpy
 from rclpy.node import Node
@@ -53,3 +57,17 @@ class Collector(Node):
         self.messages: dict[str, list] = {topic: [] for topic in topics}
         for topic, msg_type in topics.items():
             self.create_subscription(msg_type, topic, self.messages[topic].append, SAMPLE_QOS)
+
+
+RUN_SIL = Path(__file__).resolve().parent.parent / 'scripts' / 'run_sil.py'
+
+
+def record_graph(bag: Path, *options: str, timeout_s: float = 300.0):
+    """Run the node graph (scripts/run_sil.py, its processes on loopback) into ``bag``
+    with ``options`` (``--params``, ``--scenario``...); fails the test with the run's
+    output unless it exits 0. Returns the finished process (stdout: the run summary)."""
+    run = subprocess.run([sys.executable, str(RUN_SIL), *options, '--bag', str(bag)],
+                         env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'),
+                         text=True, capture_output=True, timeout=timeout_s)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    return run

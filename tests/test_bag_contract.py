@@ -7,13 +7,11 @@ included."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from ros_harness import record_graph
 
 from building_sim.scenario import load_scenario
 from fdi_evaluation.simulated_bag import write_simulated_bag
@@ -40,11 +38,7 @@ def bags(tmp_path_factory):
     scenario = folder / 'contract.yaml'
     scenario.write_text(SCENARIO)
     graph = folder / 'graph'
-    run = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_sil.py'), '--scenario',
-                          str(scenario), '--bag', str(graph)],
-                         env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'),
-                         text=True, capture_output=True, timeout=300)
-    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    record_graph(graph, '--scenario', str(scenario))
     offline = write_simulated_bag(folder / 'offline', load_parameters(),
                                   load_scenario(scenario))
     return read_bag(graph), read_bag(offline)

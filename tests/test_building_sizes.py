@@ -7,15 +7,13 @@ bank size, topic names and diagnosis statuses following from the parameter file.
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 from building_variants import FIVE_STORY, TWO_STORY
+from ros_harness import record_graph
 
 from building_sim.scenario import load_scenario
 from fdi_evaluation import closed_loop
@@ -63,11 +61,7 @@ def building(request, tmp_path_factory):
     scenario = folder / 'scenario.yaml'
     scenario.write_text(SCENARIO)
     bag = folder / 'graph'
-    run = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_sil.py'), '--params',
-                          str(params_file), '--scenario', str(scenario), '--bag', str(bag)],
-                         env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'),
-                         text=True, capture_output=True, timeout=300)
-    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    record_graph(bag, '--params', str(params_file), '--scenario', str(scenario))
     params = load_parameters(params_file)
     chain = closed_loop.design(params)
     offline = closed_loop.run(params, chain, load_scenario(scenario))

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -309,11 +308,8 @@ def runs(tmp_path_factory):
     scenario = folder / 'mr.yaml'
     scenario.write_text(SCENARIO)
     graph = folder / 'graph'
-    run = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_sil.py'), '--params',
-                          str(MR_FILE), '--scenario', str(scenario), '--bag', str(graph)],
-                         env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'),
-                         text=True, capture_output=True, timeout=300)
-    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    from ros_harness import record_graph
+    run = record_graph(graph, '--params', str(MR_FILE), '--scenario', str(scenario))
     offline = write_simulated_bag(folder / 'offline', MR, load_scenario(scenario))
     bank = closed_loop.design(MR)
     chain = closed_loop.run(MR, bank, load_scenario(scenario))
