@@ -85,11 +85,25 @@ def test_fault_truth_is_the_same_message_at_the_same_samples(bags):
 
 
 def test_diagnoses_are_the_same_decisions_with_the_same_values(bags):
-    def on_samples(messages):   # the wall-clock watchdog's STALE after the run: not a sample
-        return [(s, st) for s, st in messages
-                if not dict((n, m) for n, _, m, *_ in st)['fdi'].startswith(
-                    contract.WATCHDOG_MESSAGES)]
-    graph, offline = (on_samples(_diagnostics(b, contract.DIAGNOSIS)) for b in bags)
+    def watchdog(statuses):     # the wall-clock watchdog's STALE: not a sample's decision
+        return dict((n, m) for n, _, m, *_ in statuses)['fdi'].startswith(
+            contract.WATCHDOG_MESSAGES)
+    offline = [(s, st) for s, st in _diagnostics(bags[1], contract.DIAGNOSIS)
+               if not watchdog(st)]
+    offline_stamps = {s for s, _ in offline}
+    graph, after_watchdog = [], False
+    for stamp, statuses in _diagnostics(bags[0], contract.DIAGNOSIS):
+        if watchdog(statuses):
+            after_watchdog = True     # the graph stalled > 0.5 s (a loaded machine)
+            continue
+        if after_watchdog and stamp not in offline_stamps:
+            # the decision republished after a STALE (a change for the node): it must be
+            # the batch decision in force at that sample
+            in_force = [st for s, st in offline if s <= stamp][-1]
+            assert [row[:4] for row in statuses] == [row[:4] for row in in_force], stamp
+        else:
+            graph.append((stamp, statuses))
+        after_watchdog = False
     assert [s for s, _ in graph] == [s for s, _ in offline]
     isolated = False
     for (stamp, node), (_, batch) in zip(graph, offline, strict=True):

@@ -348,7 +348,7 @@ name: interrupt
 scenario: elcentro
 duration_s: 2.0
 bank: robust
-sensor_noise: {seed: [1, 2, 3, 4]}
+sensor_noise: {seed: {first: 1, count: 12}}
 faults:
   - {component: [sensor_2, actuator_2], kind: [bias, additive], magnitude: [0.01, 50.0],
      start_s: 1.0}
