@@ -111,6 +111,32 @@ def test_model_mismatch_episodes_match_the_python_chain(params, stiffness_scale,
         assert (diagnosis.levels[:, column] == 1).any()     # the hypothesis was exercised
 
 
+@pytest.mark.parametrize(('stiffness_scale', 'fault'), [
+    (0.8, None),
+    (0.9, Fault('sensor_3', 'bias', start_s=3.0, magnitude=0.02)),
+    (1.1, Fault('sensor_2', 'intermittent', 1.5, 0.02, 4.0, period_s=2.0, duty=0.3))])
+def test_tracking_matches_the_python_chain(robust, stiffness_scale, fault):
+    """The default uncertainty threshold with tracking: the compiled record functions and
+    the recomputation where an episode stops the learning (and where it resumes after an
+    episode that ends) decide as the supervisor does at every sample."""
+    tracking = robust.supervisor.uncertainty
+    assert tracking is not None and tracking.tracking_pole > 0      # the default
+    base = load_scenario('elcentro')
+    scenario = dataclasses.replace(
+        base, duration_s=6.0, faults=() if fault is None else (fault,),
+        model_mismatch=dataclasses.replace(base.model_mismatch,
+                                           stiffness_scale=stiffness_scale))
+    diagnosis = compare_runs(robust, scenario)
+    fdi = diagnosis.levels[:, diagnosis.status_names.index('fdi')]
+    if fault is None:
+        assert (fdi[500:] == 0).all()       # tracked: 20 % softer and no alarm
+    else:
+        column = diagnosis.status_names.index(fault.component)
+        assert (diagnosis.levels[:, column] == 2).any()     # isolated: the learning stopped
+        if fault.kind == 'intermittent':    # an episode that ended: the learning resumed
+            assert (diagnosis.levels[:, column] == 1).any()
+
+
 @pytest.mark.parametrize('fault', [
     Fault('sensor_2', 'intermittent', 1.0, 0.015, 5.5, period_s=1.5, duty=0.4),
     Fault('sensor_1', 'bias', 1.0, 0.02, 2.0),

@@ -24,6 +24,8 @@ from fdi_evaluation import closed_loop, fast_chain
 from fdi_supervisor.evaluation import leakage_threshold
 from sil_common.parameters import load_parameters
 
+CALIBRATED = {'supervisor.uncertainty_threshold': False}   # the calibrated thresholds
+
 
 @pytest.fixture(scope='module')
 def scenario():
@@ -61,12 +63,16 @@ def test_leakage_threshold_is_the_formula_per_sample():
 
 
 def test_a_leaking_large_fault_names_no_wrong_component(scenario):
-    params = load_parameters(None, {'uio.bank': 'robust'})
+    # the rules on the calibrated thresholds, where the leak names a wrong component; the
+    # default (uncertainty threshold on) checked last
+    default = load_parameters(None, {'uio.bank': 'robust'})
+    params = dict(default, **CALIBRATED)
     paper_rules = {'supervisor.sensitivity_ratio': 0.0, 'supervisor.leakage_ratio': 0.0}
     named_before, _ = _isolated(dict(params, **paper_rules), scenario)
     named, diagnosis = _isolated(params, scenario)
     assert named_before == {'sensor_1'}        # the failure these rules are for
     assert named <= {'actuator_1'}             # no wrong name with the shipped ones
+    assert _isolated(default, scenario)[0] <= {'actuator_1'}    # nor with the default
     # and it is still detected at once: the largest alarm is not raised by the rules
     fdi = diagnosis.status_names.index('fdi')
     first = np.flatnonzero(diagnosis.levels[:, fdi] >= 1)
@@ -117,7 +123,7 @@ def test_a_late_name_is_refused_after_the_isolation_window():
         base, duration_s=5.0, sensor_noise=dataclasses.replace(base.sensor_noise, seed=3),
         faults=(Fault('sensor_2', 'bias', start_s=3.0, magnitude=2.0e-3),),
         model_mismatch=ModelMismatch(stiffness_scale=0.95))
-    params = load_parameters(None, {'uio.bank': 'robust'})
+    params = load_parameters(None, {'uio.bank': 'robust', **CALIBRATED})
     named_without, _ = _isolated(dict(params, **{'supervisor.isolation_window_s': 0.0}),
                                  scenario)
     named, diagnosis = _isolated(params, scenario)

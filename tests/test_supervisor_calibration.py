@@ -183,7 +183,9 @@ def test_config_from_arrays_equals_the_parameter_adapter(shipped):
         isolation_window_s=1.0,
         episode_hold_s=1.0, dc_gain=bank.dc_gain)
     assert by_hand.ending_faults == ('sensor_1', 'sensor_2', 'sensor_3')
-    adapted = offline.supervisor_config(dict(params, **{'supervisor.mismatch_hypothesis': True}),
+    # (the uncertainty threshold, on by default, is the adapter's addition: off here)
+    adapted = offline.supervisor_config(dict(params, **{'supervisor.mismatch_hypothesis': True,
+                                                        'supervisor.uncertainty_threshold': False}),
                                         bank)
     config_fields_equal(by_hand, adapted)
     rng = np.random.default_rng(8)

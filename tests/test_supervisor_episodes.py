@@ -25,8 +25,10 @@ NAMES = ('actuator_1', 'actuator_2', 'sensor_1', 'sensor_2', 'ground_motion')
 MS = 1_000_000
 ONSET_TOLERANCE_S = 0.005    # quiet building, faults of 10-20 mm/s: seen at once
 # the last alarm trails the fault's end: the residual decays with the observer dynamics
-# after the bias is removed (measured 0.37-0.51 s for 10-20 mm/s on the robust bank)
-END_LAG_S = 0.6
+# after the bias is removed (measured 0.37-0.51 s for 10-20 mm/s on the robust bank with
+# the calibrated thresholds; 0.70 s with the default uncertainty thresholds, which have no
+# excitation term a_i e_y for the decaying bias to raise)
+END_LAG_S = 0.75
 
 
 def structure():

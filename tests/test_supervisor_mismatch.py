@@ -28,8 +28,16 @@ GRID = [(0.70, 0.5), (0.70, 2.0), (0.85, 1.0), (1.15, 1.0), (1.30, 0.5), (1.30, 
 
 @pytest.fixture(scope='module')
 def chain():
-    # the hypothesis is off by default (docs/supervisor.md says why): on here
-    params = load_parameters(overrides={'supervisor.mismatch_hypothesis': True})
+    # the hypothesis is off by default (docs/supervisor.md says why): on here, with the
+    # calibrated thresholds it decides on (the default tracking removes these alarms)
+    params = load_parameters(overrides={'supervisor.mismatch_hypothesis': True,
+                                        'supervisor.uncertainty_threshold': False})
+    return fast_chain.FastChain(params, closed_loop.design(params))
+
+
+@pytest.fixture(scope='module')
+def default_chain():
+    params = load_parameters()
     return fast_chain.FastChain(params, closed_loop.design(params))
 
 
@@ -65,6 +73,18 @@ def test_no_false_isolation_under_model_mismatch(chain, stiffness_scale, damping
                            simulation.command)
     if (stiffness_scale, damping_scale) in ((0.85, 1.0), (1.15, 1.0), (1.30, 2.0)):
         assert component_errors(plain) != set()
+
+
+@pytest.mark.parametrize(('stiffness_scale', 'damping_scale'), GRID)
+def test_the_default_tracking_follows_the_building(default_chain, stiffness_scale,
+                                                   damping_scale):
+    """The same grid with the default monitor (uncertainty threshold with tracking): no
+    alarm at all after the warm-up - the model follows the building."""
+    assert default_chain.supervisor.uncertainty.tracking_pole > 0
+    _, _, diagnosis = default_chain.run(mismatched(stiffness_scale, damping_scale))
+    names = diagnosis.status_names
+    warmed = diagnosis.time_ns >= 0.5e9
+    assert (diagnosis.levels[warmed, names.index(SUMMARY)] == OK).all()
 
 
 def test_nominal_model_stays_quiet(chain):

@@ -26,7 +26,8 @@ from fdi_supervisor.evaluation import cusum_peak, whitened_energy
 from fdi_supervisor.supervisor import Supervisor, supervise
 from sil_common.parameters import ParameterError, load_parameters
 
-ON = {'supervisor.sequential_test': True}
+# the CUSUM beside the window test, on the calibrated thresholds (the formulas below)
+ON = {'supervisor.sequential_test': True, 'supervisor.uncertainty_threshold': False}
 
 
 @pytest.fixture(scope='module')

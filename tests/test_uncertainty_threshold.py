@@ -6,8 +6,9 @@ nominal plant) differ, sample by sample, by delta times the response the module 
 from the scaled run's measurement. The exact dA/ds against a central difference of the
 discretisation; the per-sample threshold part against the record computed with the
 evaluation module's own energy and window (a second code path); the supervisor's
-threshold with the switch on against the calibrated one plus that part; default off
-leaves the configuration untouched; bad parameters give one-line errors.
+threshold with the switch on against the calibrated one plus that part; the default is
+tracking on and the switch off leaves the configuration untouched; the record functions of
+the compiled chain against the per-sample evaluator; bad parameters give one-line errors.
 """
 
 import dataclasses
@@ -23,13 +24,20 @@ from fdi_supervisor.supervisor import Supervisor
 from fdi_supervisor.uncertainty import (
     UncertaintyEvaluator,
     scale_directions,
+    stacked_output,
+    tracked_estimates,
+    uncertainty_part,
     uncertainty_response,
     uncertainty_response_system,
 )
 from sil_common.model import discretise, load_model
 from sil_common.parameters import ParameterError, load_parameters
 
-ON = {'supervisor.uncertainty_threshold': True}
+# the threshold alone (tracking off), and the calibrated thresholds without it
+ON = {'supervisor.uncertainty_threshold': True,
+      'supervisor.uncertainty_tracking_time_constant_s': 0.0,
+      'supervisor.uncertainty_stiffness_bound': 0.06, 'supervisor.uncertainty_damping_bound': 0.0}
+OFF = {'supervisor.uncertainty_threshold': False}
 
 
 @pytest.fixture(scope='module')
@@ -110,7 +118,7 @@ def test_per_sample_part_equals_the_record_computation(setting):
 
 def test_supervisor_threshold_with_the_switch_on(setting):
     params, bank, _, chain = setting
-    off = closed_loop.supervisor_config(params, bank)
+    off = closed_loop.supervisor_config(load_parameters(overrides=OFF), bank)
     on = closed_loop.supervisor_config(load_parameters(overrides=ON | {'uio.bank': 'robust'}),
                                        bank)
     assert off.uncertainty is None and on.uncertainty is not None
@@ -136,10 +144,17 @@ def test_supervisor_threshold_with_the_switch_on(setting):
     assert k > 1000
 
 
-def test_default_off_and_bad_parameters(setting):
+def test_default_tracking_and_bad_parameters(setting):
     params, bank, _, _ = setting
-    assert params['supervisor.uncertainty_threshold'] is False
+    default = closed_loop.supervisor_config(params, bank).uncertainty
+    assert params['supervisor.uncertainty_threshold'] is True
+    assert default.tracking_pole == pytest.approx(np.exp(-1e-3 / 2.0))     # tau_t = 2 s
+    assert default.tracking_prior == pytest.approx(1 / 0.05 ** 2)
+    assert closed_loop.supervisor_config(load_parameters(overrides=OFF), bank
+                                         ).uncertainty is None
     for overrides, text in (
+            (ON | {'supervisor.uncertainty_tracking_prior_std': 0.0}, 'must be > 0'),
+            (ON | {'supervisor.uncertainty_tracking_level_m_s': -1.0}, 'must be >= 0'),
             ({'supervisor.uncertainty_threshold': 'yes'}, 'expected true or false'),
             (ON | {'supervisor.uncertainty_stiffness_bound': -0.1}, 'must be >= 0'),
             (ON | {'supervisor.uncertainty_drift_time_constant_s': 0.0}, 'must be > 0'),
@@ -151,7 +166,7 @@ def test_default_off_and_bad_parameters(setting):
 
 TRACKING = ON | {'supervisor.uncertainty_tracking_time_constant_s': 2.0,
                  'supervisor.uncertainty_stiffness_bound': 0.02,
-                 'supervisor.uncertainty_damping_bound': 0.02}
+                 'supervisor.uncertainty_damping_bound': 0.02}     # the default's values
 
 
 def tracked(chain, bank, run_scenario):
@@ -193,3 +208,35 @@ def test_tracking_is_frozen_during_an_alarm_episode(setting):
     # learning stops with the sample of the first alarm: delta_hat constant from there
     assert (estimates[start:] == estimates[start - 1]).all()
     assert (levels[start:] != 0).all()
+
+
+def test_record_functions_equal_the_per_sample_evaluator(setting):
+    """uncertainty_part and tracked_estimates (whole records, the compiled chain's) against
+    UncertaintyEvaluator's correct/step/learn sample by sample, with the learning stopped
+    for a stretch and resumed (as an alarm episode that ends does)."""
+    _, bank, _, chain = setting
+    config = closed_loop.supervisor_config(load_parameters(overrides=TRACKING), bank)
+    u = config.uncertainty
+    simulation = chain.simulate(scenario(1.15, 0.8, noise_std=1e-4, duration_s=2.5))
+    residuals = chain.residuals(simulation.measurement, simulation.command)
+    learning = np.ones(len(residuals), dtype=bool)
+    learning[900:1600] = False
+    evaluator = UncertaintyEvaluator(u)
+    parts, estimates, corrected = [], [], []
+    for r, y, learns in zip(residuals, simulation.measurement, learning, strict=True):
+        corrected.append(evaluator.correct(r))
+        parts.append(evaluator.step(y))
+        if learns:
+            evaluator.learn()
+        estimates.append(evaluator.estimate.copy())
+    # the stacked output's response over the record, by the system's own recursion
+    readout, state, output = stacked_output(u), np.zeros(u.system.order), []
+    for y in simulation.measurement:
+        output.append(readout @ state)
+        state = u.system.A @ state + u.system.B @ y
+    output = np.array(output)
+    np.testing.assert_allclose(uncertainty_part(u, output), parts, rtol=1e-9, atol=1e-12)
+    record = tracked_estimates(u, output, residuals, learning)
+    np.testing.assert_allclose(record, estimates, rtol=1e-7, atol=1e-9)
+    assert (record[899] == record[900:1600]).all() and not (record[1600] == record[899]).all()
+    assert np.abs(record[-1] - [0.15, -0.2]).max() < 0.05       # it learnt the plant

@@ -9,7 +9,9 @@ arrays prepared by :mod:`fdi_evaluation.fast_chain`:
 * :func:`evaluation_kernel` - ``ResidualEvaluator.step`` (whitened window energy J_i,
   excitation EWMAs e_y, e_u) and the supervisor's unheld threshold and alarms;
 * :func:`sequential_statistic` - ``ResidualEvaluator.sequential`` (the CUSUM) over a
-  stretch of applied thresholds.
+  stretch of applied thresholds;
+* :func:`sparse_state_space_output` - ``UncertaintyEvaluator``'s filter of the measurement
+  (the uncertainty-to-residual response, a sparse system of order ~80).
 
 The matrix-vector products are loops (a BLAS call per product costs ~100 ns here, four
 times the product itself), so sums are taken in another order than numpy's: results
@@ -279,3 +281,30 @@ def sequential_statistic(energy, threshold, theta, reference, drift_gain, capped
             drift = reference + drift_gain[i] * (scale * scale - 1.0)
             s = min(capped[i], max(0.0, s + energy[k, i] - drift))
             out[k, i] = s
+
+
+@njit(cache=True)
+def sparse_state_space_output(a_pointer, a_index, a_value, input_matrix, o_pointer, o_index,
+                              o_value, inputs, out):
+    """``out[k] = O s(k)``, ``s(k+1) = A s(k) + B u(k)`` from s(0) = 0 (strictly proper:
+    out[k] uses u up to k-1), A and O as CSR arrays (pointer, index, value), B dense
+    (order, n_u): the uncertainty response's matrices are ~10 % full, so the products
+    over their nonzeros cost a tenth of dense ones."""
+    order = input_matrix.shape[0]
+    state = np.zeros(order)
+    following = np.zeros(order)
+    for k in range(inputs.shape[0]):
+        for r in range(out.shape[1]):
+            total = 0.0
+            for q in range(o_pointer[r], o_pointer[r + 1]):
+                total += o_value[q] * state[o_index[q]]
+            out[k, r] = total
+        for r in range(order):
+            total = 0.0
+            for q in range(a_pointer[r], a_pointer[r + 1]):
+                total += a_value[q] * state[a_index[q]]
+            driven = 0.0
+            for j in range(inputs.shape[1]):
+                driven += input_matrix[r, j] * inputs[k, j]
+            following[r] = total + driven
+        state, following = following, state

@@ -28,7 +28,18 @@ needed never changes a result (the supervisor's state is set as after the sample
 before), so the rule errs on that side. Exact for records of accepted samples only
 (finite, in order, no gap: what a simulated run is) of at most 63 observers; any other
 record goes through ``supervise`` (and so does a record with the sequential test on and a
-release time > 0).
+release time > 0, or with both the sequential test and the uncertainty threshold on).
+
+The uncertainty threshold (when on) adds sum_j delta_max,j J_delta,j,i(k) to Th_i: a
+linear filter of the measurement alone, computed once for the record (a compiled sparse
+state-space loop, :func:`fast_kernels.sparse_state_space_output`, then
+``uncertainty.uncertainty_part``). With tracking, the evaluated residuals are corrected by
+delta_hat(k-1), which learns only while no episode is open and no fault is latched
+and the building moves (``Supervisor.learns``): the record is evaluated as if no
+episode ever stopped it, and at a decision that stops (or resumes)
+the learning the estimates (``uncertainty.tracked_estimates``), the corrected residuals
+and J_i are recomputed for the rest of the record (the samples before are unchanged:
+they used the estimates up to the sample before).
 
 The sequential test (CUSUM S_i, when on) depends on the threshold applied at every past
 sample, held in episodes: S_i is first computed on the unheld threshold (a compiled loop,
@@ -49,11 +60,18 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import csr_array
 
 from fdi_evaluation import fast_kernels
 from fdi_supervisor.evaluation import leakage_threshold, whitened_energy
 from fdi_supervisor.evaluation import threshold as evaluation_threshold
 from fdi_supervisor.supervisor import DiagnosisRecord, Supervisor, SupervisorConfig, supervise
+from fdi_supervisor.uncertainty import (
+    UncertaintyThreshold,
+    stacked_output,
+    tracked_estimates,
+    uncertainty_part,
+)
 
 MAX_OBSERVERS = 63      # one bit of an int64 alarm mask each
 
@@ -115,10 +133,12 @@ class _Episode:
     fall, not rise: running minimum of e(k-1) from the opening sample) and its alarms
     as bit masks, computed for a growing stretch of samples."""
 
-    def __init__(self, config, start, evaluation, previous_y, previous_u, sequential=None):
+    def __init__(self, config, start, evaluation, previous_y, previous_u, sequential=None,
+                 uncertainty_part=None):
         self.config, self.start = config, start
         self._evaluation, self._previous = evaluation, (previous_y, previous_u)
         self._sequential = sequential     # _Sequential and its state S(start - 1), or None
+        self._uncertainty_part = uncertainty_part     # (N, n_obs) or None
         self.end = start
         self._extend(start + 4 * max(config.episode_timeout_ns // config.sample_time_ns, 256))
 
@@ -128,6 +148,8 @@ class _Episode:
         self.held_y = np.minimum.accumulate(self._previous[0][s:end])
         self.held_u = np.minimum.accumulate(self._previous[1][s:end])
         base = evaluation_threshold(c, self.held_y, self.held_u)
+        if self._uncertainty_part is not None:      # not held: the window's own response
+            base = base + self._uncertainty_part[s:end]
         self.threshold = leakage_threshold(base, self._evaluation[s:end], c.usable,
                                            self.config.leakage_ratio)
         self.mask = _alarm_masks(c, self._evaluation[s:end], self.threshold)
@@ -178,10 +200,56 @@ class _Sequential:
         return ((self.constants.usable & (statistic > self._limit)) * self._bits).sum(axis=1)
 
 
+class _Uncertainty:
+    """The uncertainty part of Th over a record and, with tracking, the residuals the
+    supervisor evaluates for a given learning pattern (``Supervisor.step``'s
+    ``UncertaintyEvaluator.correct``/``step``/``learn``, on whole arrays)."""
+
+    def __init__(self, constants: UncertaintyThreshold, residuals: np.ndarray,
+                 measurement: np.ndarray):
+        system = constants.system
+        output_matrix = stacked_output(constants)
+        transition, readout = csr_array(system.A), csr_array(output_matrix)
+        self.output = np.empty((measurement.shape[0], output_matrix.shape[0]))
+        fast_kernels.sparse_state_space_output(
+            transition.indptr, transition.indices, transition.data,
+            np.ascontiguousarray(system.B), readout.indptr, readout.indices, readout.data,
+            np.ascontiguousarray(measurement, dtype=float), self.output)
+        self.constants, self._residuals = constants, residuals
+        self.part = uncertainty_part(constants, self.output)
+        self.tracking = constants.tracking_pole > 0
+        n_par = len(system.parameters)
+        self._response = self.output[:, constants.whitened_output.shape[0]:].reshape(
+            measurement.shape[0], n_par, -1)
+
+    def residuals(self, learning: np.ndarray) -> np.ndarray:
+        """The evaluated residuals (N, n_obs, p): minus delta_hat(k-1) r_delta(k) where
+        the part applies, delta_hat learning where ``learning`` (N bool) is true."""
+        if not self.tracking:
+            return self._residuals
+        estimates = tracked_estimates(self.constants, self.output, self._residuals, learning)
+        previous = np.concatenate([np.zeros((1, estimates.shape[1])), estimates[:-1]])
+        offset = np.einsum('kj,kjq->kq', previous, self._response)
+        return self._residuals - offset.reshape(self._residuals.shape)
+
+
 def _alarm_masks(constants, evaluation, threshold) -> np.ndarray:
     """Alarms J_i > Th_i of usable observers, one bit per observer, per sample."""
     bits = np.left_shift(1, np.arange(constants.n_observers, dtype=np.int64))
     return ((constants.usable & (evaluation > threshold)) * bits).sum(axis=1)
+
+
+def _counted(config: SupervisorConfig, unheld: UnheldEvaluation, uncertainty):
+    """The threshold the alarms must cross outside episodes (Supervisor._decide: plus the
+    uncertainty part, then the leakage rule) and its alarm masks."""
+    c = config.evaluation
+    if uncertainty is None and not config.leakage_ratio > 0:
+        return unheld.threshold, unheld.alarm_mask
+    threshold = unheld.threshold
+    if uncertainty is not None:
+        threshold = threshold + uncertainty.part
+    threshold = leakage_threshold(threshold, unheld.evaluation, c.usable, config.leakage_ratio)
+    return threshold, _alarm_masks(c, unheld.evaluation, threshold)
 
 
 def _next(indices: np.ndarray, after: int, none: int) -> int:
@@ -199,21 +267,27 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
     residuals = np.asarray(residuals, dtype=float)
     measurement = np.asarray(measurement, dtype=float)
     command = np.asarray(command, dtype=float)
-    # (the uncertainty threshold runs on the per-sample path only)
-    if (config.evaluation.sequential is not None and config.release_time_ns > 0) or \
-            config.uncertainty is not None or \
+    if (config.evaluation.sequential is not None and (
+            config.release_time_ns > 0 or config.uncertainty is not None)) or \
             config.evaluation.n_observers > MAX_OBSERVERS or not _all_accepted(
             config, times, residuals, measurement, command):
         return supervise(config, time_ns, residuals, measurement, command)
     c = config.evaluation
     n = times.size
-    unheld = evaluate(config, residuals, measurement, command)
+    uncertainty = None
+    if config.uncertainty is not None:
+        uncertainty = _Uncertainty(config.uncertainty, residuals, measurement)
+        e_y = evaluate(config, residuals, measurement, command).output_excitation
+        # Supervisor.learns: warmed up and moving, known now; learning_allowed (no
+        # episode, no latch) as if nothing ever stopped it, corrected at the decisions
+        learnable = (np.arange(n) >= config.warmup_samples) & (
+            np.concatenate([[0.0], e_y[:-1]]) > config.uncertainty.tracking_level_m_s)
+        allowed = np.ones(n, dtype=bool)
+        unheld = evaluate(config, uncertainty.residuals(learnable), measurement, command)
+    else:
+        unheld = evaluate(config, residuals, measurement, command)
     evaluation, e_y, e_u = unheld.evaluation, unheld.output_excitation, unheld.input_excitation
-    threshold = unheld.threshold              # overwritten where an episode holds it
-    alarm_mask = unheld.alarm_mask
-    if config.leakage_ratio > 0:              # the alarms that count (Supervisor._decide)
-        threshold = leakage_threshold(threshold, evaluation, c.usable, config.leakage_ratio)
-        alarm_mask = _alarm_masks(c, evaluation, threshold)
+    threshold, alarm_mask = _counted(config, unheld, uncertainty)
     unheld_threshold = threshold.copy()       # Th outside episodes (the alarms that count)
     # what the supervisor sees at k: the excitation up to k-1 (0 before the first sample)
     previous_y = np.concatenate([[0.0], e_y[:-1]])
@@ -242,6 +316,7 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
 
     def decide(k: int, held=None) -> None:
         """The supervisor's own decision at sample k, its state set as after k-1."""
+        nonlocal unheld_alarms, alarm_run_ends
         if sequential is not None:
             supervisor.evaluator._energy = sequential.energy[k]
             supervisor.evaluator._statistic = (statistic[k - 1] if k > 0
@@ -249,11 +324,26 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
         statuses, threshold[k] = supervisor.decide_at(
             int(times[k]), evaluation[k], float(e_y[k]), float(e_u[k]),
             previous_excitation=(float(previous_y[k]), float(previous_u[k])),
-            accepted=k + 1, held=held)
+            accepted=k + 1, held=held,
+            uncertainty_part=None if uncertainty is None else uncertainty.part[k])
         if sequential is not None:
             statistic[k] = supervisor._statistic
         if not changes or statuses != changes[-1][1]:
             changes.append((k, statuses))
+        if uncertainty is not None and uncertainty.tracking:
+            now = supervisor.learning_allowed()
+            if now != allowed[k] and k + 1 < n:
+                # the learning stops (or may resume) here: the rest of the record again
+                allowed[k:] = now
+                again = evaluate(config, uncertainty.residuals(learnable & allowed),
+                                 measurement, command)
+                counted, mask = _counted(config, again, uncertainty)
+                evaluation[k + 1:] = again.evaluation[k + 1:]
+                threshold[k + 1:] = unheld_threshold[k + 1:] = counted[k + 1:]
+                alarm_mask[k + 1:] = mask[k + 1:]
+                unheld_alarms = np.flatnonzero(alarm_mask)
+                unheld_alarms = unheld_alarms[unheld_alarms >= warm]
+                alarm_run_ends = unheld_alarms[np.diff(unheld_alarms, append=n + 1) != 1]
 
     k = -1                      # last sample decided
     episode = None
@@ -281,7 +371,8 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
                 episode = _Episode(config, k, evaluation, previous_y, previous_u,
                                    None if sequential is None else (
                                        sequential, statistic[k - 1].copy() if k > 0
-                                       else np.zeros(c.n_observers)))
+                                       else np.zeros(c.n_observers)),
+                                   None if uncertainty is None else uncertainty.part)
                 pattern = since = last_alarm = None
         else:
             # open episode: its threshold is held; between the samples below its alarm

@@ -497,6 +497,7 @@ class Supervisor:
         self._statistic: np.ndarray | None = None     # CUSUM S_i of the last sample
         self.uncertainty = None if c.uncertainty is None else UncertaintyEvaluator(c.uncertainty)
         self._uncertainty_part = None
+        self._moving = False        # above the tracking level (last sample decided)
 
     def step(self, time_ns: int, residuals, measurement, command) -> Diagnosis:
         """One sample: residuals (n_obs, p) m/s, measurement y (p,) m/s, command u (m,) N.
@@ -524,10 +525,23 @@ class Supervisor:
         if self.uncertainty is not None:    # from y up to k-1, like the excitation part
             self._uncertainty_part = self.uncertainty.step(sample[1])
         statuses, threshold = self._decide(time_ns, evaluation, e_y, e_u)
-        if self.uncertainty is not None and not (self.isolator.episode_open
-                                                 or self.isolator.latched_fault):
-            self.uncertainty.learn()        # never from a sample of an alarm episode
+        if self.uncertainty is not None and self.learns():
+            self.uncertainty.learn()
         return self._emit(time_ns, statuses, evaluation, threshold, self._statistic)
+
+    def learns(self) -> bool:
+        """The tracking learns from the sample just decided: warmed up (an unevaluated
+        sample may hold a fault no alarm has seen yet), the building moving (e_y up to
+        the sample before above the uncertainty's ``tracking_level_m_s``: at rest the
+        regressor is the sensor noise the residual is made of, and what it would learn
+        is that noise) and :meth:`learning_allowed`."""
+        return (self.intake.accepted > self.config.warmup_samples and self._moving
+                and self.learning_allowed())
+
+    def learning_allowed(self) -> bool:
+        """No alarm episode open and no fault latched: a fault must not be learnt as a
+        softer building."""
+        return not (self.isolator.episode_open or self.isolator.latched_fault)
 
     def reset(self) -> None:
         """The operator's reset: forget the isolated fault, the open episode and the ended
@@ -537,15 +551,19 @@ class Supervisor:
 
     def decide_at(self, time_ns: int, evaluation, output_excitation: float,
                   input_excitation: float, *, previous_excitation: tuple[float, float],
-                  accepted: int, held: tuple[float, float] | None = None):
+                  accepted: int, held: tuple[float, float] | None = None,
+                  uncertainty_part: np.ndarray | None = None):
         """(statuses, Th) of :meth:`step`'s decision for an accepted sample, with the state
         a caller that skips samples knows: e_y, e_u up to the sample before
         (``previous_excitation``), ``accepted`` samples since the last restart (this one
-        included) and, in an open episode, the ``held`` excitation (the isolator's state is
-        the supervisor's own). The compiled chain's decision points."""
+        included), in an open episode the ``held`` excitation, and with the uncertainty
+        threshold on its part of Th at this sample (the isolator's state is the
+        supervisor's own). The compiled chain's decision points."""
         self._previous_excitation = previous_excitation
         if held is not None:
             self._held = held
+        if uncertainty_part is not None:
+            self._uncertainty_part = uncertainty_part
         self.intake.accepted = accepted
         return self._decide(time_ns, evaluation, output_excitation, input_excitation)
 
@@ -587,6 +605,7 @@ class Supervisor:
         # Shaking is judged on e_y up to the previous sample as well: a sensor fault that
         # jumps y must not make its own first alarm look like ground motion.
         shaking = previous_y > c.ground_motion_level_m_s
+        self._moving = c.uncertainty is not None and previous_y > c.uncertainty.tracking_level_m_s
         # Mismatch can explain the alarms: at an episode's first alarm the building
         # moved before it (e_y up to k-1 above the mismatch level), and no J_i exceeds
         # mismatch_bound x Th_i (more than a +-30 % model error produces) at that alarm

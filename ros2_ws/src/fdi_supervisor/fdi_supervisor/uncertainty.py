@@ -36,12 +36,22 @@ gives ``J_i(r) <= J_i(noise) + sum_j |delta_j| J_i(r_delta,j)``, hence
 parameters; a', b' = ``uncertainty_excitation_scale`` x the calibrated a, b, for what the
 uncertainty response does not model).
 
-Tracking (optional, ``uncertainty_tracking_time_constant_s`` > 0): delta is estimated on
+Tracking (on by default; ``uncertainty_tracking_time_constant_s`` > 0): delta is estimated on
 line by recursive least squares with forgetting lambda = exp(-Ts / tau_t) on the whitened
 residuals of the observers the part applies to, ``w(k) = Phi(k) delta + noise`` with
-Phi(k) = [W r_delta,j(k)]_j, learning only while no alarm episode is open and no fault is
-latched (a fault must not be learnt as a softer building); the evaluated residual is then
-``r_i - sum_j delta_hat_j r_delta,j,i`` and ``delta_max`` bounds the tracking error.
+Phi(k) = [W r_delta,j(k)]_j, learning only from warmed-up samples while no alarm episode is
+open and no fault is latched (a fault must not be learnt as a softer building); the
+evaluated residual is then ``r_i - sum_j delta_hat_j r_delta,j,i`` and ``delta_max`` bounds
+the tracking error. It learns only while the building moves (e_y(k-1) above
+``uncertainty_tracking_level_m_s``, a few times the sensor noise's e_y): at rest the
+regressor is a filter of the sensor noise the residual is made of. The RLS starts from
+the nominal model with a prior of standard deviation ``uncertainty_tracking_prior_std`` on
+each delta (a ridge 1/std^2 on its information, in the whitened units of Phi). Both for
+the same reason: in a still building the information is ~170 (stiffness) and ~2
+(damping) per forgetting time, and without them the estimate follows the noise (a damping
+error of +1.6 "learnt" in 0.2 s at rest, which a large fault's motion then turns into
+alarms of the observers decoupled from it); El Centro gives 3e4-7e8, where a prior of 400
+(std 0.05) shrinks the estimate by < 2 %.
 """
 
 from __future__ import annotations
@@ -53,6 +63,7 @@ from typing import Any
 
 import numpy as np
 from scipy.linalg import block_diag, expm
+from scipy.signal import lfilter
 
 from sil_common.model import BuildingModel, load_model
 from sil_common.parameters import ParameterError, get_float
@@ -190,7 +201,8 @@ class UncertaintyThreshold:
     applies: np.ndarray
     whitening_block: np.ndarray | None = None   # (sum rho_i, n_obs p): W_i stacked
     tracking_pole: float = 0.0      # lambda of the RLS (0: no tracking)
-    tracking_prior: float = 1.0     # ridge on the RLS information (whitened units)
+    tracking_prior: float = 1.0     # ridge 1/std^2 on the RLS information (whitened units)
+    tracking_level_m_s: float = 0.0     # learn only while e_y(k-1) is above this (m/s)
 
     @property
     def n_observers(self) -> int:
@@ -200,7 +212,9 @@ class UncertaintyThreshold:
 def make_uncertainty_threshold(system: UncertaintyResponse, whitening: Sequence[np.ndarray],
                                usable, bounds: Mapping[str, float], window_samples: int,
                                excitation_scale: float, applies=None,
-                               tracking_time_constant_s: float = 0.0) -> UncertaintyThreshold:
+                               tracking_time_constant_s: float = 0.0,
+                               tracking_prior_std: float = 1.0,
+                               tracking_level_m_s: float = 0.0) -> UncertaintyThreshold:
     """Whitening W_i of the calibration folded into the system's output; ``applies``
     (n_obs bool, default all): the observers whose threshold gets the uncertainty part."""
     n_obs, p = system.n_observers, system.n_outputs
@@ -229,10 +243,14 @@ def make_uncertainty_threshold(system: UncertaintyResponse, whitening: Sequence[
                          f'{tracking_time_constant_s}')
     Ts = system.sample_time_s
     pole = math.exp(-Ts / tracking_time_constant_s) if tracking_time_constant_s > 0 else 0.0
+    if not (tracking_prior_std > 0 and math.isfinite(tracking_prior_std)):
+        raise ValueError(f'tracking_prior_std must be a finite number > 0, got '
+                         f'{tracking_prior_std}')
     return UncertaintyThreshold(system, whitened, segments, rank,
                                 np.array([float(bounds[n]) for n in system.parameters]),
                                 int(window_samples), float(excitation_scale), applies,
-                                W_block, pole)
+                                W_block, pole, 1.0 / float(tracking_prior_std) ** 2,
+                                float(tracking_level_m_s))
 
 
 
@@ -242,13 +260,8 @@ class UncertaintyEvaluator:
     def __init__(self, constants: UncertaintyThreshold):
         self.constants = c = constants
         self._n_par = len(c.system.parameters)
-        total = int(c.rank.sum())
         # sums the squared whitened rows of each (parameter, observer)
-        self._sum = np.zeros((self._n_par * c.n_observers, self._n_par * total))
-        for j in range(self._n_par):
-            for i in range(c.n_observers):
-                start = j * total + c.segments[i]
-                self._sum[j * c.n_observers + i, start:start + c.rank[i]] = 1.0
+        self._sum = block_diag(*[observer_rows(c)] * self._n_par)
         scale = np.where(c.rank > 0, 1.0 / (c.window_samples * np.maximum(c.rank, 1)), 0.0)
         self._scale = np.tile(scale, self._n_par).reshape(self._n_par, c.n_observers)
         self._tracking = c.tracking_pole > 0
@@ -257,13 +270,7 @@ class UncertaintyEvaluator:
         self._moment = np.zeros(self._n_par)
         self._regressor = self._target = self._whitened = None
         if self._tracking:
-            # one mat-vec gives the whitened response (regressor) and r_delta where the part
-            # applies (zero rows elsewhere: the other observers' residuals are not corrected)
-            system = c.system
-            rows = np.repeat(c.applies, system.n_outputs)
-            response = system.C.reshape(self._n_par, rows.size, system.order)
-            masked = np.where(rows[None, :, None], response, 0.0)
-            self._stacked = np.vstack([c.whitened_output, masked.reshape(-1, system.order)])
+            self._stacked = stacked_output(c)
             self._split = c.whitened_output.shape[0]
         self.reset()
 
@@ -296,14 +303,8 @@ class UncertaintyEvaluator:
         phi, pole = self._regressor, c.tracking_pole
         self._information = pole * self._information + phi @ phi.T
         self._moment = pole * self._moment + phi @ self._target
-        information = self._information + c.tracking_prior * np.eye(self._n_par)
-        if self._n_par == 2:        # closed form: numpy's solve costs more than the rest
-            (a, b), (_, d) = information.tolist()
-            m0, m1 = self._moment.tolist()
-            det = a * d - b * b
-            self.estimate = np.array([(d * m0 - b * m1) / det, (a * m1 - b * m0) / det])
-        else:
-            self.estimate = np.linalg.solve(information, self._moment)
+        self.estimate = _solve(self._information + c.tracking_prior * np.eye(self._n_par),
+                               self._moment)
         self._regressor = None
 
     def response(self) -> np.ndarray:
@@ -321,10 +322,100 @@ class UncertaintyEvaluator:
         return c.bounds @ self.response()
 
 
+def observer_rows(constants: UncertaintyThreshold) -> np.ndarray:
+    """(n_obs, sum rho_i): 1 where a whitened row belongs to the observer."""
+    c = constants
+    rows = np.zeros((c.n_observers, int(c.rank.sum())))
+    for i in range(c.n_observers):
+        rows[i, c.segments[i]:c.segments[i] + c.rank[i]] = 1.0
+    return rows
+
+
+def stacked_output(constants: UncertaintyThreshold) -> np.ndarray:
+    """The output matrix (rows, order) of the whitened response (the regressor, first
+    ``whitened_output.shape[0]`` rows) and of r_delta where the part applies (zero rows
+    elsewhere: the other observers' residuals are not corrected): one product per sample
+    gives both."""
+    system = constants.system
+    n_par = len(system.parameters)
+    rows = np.repeat(constants.applies, system.n_outputs)
+    response = system.C.reshape(n_par, rows.size, system.order)
+    masked = np.where(rows[None, :, None], response, 0.0)
+    return np.vstack([constants.whitened_output, masked.reshape(-1, system.order)])
+
+
+def _solve(information: np.ndarray, moment: np.ndarray) -> np.ndarray:
+    """information^-1 moment for one (n_par, n_par) or a stack (N, n_par, n_par): closed
+    form for two parameters (numpy's solve costs more than the rest of a step)."""
+    if information.shape[-1] == 2:
+        a, b, d = information[..., 0, 0], information[..., 0, 1], information[..., 1, 1]
+        m0, m1 = moment[..., 0], moment[..., 1]
+        det = a * d - b * b
+        return np.stack([(d * m0 - b * m1) / det, (a * m1 - b * m0) / det], axis=-1)
+    return np.linalg.solve(information, moment[..., None])[..., 0]
+
+
+def uncertainty_part(constants: UncertaintyThreshold, output: np.ndarray) -> np.ndarray:
+    """sum_j delta_max,j J_delta,j,i(k) over a record (N, n_obs), from the
+    :func:`stacked_output` response of the record (N, rows) (what
+    :meth:`UncertaintyEvaluator.step` returns sample by sample, from a reset)."""
+    c = constants
+    n_par, total = len(c.system.parameters), int(c.rank.sum())
+    whitened = output[:, :n_par * total].reshape(-1, n_par, total)
+    energy = np.einsum('kjt,it->kji', whitened * whitened, observer_rows(c))
+    # the window's sum, of its N_w terms (an empty window before the record)
+    padded = np.concatenate([np.zeros((c.window_samples - 1,) + energy.shape[1:]), energy])
+    window = np.lib.stride_tricks.sliding_window_view(padded, c.window_samples,
+                                                      axis=0).sum(axis=-1)
+    scale = np.where(c.rank > 0, 1.0 / (c.window_samples * np.maximum(c.rank, 1)), 0.0)
+    response = np.sqrt(window * scale)
+    return np.einsum('j,kji->ki', c.bounds, response)
+
+
+def tracked_estimates(constants: UncertaintyThreshold, output: np.ndarray,
+                      residuals: np.ndarray, learning: np.ndarray) -> np.ndarray:
+    """delta_hat after each sample (N, n_par) of a record, the RLS of
+    :meth:`UncertaintyEvaluator.learn` run where ``learning`` (N bool) is true and frozen
+    elsewhere, from a reset (delta_hat = 0): ``output`` the :func:`stacked_output`
+    response (N, rows), ``residuals`` (N, n_obs, p) m/s as received."""
+    c = constants
+    n_par, total = len(c.system.parameters), int(c.rank.sum())
+    n = output.shape[0]
+    regressor = output[:, :n_par * total].reshape(n, n_par, total)
+    target = np.reshape(residuals, (n, -1)) @ c.whitening_block.T
+    gain = np.einsum('kjt,kmt->kjm', regressor, regressor)
+    drive = np.einsum('kjt,kt->kj', regressor, target)
+    estimates = np.zeros((n, n_par))
+    information, moment, estimate = np.zeros((n_par, n_par)), np.zeros(n_par), np.zeros(n_par)
+    learning = np.asarray(learning, dtype=bool)
+    edges = np.flatnonzero(np.diff(learning.astype(np.int8))) + 1
+    for start, end in zip(np.concatenate([[0], edges]), np.concatenate([edges, [n]]),
+                          strict=True):
+        if not learning[start]:
+            estimates[start:end] = estimate
+            continue
+        # information(k) = lambda information(k-1) + phi phi', a first-order recursion
+        info = _recursion(gain[start:end], c.tracking_pole, information)
+        mom = _recursion(drive[start:end], c.tracking_pole, moment)
+        estimates[start:end] = _solve(info + c.tracking_prior * np.eye(n_par), mom)
+        information, moment, estimate = info[-1], mom[-1], estimates[end - 1]
+    return estimates
+
+
+def _recursion(drive: np.ndarray, pole: float, initial: np.ndarray) -> np.ndarray:
+    """x(k) = pole x(k-1) + drive(k) from x(-1) = initial, along axis 0 (the same
+    operations as the per-sample update)."""
+    flat = drive.reshape(drive.shape[0], -1)
+    state = (pole * np.ravel(initial))[None, :]
+    out = lfilter([1.0], [1.0, -pole], flat, axis=0, zi=state)[0]
+    return out.reshape(drive.shape)
+
+
 # supervisor.* keys of the uncertainty threshold (read when uncertainty_threshold is true)
 PARAMETER_KEYS = ('uncertainty_stiffness_bound', 'uncertainty_damping_bound',
                   'uncertainty_drift_time_constant_s', 'uncertainty_excitation_scale',
-                  'uncertainty_tracking_time_constant_s')
+                  'uncertainty_tracking_time_constant_s', 'uncertainty_tracking_prior_std',
+                  'uncertainty_tracking_level_m_s')
 
 
 def uncertainty_from_parameters(params: Mapping[str, Any], bank, building: BuildingModel,
@@ -340,10 +431,11 @@ def uncertainty_from_parameters(params: Mapping[str, Any], bank, building: Build
     if not switch:
         return None
     values = {key: get_float(params, 'supervisor.' + key) for key in PARAMETER_KEYS}
+    positive = ('uncertainty_drift_time_constant_s', 'uncertainty_tracking_prior_std')
     for key, value in values.items():
-        if value < 0 or (key == 'uncertainty_drift_time_constant_s' and value == 0):
+        if value < 0 or (key in positive and value == 0):
             raise ParameterError(f'parameter supervisor.{key}: must be '
-                                 f'{"> 0" if "drift" in key else ">= 0"}, got {value:g}')
+                                 f'{"> 0" if key in positive else ">= 0"}, got {value:g}')
     system = uncertainty_response_system(bank, building,
                                          values['uncertainty_drift_time_constant_s'])
     return make_uncertainty_threshold(
@@ -352,7 +444,9 @@ def uncertainty_from_parameters(params: Mapping[str, Any], bank, building: Build
          'damping': values['uncertainty_damping_bound']},
         window_samples, values['uncertainty_excitation_scale'],
         applies=~bank.structure[:, list(bank.fault_names).index('ground_motion')],
-        tracking_time_constant_s=values['uncertainty_tracking_time_constant_s'])
+        tracking_time_constant_s=values['uncertainty_tracking_time_constant_s'],
+        tracking_prior_std=values['uncertainty_tracking_prior_std'],
+        tracking_level_m_s=values['uncertainty_tracking_level_m_s'])
 
 
 def with_uncertainty_threshold(config, params: Mapping[str, Any], bank):

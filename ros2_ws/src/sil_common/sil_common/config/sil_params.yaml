@@ -104,13 +104,20 @@
       sequential_cap: 2.0            # S_i capped at this x its limit h_i (the alarm ends soon after a fault)
       # thresholds matched to the model uncertainty (docs/supervisor.md "Thresholds matched
       # to the uncertainty"): Th_i += sum_j bound_j x the windowed RMS of the residual's
-      # response to a scale error of K (j = stiffness) and C (damping), and a_i, b_i x scale
-      uncertainty_threshold: false
-      uncertainty_stiffness_bound: 0.06     # |delta_K| max (1): the calibrated +-5 % x 1.2
-      uncertainty_damping_bound: 0.0        # |delta_C| max (1)
+      # response to a scale error of K (j = stiffness) and C (damping), and a_i, b_i x scale;
+      # with tracking the model follows the building (RLS of the scale errors, learning only
+      # outside alarm episodes) and the bounds are those of the tracking error. On by default:
+      # 0 alarms over stiffness 0.70-1.30 x damping 0.5-2 where the calibrated thresholds
+      # named a wrong component (docs/supervisor.md); the MR building's damper rows keep
+      # their calibration
+      uncertainty_threshold: true
+      uncertainty_stiffness_bound: 0.02     # |delta_K - its estimate| max (1)
+      uncertainty_damping_bound: 0.02       # |delta_C - its estimate| max (1)
       uncertainty_drift_time_constant_s: 10.0   # leak of the drift read from the velocities
-      uncertainty_excitation_scale: 0.0     # factor on the calibrated a_i, b_i when on
-      uncertainty_tracking_time_constant_s: 0.0   # > 0: RLS of delta (forgetting), 0: no tracking
+      uncertainty_excitation_scale: 0.0     # factor on the calibrated a_i, b_i where the part applies
+      uncertainty_tracking_time_constant_s: 2.0   # > 0: RLS of delta (forgetting), 0: no tracking
+      uncertainty_tracking_prior_std: 0.05  # the nominal model trusted to this (1 sigma) until data say otherwise
+      uncertainty_tracking_level_m_s: 5.0e-4  # learn only while e_y is above this (at rest: ~1.7e-4, the noise)
       stale_timeout_s: 0.5           # node: no complete sample this long (wall clock) -> STALE
       residual_input: merged         # node: /uio/residuals (merged) or /uio/residual_1..N (split)
       # constants of `calibrate` per uio.bank, each in a file of its own with the settings
