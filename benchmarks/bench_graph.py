@@ -55,17 +55,28 @@ def bag_complete(bag: Path, samples: int) -> str:
             else 'NO: ' + ', '.join(f'{t} -{n}' for t, n in lost.items()))
 
 
-def run(name: str, scenario: Path, workdir: Path, *options: str, executor: str = '') -> dict:
+def run(name: str, scenario: Path, workdir: Path, *options: str, executor: str = '',
+        checkout: Path = ROOT) -> dict:
+    """One run_sil.py run; ``checkout``: the tree whose scripts/run_sil.py runs, in that
+    tree's environment (its scripts/env.sh) when it is not this one."""
     stats = workdir / f'{name}.json'
     bag = workdir / f'bag_{name}'
-    env = dict(os.environ, ROS_DOMAIN_ID=str(160 + len(list(workdir.iterdir())) % 60))
+    # the caller's own domain when it has one (several engineers benchmark at once)
+    domain = os.environ.get('ROS_DOMAIN_ID') or str(160 + len(list(workdir.iterdir())) % 60)
+    env = dict(os.environ, ROS_DOMAIN_ID=domain)
     if executor:
         env['SIL_EXECUTOR'] = executor
-    command = [sys.executable, str(ROOT / 'scripts' / 'run_sil.py'), '--scenario', str(scenario),
-               '--bag', str(bag), '--stats', str(stats), *options]
+    command = [sys.executable, str(checkout / 'scripts' / 'run_sil.py'), '--scenario',
+               str(scenario), '--bag', str(bag), '--stats', str(stats), *options]
+    if checkout != ROOT:
+        env.pop('PYTHONPATH', None)
+        command = ['bash', '-c', f'source {checkout}/scripts/env.sh >/dev/null && '
+                   f'export ROS_DOMAIN_ID={domain} && exec python '
+                   + ' '.join(command[1:])]
     load = os.getloadavg()[0]
     print(f'[bench] {name}: {" ".join(options) or "defaults"}'
-          + (f' SIL_EXECUTOR={executor}' if executor else '') + f' (load {load:.1f})', flush=True)
+          + (f' SIL_EXECUTOR={executor}' if executor else '')
+          + (f' ({checkout})' if checkout != ROOT else '') + f' (load {load:.1f})', flush=True)
     result = subprocess.run(command, capture_output=True, text=True, env=env, timeout=1800)
     if result.returncode != 0 or not stats.exists():
         print(result.stdout[-3000:], result.stderr[-3000:])
@@ -78,12 +89,20 @@ def run(name: str, scenario: Path, workdir: Path, *options: str, executor: str =
     return figures
 
 
+def per_sample_ms(cpu: dict | None, samples: float) -> float:
+    return sum(cpu.values()) / samples * 1e3 if cpu else float('nan')
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seconds', type=float, default=40.0)
     parser.add_argument('--skip-eight', action='store_true', help='skip the 8-process bank')
     parser.add_argument('--only', nargs='+', default=None,
                         help='run only the configurations whose label contains one of these')
+    parser.add_argument('--baseline', type=Path, default=None,
+                        help='another checkout (built; with this scripts/run_sil.py and '
+                             'summary.py copied in, for the running-part CPU): each '
+                             'configuration runs here, then there, alternated')
     parser.add_argument('--foxglove', action='store_true',
                         help='only realtime runs without and with the live bridge, alternated '
                              '(A B A B): its cost on the 1 kHz path side by side')
@@ -117,35 +136,45 @@ def main() -> None:
                            ('lockstep, 8-process bank', ['--mode', 'lockstep', '--bank', 'eight'])]
     if args.only:
         configurations = [c for c in configurations if any(o in c[0] for o in args.only)]
-    rows = [run(f'run{i}', scenario, workdir, *[o for o in options if o != EVENTS],
-                executor='events' if EVENTS in options else '') | {'label': label}
-            for i, (label, options) in enumerate(configurations)]
+    checkouts = [('', ROOT)] + ([(' [baseline]', args.baseline.resolve())] if args.baseline
+                                else [])
+    rows = [run(f'run{i}{"b" if suffix else ""}', scenario, workdir,
+                *[o for o in options if o != EVENTS],
+                executor='events' if EVENTS in options else '', checkout=checkout)
+            | {'label': label + suffix}
+            for i, (label, options) in enumerate(configurations)
+            for suffix, checkout in checkouts]
     print(f'\nwhole graph + recorder, El Centro {args.seconds:g} s, {os.cpu_count()} cores; '
           '[events]: every node on rclpy\'s EventsExecutor (SIL_EXECUTOR=events), the others '
           'on sil_common.ros.SampleLoop')
     print(f'{"configuration":<37} {"load":>4} {"RTF":>5} {"late cmds":>13} {"overruns":>8} '
-          f'{"p50 ms":>7} {"p99 ms":>7} {"CPU ms/sample":>13}  every sample in bag')
+          f'{"p50 ms":>7} {"p99 ms":>7} {"CPU ms/sample":>13} {"running":>7}  every sample in bag')
     for row in rows:
         if row.get('failed'):
             print(f'{row["label"]:<37} {row["load"]:4.1f} FAILED')
             continue
         p50, p99 = row['latency_p50_ms'], row['latency_p99_ms']
-        cpu = row.get('cpu_s') or {}
-        per_sample = sum(cpu.values()) / row['samples'] * 1e3 if cpu else float('nan')
+        per_sample = per_sample_ms(row.get('cpu_s'), row['samples'])
+        running = per_sample_ms(row.get('running_cpu_s'), row['samples'])
         late = f'{row["late_commands"]:.0f} ({row["late_commands"] / row["samples"]:.1%})'
         print(f'{row["label"]:<37} {row["load"]:4.1f} {row["real_time_factor"]:5.2f} '
               f'{late:>13} {row["overruns"]:8.0f} {p50 or float("nan"):7.2f} '
-              f'{p99 or float("nan"):7.2f} {per_sample:13.2f}  {row["bag"]}')
-    print('\nCPU per node process (user + system, us per sample) in the multi-process runs; '
-          'in brackets its main (Python) thread, the rest is Fast DDS\'s threads:')
-    for row in rows:
-        if row.get('cpu_s'):
-            main = row.get('main_thread_cpu_s') or {}
-            print(f'  {row["label"]}: ' + ', '.join(
-                f'{n} {c / row["samples"] * 1e6:.0f}'
-                + (f' [{main[n] / row["samples"] * 1e6:.0f}]' if n in main else '')
-                for n, c in row['cpu_s'].items())
-                + f'  (total {sum(row["cpu_s"].values()) / row["samples"] * 1e3:.2f} ms/sample)')
+              f'{p99 or float("nan"):7.2f} {per_sample:13.2f} {running:7.2f}  {row["bag"]}')
+    for key, main_key, what in (
+            ('cpu_s', 'main_thread_cpu_s', 'whole process life, start-up included'),
+            ('running_cpu_s', 'running_main_thread_cpu_s',
+             'from the first sample to the end of the run: "running"')):
+        print(f'\nCPU per node process (user + system, us per sample; {what}) in the '
+              'multi-process runs; in brackets its main (Python) thread, the rest is Fast '
+              'DDS\'s threads:')
+        for row in rows:
+            if row.get(key):
+                main = row.get(main_key) or {}
+                print(f'  {row["label"]}: ' + ', '.join(
+                    f'{n} {c / row["samples"] * 1e6:.0f}'
+                    + (f' [{main[n] / row["samples"] * 1e6:.0f}]' if n in main else '')
+                    for n, c in row[key].items())
+                    + f'  (total {per_sample_ms(row[key], row["samples"]):.2f} ms/sample)')
     print(f'(runs and bags in {workdir})')
 
 

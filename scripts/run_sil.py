@@ -255,6 +255,8 @@ def main() -> int:
     exit_code = 0
     cpu: dict[str, float] = {}
     main_thread_cpu: dict[str, float] = {}
+    running_cpu: dict[str, float] = {}       # from the first sample on (--stats)
+    running_main_cpu: dict[str, float] = {}
     priority = realtime_prefix(args.rt_priority) if args.mode == 'realtime' else []
     # what children reaped before the graph used (run.sh's set-up runs in this process
     # before it execs this script): not the simulator's
@@ -279,8 +281,14 @@ def main() -> int:
         graph.start('simulator', priority + executable('building_sim', 'simulator') + ros_args
                     + [arg for item in sim_overrides for arg in ('-p', item)], echo=True)
         simulator = graph.processes['simulator']
+        # the nodes' CPU when the first sample arrives: start-up (imports, the bank's
+        # design, discovery) is not CPU per sample (--stats: the watcher sees samples)
+        cpu_at_start = main_thread_cpu_at_start = None
         while simulator.poll() is None and not interrupted:
             executor.spin_once(timeout_sec=0.1)
+            if cpu_at_start is None and watcher.first_measurement_at is not None:
+                cpu_at_start = graph.cpu_seconds()
+                main_thread_cpu_at_start = graph.cpu_seconds(main_thread=True)
             dead = [(n, c) for n, c in graph.dead() if n != 'simulator']
             if dead:
                 graph.report_death(*dead[0])
@@ -304,6 +312,11 @@ def main() -> int:
             # is what the reaped children used
             usage = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpu['simulator'] = usage.ru_utime + usage.ru_stime - children_before
+        if cpu_at_start is not None:
+            running_cpu = {n: c - cpu_at_start[n] for n, c in cpu.items() if n in cpu_at_start}
+            running_main_cpu = {n: c - main_thread_cpu_at_start[n]
+                                for n, c in main_thread_cpu.items()
+                                if n in main_thread_cpu_at_start}
     finally:
         graph.stop()
         executor.shutdown(timeout_sec=1.0)
@@ -319,6 +332,8 @@ def main() -> int:
                        match.groups(), strict=True)} if match else {}
         figures['cpu_s'] = cpu
         figures['main_thread_cpu_s'] = main_thread_cpu
+        figures['running_cpu_s'] = running_cpu
+        figures['running_main_thread_cpu_s'] = running_main_cpu
         write_stats(args.stats, figures, watcher, exit_code)
     if cpu:
         print('CPU seconds per node: ' + ', '.join(f'{n} {c:.1f}' for n, c in cpu.items()))

@@ -39,6 +39,7 @@ class DiagnosisWatcher(Node):
         self.last_time_s: float | None = None   # latest sample time diagnosed (the run's reach)
         self.count = 0
         self.measured_at: dict[int, float] = {}
+        self.first_measurement_at: float | None = None   # wall (monotonic) of the run's start
         self.latency_s: list[float] = []
         self.create_subscription(DiagnosticArray, contract.DIAGNOSIS, self.on_diagnosis,
                                  SAMPLE_QOS)
@@ -48,7 +49,9 @@ class DiagnosisWatcher(Node):
 
     def on_measurement(self, data: bytes) -> None:
         try:
-            self.measured_at[cdr.decode_stamp(data)] = time.monotonic()
+            self.measured_at[cdr.decode_stamp(data)] = now = time.monotonic()
+            if self.first_measurement_at is None:
+                self.first_measurement_at = now
         except ValueError:
             pass
 
