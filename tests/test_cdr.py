@@ -102,6 +102,47 @@ def test_decode_rclpy_serialize_message_bytes():
         assert_decoded(cdr.decode_joint_state(serialize_message(rclpy_message(case))), case)
 
 
+def test_known_layout_decodes_like_the_first_decoding():
+    """A message laid out like one decoded before is read at the remembered offsets: the
+    second decoding of each case (rosbags', ours, rclpy's bytes) is checked against the case,
+    and the remembered layout is really used."""
+    for case in CASES:
+        for data in (bytes(STORE.serialize_cdr(rosbags_message(case),
+                                               'sensor_msgs/msg/JointState')),
+                     our_bytes(case), serialize_message(rclpy_message(case))):
+            assert_decoded(cdr.decode_joint_state(data), case)
+            assert cdr._known_layout(data) is not None
+            assert_decoded(cdr.decode_joint_state(data), case)
+            # another stamp and other values, same layout: read from the new bytes
+            other = dict(case, stamp_ns=case['stamp_ns'] // 3 + 7, **{
+                f: np.asarray(case[f]) * -2.0 + 1.0 for f in cdr.JOINT_STATE_FIELDS})
+            if len(data) == len(our_bytes(case)) and data == our_bytes(case):
+                assert_decoded(cdr.decode_joint_state(our_bytes(other)), other)
+
+
+def test_known_layout_is_not_taken_for_other_bytes_of_the_same_length():
+    """Same length as a remembered layout, but another name, frame_id, field split or a bad
+    stamp: decoded from the bytes (or refused), never from the remembered layout."""
+    base = {'stamp_ns': 5_000_000, 'frame_id': 'ab', 'names': ['story_1', 'story_2'],
+            'position': np.zeros(0), 'velocity': np.array([1.0, 2.0]), 'effort': np.zeros(0)}
+    known = our_bytes(base)
+    cdr.decode_joint_state(known)
+    assert cdr._known_layout(known) is not None
+    variants = [dict(base, names=['story_1', 'story_9']), dict(base, frame_id='xy'),
+                dict(base, velocity=np.array([1.0]), position=np.array([2.0]))]
+    for variant in variants:
+        data = our_bytes(variant)
+        assert len(data) == len(known)
+        assert_decoded(cdr.decode_joint_state(data), variant)
+    with pytest.raises(ValueError, match='not below 1e9'):
+        cdr.decode_joint_state(known[:8] + (10**9).to_bytes(4, 'little') + known[12:])
+    with pytest.raises(ValueError, match='big-endian'):
+        cdr.decode_joint_state(b'\x00\x00' + known[2:])
+    for size in range(len(known)):
+        with pytest.raises(ValueError, match='truncated'):
+            cdr.decode_joint_state(known[:size])
+
+
 def test_layout_offsets_read_the_values_rosbags_wrote():
     """joint_state_layout (the reader's bulk decoding) on rosbags' bytes of random cases."""
     for case in CASES:

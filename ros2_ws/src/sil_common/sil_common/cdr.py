@@ -249,14 +249,6 @@ def _double_span(data: bytes, pos: int, what: str) -> tuple[int, int]:
     return pos, count
 
 
-def _doubles(data: bytes, pos: int, what: str) -> tuple[np.ndarray, int]:
-    """The CDR sequence<float64> at ``pos`` and the offset after it."""
-    pos, count = _double_span(data, pos, what)
-    if count == 0:
-        return _EMPTY, pos
-    return np.frombuffer(data, '<f8', count, pos), pos + 8 * count
-
-
 # Names seen before, keyed by their CDR bytes: a stream repeats its names every message.
 _names_cache: dict[bytes, tuple[tuple[str, ...], int]] = {}
 _NAMES_CACHE_SIZE = 64
@@ -279,12 +271,70 @@ def _names(data: bytes, pos: int) -> tuple[tuple[str, ...], int]:
     return tuple(names), end
 
 
+class _KnownLayout(NamedTuple):
+    """Everything of a JointState but its stamp and float64 values, as decoded once.
+
+    ``runs``: (offset, bytes) of every other byte of the message (the encapsulation
+    header, frame_id, names, counts, padding, trailing bytes). Bytes of the same length
+    whose runs are equal decode to the same frame_id, names and field offsets: only the
+    stamp and the values need reading.
+    """
+    runs: tuple[tuple[int, bytes], ...]
+    frame_id: str
+    names: tuple[str, ...]
+    fields: tuple[tuple[int, int], ...]      # (offset, count) of position, velocity, effort
+
+
+# Layouts decoded before, by message length: a stream repeats its layout every message.
+# Bounded: bytes whose padding or trailing bytes vary (rclpy's serialize_message) would add
+# one per message; when full it starts afresh, and a node's streams are learnt again from
+# their next message.
+_known_layouts: dict[int, list[_KnownLayout]] = {}
+_KNOWN_LAYOUTS_SIZE = 64
+
+
+def _remember_layout(data: bytes, decoded: JointStateFields,
+                     fields: tuple[tuple[int, int], ...]) -> None:
+    if sum(map(len, _known_layouts.values())) >= _KNOWN_LAYOUTS_SIZE:
+        _known_layouts.clear()
+    runs, start = [], 0
+    for offset, count in ((_HEADER_SIZE, 2),) + fields:    # the stamp: two 4-byte words
+        if count:
+            if offset > start:
+                runs.append((start, bytes(data[start:offset])))
+            start = offset + (4 if offset == _HEADER_SIZE else 8) * count
+    if len(data) > start:
+        runs.append((start, bytes(data[start:])))
+    _known_layouts.setdefault(len(data), []).append(
+        _KnownLayout(tuple(runs), decoded.frame_id, decoded.names, fields))
+
+
+def _known_layout(data: bytes) -> _KnownLayout | None:
+    for layout in _known_layouts.get(len(data), ()):
+        for offset, run in layout.runs:
+            if not data.startswith(run, offset):
+                break
+        else:
+            return layout
+    return None
+
+
 def decode_joint_state(data: bytes) -> JointStateFields:
     """Every field of ``sensor_msgs/msg/JointState`` CDR bytes (any names, any lengths).
 
     Truncated or foreign bytes raise ValueError saying what is wrong and where. The arrays
     are read-only views of ``data`` (a core that wants to modify one must copy it).
+    Bytes laid out like a message decoded before (same length, every byte but the stamp
+    and the values equal) are read at the offsets found then.
     """
+    layout = _known_layout(data)
+    if layout is not None:
+        (p, n_p), (v, n_v), (e, n_e) = layout.fields
+        return JointStateFields(
+            _read_stamp(data), layout.frame_id, layout.names,
+            np.frombuffer(data, '<f8', n_p, p) if n_p else _EMPTY,
+            np.frombuffer(data, '<f8', n_v, v) if n_v else _EMPTY,
+            np.frombuffer(data, '<f8', n_e, e) if n_e else _EMPTY)
     _check_encapsulation(data)
     stamp_ns = _read_stamp(data)
     frame_id, pos = _string(data, _HEADER_SIZE + _STAMP.size, 'header.frame_id')
@@ -295,10 +345,16 @@ def decode_joint_state(data: bytes) -> JointStateFields:
             break
     if names is None:
         names, pos = _names(data, pos)
-    position, pos = _doubles(data, pos, 'position')
-    velocity, pos = _doubles(data, pos, 'velocity')
-    effort, pos = _doubles(data, pos, 'effort')
-    return JointStateFields(stamp_ns, frame_id, names, position, velocity, effort)
+    spans = []
+    arrays = []
+    for field in JOINT_STATE_FIELDS:
+        offset, count = _double_span(data, pos, field)
+        spans.append((offset, count))
+        arrays.append(np.frombuffer(data, '<f8', count, offset) if count else _EMPTY)
+        pos = offset + 8 * count
+    decoded = JointStateFields(stamp_ns, frame_id, names, *arrays)
+    _remember_layout(data, decoded, tuple(spans))
+    return decoded
 
 
 def joint_state_layout(data: bytes) -> tuple[dict[str, tuple[int, int]], int]:
@@ -330,16 +386,27 @@ def joint_state_values(data: bytes, field: str) -> tuple[int | None, np.ndarray,
     return stamp_ns, values, problem
 
 
+_FIELD_INDEX = {field: 3 + i for i, field in enumerate(JOINT_STATE_FIELDS)}
+
+
 def joint_state_arrays(data: bytes, fields: Sequence[str]
                        ) -> tuple[int | None, tuple[np.ndarray, ...], str | None]:
     """:func:`joint_state_values` of several fields from one decoding (e.g. the MR
     measurement's velocities and load-cell forces)."""
-    for field in fields:
-        if field not in JOINT_STATE_FIELDS:
-            raise KeyError(f'JointState has no float64 field {field!r}')
     try:
+        indices = [_FIELD_INDEX[field] for field in fields]
+    except KeyError as error:
+        raise KeyError(f'JointState has no float64 field {error.args[0]!r}') from None
+    layout = _known_layout(data)
+    try:
+        if layout is not None:       # the decoding's fast path, only the fields asked for
+            spans, arrays = layout.fields, []
+            for i in indices:
+                offset, count = spans[i - 3]
+                arrays.append(np.frombuffer(data, '<f8', count, offset) if count else _EMPTY)
+            return _read_stamp(data), tuple(arrays), None
         decoded = decode_joint_state(data)
-        return decoded.stamp_ns, tuple(getattr(decoded, f) for f in fields), None
+        return decoded.stamp_ns, tuple([decoded[i] for i in indices]), None
     except ValueError as error:
         problem = str(error)
     try:
