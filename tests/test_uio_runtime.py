@@ -122,3 +122,27 @@ def test_other_buildings_step_equals_batch(building, overrides, kind):
         ResidualBank(bank).step(np.zeros(p + 1), np.zeros(m))
     with pytest.raises(ValueError, match=rf'command must be \(10, {m}\)'):
         run_bank(bank, np.zeros((10, p)), np.zeros((10, m + 1)))
+
+
+def test_step_flat_is_every_observer_in_one_row(bank, record):
+    """step_flat (the one-node bank's /uio/residuals row) against each generator stepped
+    with its own (A, B, C, D), observer after observer; a bad sample is refused."""
+    w = np.hstack([record.measurement, record.command])[:1000]
+    p = bank.n_outputs
+    runner = ResidualBank(bank)
+    states = [np.zeros(o.design.generator.order) for o in bank.observers]
+    for wk in w:
+        row = runner.step_flat(wk[:p], wk[p:])
+        expected = []
+        for i, observer in enumerate(bank.observers):
+            g = observer.design.generator
+            expected.append(g.C @ states[i] + g.D @ wk)
+            states[i] = g.A @ states[i] + g.B @ wk
+        expected = np.concatenate(expected)
+        assert row.shape == (bank.n_observers * p,)
+        assert np.allclose(row, expected, rtol=0,
+                           atol=1e-10 * max(np.abs(expected).max(), 1e-300))
+    with pytest.raises(ValueError, match='non-finite'):
+        runner.step_flat(np.full(p, np.nan), w[0, p:])
+    with pytest.raises(ValueError, match='length'):
+        runner.step_flat(w[0, :p - 1], w[0, p:])

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from sil_common.arrays import all_finite
 from sil_common.stamps import AHEAD, BEHIND, RESET, StreamGuards
 
 # Incomplete samples kept at most (1 s at 1 kHz): beyond that the oldest is dropped.
@@ -94,7 +95,7 @@ class StampPairer:
         size = self.sizes[stream]
         if size is not None:
             vector = np.asarray(values, dtype=float)
-            if vector.shape != (size,) or not np.all(np.isfinite(vector)):
+            if vector.shape != (size,) or not all_finite(vector):
                 return None, self.reject('invalid', f'{stream} stamped {stamp_ns} ns has '
                                          f'{vector.size} values (need {size} finite)')
             values = vector

@@ -57,6 +57,27 @@ SPIN_TIMEOUT_S = 0.1
 ACK_TIMEOUT_S = 5.0
 
 
+class Throttle:
+    """At most one ``due()`` True per ``period_s`` of the steady clock, the first at once.
+
+    A node asks it before formatting and logging a warning on a per-message path: rclpy's
+    ``throttle_duration_sec`` resolves the caller's frame on every call, also the calls
+    it then drops (~180 us each, measured): a supervisor that skips every message spent a
+    quarter of its CPU there. One per call site, like rclpy's.
+    """
+
+    def __init__(self, period_s: float = 1.0):
+        self.period_s = float(period_s)
+        self._next = -float('inf')
+
+    def due(self) -> bool:
+        now = time.monotonic()
+        if now < self._next:
+            return False
+        self._next = now + self.period_s
+        return True
+
+
 def node_parameters(node: Node) -> dict[str, Any]:
     """The node's parameters from ``--params-file`` as the flat mapping of the cores.
 

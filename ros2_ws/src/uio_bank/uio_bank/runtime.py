@@ -14,6 +14,7 @@ import numpy as np
 from scipy.linalg import block_diag, schur
 from scipy.signal import lfilter
 
+from sil_common.arrays import all_finite
 from uio_bank.bank import BankDesign
 
 
@@ -53,6 +54,11 @@ class ResidualBank:
 
         Raises ValueError (and keeps the state) on wrong lengths or non-finite input.
         """
+        return list(self.step_flat(y, u).reshape(self.n_observers, self.n_outputs))
+
+    def step_flat(self, y, u) -> np.ndarray:
+        """:meth:`step`'s residuals as one array, observer after observer (n_obs * p): the
+        one-node bank's /uio/residuals row without splitting and joining it again."""
         w = self._w
         p = self.n_outputs
         try:
@@ -61,11 +67,11 @@ class ResidualBank:
         except ValueError:
             raise ValueError(f'step needs y of length {p} and u of length {self.n_inputs}, '
                              f'got {np.shape(y)} and {np.shape(u)}') from None
-        if not np.isfinite(w).all():
+        if not all_finite(w):
             raise ValueError('step got a non-finite measurement or command')
         residual = self._C @ self._state + self._D @ w
         self._state = self._A @ self._state + self._B @ w
-        return list(residual.reshape(self.n_observers, p))
+        return residual
 
 
 def _check_record(measurement, command, p: int, m: int):

@@ -43,6 +43,7 @@ from building_sim.scenario import load_scenario
 from building_sim.simulation import BuildingSimulator, PlantDivergedError, Sample
 from sil_common import cdr, contract
 from sil_common import diagnostics as health
+from sil_common.arrays import all_finite
 from sil_common.parameters import get_str
 from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
 from sil_common.ros_diagnostics import node_updater
@@ -215,7 +216,7 @@ class SimulatorNode(Node):
     def on_command(self, data: bytes) -> None:
         stamp, command, problem = cdr.joint_state_values(data, self.command_field)
         if stamp is None or command.shape != (self.sim.model.n_dampers,) or \
-                not np.all(np.isfinite(command)):
+                not all_finite(command):
             self.undecodable += 1
             if problem is None and command.size == 0 and self.sim.mr:
                 problem = ('no voltages in position (a controller for ideal actuators? the '

@@ -53,7 +53,7 @@ from sil_common.contract import (
 from sil_common.mr_damper import ACTUATORS
 from sil_common.pairing import StampPairer
 from sil_common.parameters import ParameterError, get_float, get_str
-from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
+from sil_common.ros import SAMPLE_QOS, Throttle, node_parameters, run_node
 from sil_common.ros_diagnostics import node_updater
 from uio_bank.bank import bank_from_parameters
 from uio_bank.extended import extended_from_parameters
@@ -95,6 +95,7 @@ class SupervisorNode(Node):
         # in the measurement message itself)
         self.input_topics = [MEASUREMENT] if self.mr else [MEASUREMENT, COMMAND]
         self.topics = residual_topics + self.input_topics
+        self.residual_topics = residual_topics
         # values unchecked: the supervisor answers a bad one with a STALE diagnosis
         self.pairer = StampPairer(self.topics,
                                   sample_time_ns=self.supervisor.config.sample_time_ns)
@@ -107,6 +108,7 @@ class SupervisorNode(Node):
                                      SAMPLE_QOS, raw=True)
         self.samples = 0
         self.undecodable = 0
+        self.undecodable_warnings, self.skip_warnings = Throttle(1.0), Throttle(1.0)
         self.last_sample_wall = None
         self.last_time_ns = 0
         self.create_timer(WATCHDOG_PERIOD_S, self.watchdog,
@@ -147,8 +149,9 @@ class SupervisorNode(Node):
         values = arrays if len(arrays) > 1 else arrays[0]
         if problem is not None:
             self.undecodable += 1
-            self.get_logger().warning(f'{topic}: {problem} ({self.undecodable} undecodable '
-                                      f'messages)', throttle_duration_sec=1.0)
+            if self.undecodable_warnings.due():
+                self.get_logger().warning(f'{topic}: {problem} ({self.undecodable} '
+                                          'undecodable messages)')
             if stamp is None:
                 return
         skipped, resets = self.pairer.counters.skipped, self.pairer.resets
@@ -161,8 +164,7 @@ class SupervisorNode(Node):
             if self.reset_at_ns is not None and time_ns >= self.reset_at_ns:
                 self.reset_at_ns = None
                 self.get_logger().info(f'{self.reset()} ({RESET_AT})')
-            n_inputs = len(self.input_topics)
-            residuals = self.residual_array([parts[t] for t in self.topics[:-n_inputs]])
+            residuals = self.residual_array([parts[t] for t in self.residual_topics])
             # MR: (velocities, load cells) of the one measurement message
             measurement, command = (parts[MEASUREMENT] if self.mr
                                     else (parts[MEASUREMENT], parts[COMMAND]))
@@ -173,11 +175,12 @@ class SupervisorNode(Node):
             self.samples += 1
             self.last_sample_wall = time.monotonic()
             self.last_time_ns = max(self.last_time_ns, time_ns)
-        if self.pairer.counters.skipped > skipped:     # throttled, with the totals
+        # throttled here, before the logger: rclpy's throttle costs ~180 us per dropped call
+        if self.pairer.counters.skipped > skipped and self.skip_warnings.due():
             counters = self.pairer.counters
             self.get_logger().warning(
                 f'{self.pairer.last_problem}; skipped so far: {counters.unpaired} unpaired, '
-                f'{counters.out_of_order} out of order', throttle_duration_sec=1.0)
+                f'{counters.out_of_order} out of order')
 
     def reset(self) -> str:
         """Clear the supervisor's latches; what was cleared, in words."""

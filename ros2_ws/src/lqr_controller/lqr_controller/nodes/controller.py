@@ -12,16 +12,16 @@ refused (warned once), a time reset (a new run) restarts the estimator with a wa
 
 from __future__ import annotations
 
-import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from lqr_controller.command_law import CommandLaw
 from sil_common import cdr, contract
 from sil_common import diagnostics as health
+from sil_common.arrays import all_finite
 from sil_common.model import load_model
 from sil_common.parameters import get_float
-from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
+from sil_common.ros import SAMPLE_QOS, Throttle, node_parameters, run_node
 from sil_common.ros_diagnostics import node_updater
 from sil_common.stamps import ACCEPT, RESET, StampGuard
 
@@ -43,6 +43,7 @@ class ControllerNode(Node):
             contract.check_load_cells(model.n_outputs, model.n_inputs)
         self.stamps = StampGuard(contract.sample_time_ns(get_float(params, 'sample_time_s')))
         self.rejected = 0
+        self.rejection_warnings = Throttle(1.0)
         self.publisher = self.create_publisher(JointState, contract.COMMAND, SAMPLE_QOS)
         self.create_subscription(JointState, contract.MEASUREMENT, self.on_measurement,
                                  SAMPLE_QOS, raw=True)
@@ -74,15 +75,15 @@ class ControllerNode(Node):
             problem = f'has {measurement.size} velocities'
         elif problem is None and self.law.voltages and load_cells.shape != (self.model.n_inputs,):
             problem = f'has {load_cells.size} load-cell forces (effort), need {self.model.n_inputs}'
-        elif problem is None and not (np.all(np.isfinite(measurement))
-                                      and np.all(np.isfinite(load_cells))):
+        elif problem is None and not (all_finite(measurement) and all_finite(load_cells)):
             problem = NOT_FINITE
         if problem is not None:
             # no command for a bad sample: the estimator is not corrupted, the plant holds
             self.rejected += 1
             self.nan_dropped += problem == NOT_FINITE
-            self.get_logger().warning(f'measurement stamped {stamp} ns {problem}: no command '
-                                      f'({self.rejected} rejected)', throttle_duration_sec=1.0)
+            if self.rejection_warnings.due():
+                self.get_logger().warning(f'measurement stamped {stamp} ns {problem}: no '
+                                          f'command ({self.rejected} rejected)')
             return
         command = self.law.step(measurement, load_cells)
         self.publisher.publish(self.command_bytes.encode(

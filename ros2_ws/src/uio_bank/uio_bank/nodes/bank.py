@@ -27,7 +27,7 @@ from sil_common import diagnostics as health
 from sil_common.mr_damper import ACTUATORS
 from sil_common.pairing import StampPairer
 from sil_common.parameters import ParameterError, get_str
-from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
+from sil_common.ros import SAMPLE_QOS, Throttle, node_parameters, run_node
 from sil_common.ros_diagnostics import node_updater
 from uio_bank.bank import bank_from_parameters
 from uio_bank.extended import ExtendedResiduals, extended_from_parameters
@@ -70,6 +70,7 @@ class UioBankNode(Node):
                                    contract.COMMAND: m},
                                   sample_time_ns=contract.sample_time_ns(model.sample_time))
         self.rejected = 0
+        self.skip_warnings = Throttle(1.0)
         if self.mr:
             self.create_subscription(JointState, contract.MEASUREMENT, self.on_mr_measurement,
                                      SAMPLE_QOS, raw=True)
@@ -150,6 +151,11 @@ class UioBankNode(Node):
             if self.mr:
                 measured, p = parts[contract.MEASUREMENT], self.design.n_outputs
                 residuals = self.bank.step(measured[:p], measured[p:], parts[contract.COMMAND])
+            elif len(self.publishers_) == 1:     # the one-node bank: one row, not split
+                self.publishers_[0].publish(self.residual_bytes.encode(
+                    time_ns, velocity=self.bank.step_flat(parts[contract.MEASUREMENT],
+                                                          parts[contract.COMMAND]).tolist()))
+                continue
             else:
                 residuals = self.bank.step(parts[contract.MEASUREMENT], parts[contract.COMMAND])
             if len(self.publishers_) == 1:
@@ -164,11 +170,13 @@ class UioBankNode(Node):
 
     def warn_skipped(self) -> None:
         # throttled: a persistent loss shows as a warning every second with the totals
+        if not self.skip_warnings.due():
+            return
         counters = self.pairer.counters
         self.get_logger().warning(
             f'{self.pairer.last_problem}; skipped so far: {counters.unpaired} unpaired, '
             f'{counters.out_of_order} out of order, {counters.invalid} invalid '
-            f'({counters.released} paired)', throttle_duration_sec=1.0)
+            f'({counters.released} paired)')
 
 
 def main(args=None):
