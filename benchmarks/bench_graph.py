@@ -99,6 +99,8 @@ def main() -> None:
     parser.add_argument('--skip-eight', action='store_true', help='skip the 8-process bank')
     parser.add_argument('--only', nargs='+', default=None,
                         help='run only the configurations whose label contains one of these')
+    parser.add_argument('--skip-events', action='store_true',
+                        help='skip the [events] reruns on rclpy\'s EventsExecutor')
     parser.add_argument('--baseline', type=Path, default=None,
                         help='another checkout (built; with this scripts/run_sil.py and '
                              'summary.py copied in, for the running-part CPU): each '
@@ -124,7 +126,8 @@ def main() -> None:
     # after its counterpart (the shared machine's load drifts over a run)
     configurations = [row for label, options in configurations for row in
                       [(label, options)] + ([(f'{label} [events]', options + [EVENTS])]
-                                            if label in BEFORE else [])]
+                                            if label in BEFORE and not args.skip_events
+                                            else [])]
     if args.foxglove:
         port = str(20000 + os.getpid() % 20000)      # not 8765: other runs may hold it
         configurations = [(f'{mode}, {label} #{i}', ['--mode', mode, *extra])
