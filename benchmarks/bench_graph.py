@@ -83,6 +83,10 @@ def run(name: str, scenario: Path, workdir: Path, *options: str, executor: str =
         return {'name': name, 'failed': True, 'load': load}
     figures = json.loads(stats.read_text())
     figures['name'] = name
+    # another graph in the same domain (a shared machine) shows as time resets in the
+    # nodes' logs (run_sil's output in one process): such a run measures two graphs
+    logs = [result.stdout] + [p.read_text() for p in (workdir / f'bag_{name}_logs').glob('*.log')]
+    figures['time_resets'] = sum(log.count('time reset') for log in logs)
     figures['load'] = (load + os.getloadavg()[0]) / 2       # 1-min average, start and end
     figures['bag'] = (bag_complete(bag, int(figures['samples'])) if '--no-record' not in options
                       else '(not recorded)')
@@ -160,6 +164,8 @@ def main() -> None:
         per_sample = per_sample_ms(row.get('cpu_s'), row['samples'])
         running = per_sample_ms(row.get('running_cpu_s'), row['samples'])
         late = f'{row["late_commands"]:.0f} ({row["late_commands"] / row["samples"]:.1%})'
+        if row.get('time_resets'):
+            row['bag'] += f' [{row["time_resets"]} time resets: another graph in the domain?]'
         print(f'{row["label"]:<37} {row["load"]:4.1f} {row["real_time_factor"]:5.2f} '
               f'{late:>13} {row["overruns"]:8.0f} {p50 or float("nan"):7.2f} '
               f'{p99 or float("nan"):7.2f} {per_sample:13.2f} {running:7.2f}  {row["bag"]}')

@@ -8,9 +8,11 @@ replaced by a recorder of the bytes they are given, and its subscription callbac
 called directly with the CDR bytes of an offline El Centro run (closed_loop.simulate):
 the controller gets the measurements, the bank measurements and commands, the supervisor
 the bank's published residuals with the measurements and commands, the recorder every
-one of these streams. Printed: main-thread CPU (time.thread_time) per sample of each
-node's callbacks, best of --rounds, and a sha256 of every byte each node published (two
-checkouts that print the same digests published the same bytes).
+one of these streams; 'supervisor, lossy' the same with every other residual message lost
+(its skipped-messages warning path, as when overloaded). Printed: main-thread CPU
+(time.thread_time) per sample of each node's callbacks, best of --rounds, and a sha256 of
+every byte each node published (two checkouts that print the same digests published the
+same bytes).
 
 ``--baseline DIR``: also run the same benchmark with the checkout DIR (its
 scripts/env.sh, built with its scripts/setup.sh), alternated with this one (A B A B),
@@ -29,7 +31,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-NODES = ('controller', 'uio_bank', 'supervisor', 'recorder')
+NODES = ('controller', 'uio_bank', 'supervisor', 'recorder', 'supervisor, lossy')
 
 
 class BytesSink:
@@ -148,8 +150,21 @@ def measure(seconds: float, rounds: int) -> dict:
             calls.append((lambda _: None, b''))
             return node, sink, calls
 
+        def lossy_supervisor():
+            # every other residual message lost (an overloaded bank): each complete sample
+            # drops the incomplete one before it, the skipped-messages warning path
+            node = SupervisorNode()
+            sink = _sink_publishers(node, ('publisher', 'publish_diagnosis'))
+            on = _subscription_callbacks(node)
+            calls = [c for k, (r, y, u) in enumerate(zip(residuals, measurements, commands,
+                                                         strict=True))
+                     for c in ((on[contract.RESIDUALS], r),) * (k % 2 == 0)
+                     + ((on[contract.MEASUREMENT], y), (on[contract.COMMAND], u))]
+            return node, sink, calls
+
         for name, make in (('controller', controller), ('uio_bank', bank),
-                           ('supervisor', supervisor), ('recorder', recorder)):
+                           ('supervisor', supervisor), ('recorder', recorder),
+                           ('supervisor, lossy', lossy_supervisor)):
             best = float('inf')
             for _ in range(rounds):
                 node, sink, calls = make()
@@ -207,10 +222,10 @@ def main() -> int:
                     best[label][node] = value
     print(f'\nnode Python per sample (main-thread CPU, us, best of runs), El Centro '
           f'{args.seconds:g} s, no DDS; digest of the bytes published')
-    header = f'{"node":<11}' + ''.join(f'{label:>12}' for label in checkouts)
+    header = f'{"node":<18}' + ''.join(f'{label:>12}' for label in checkouts)
     print(header + ('      ratio  same bytes' if args.baseline else '   digest'))
     for node in NODES:
-        line = f'{node:<11}' + ''.join(f'{best[label][node][0]:12.1f}' for label in checkouts)
+        line = f'{node:<18}' + ''.join(f'{best[label][node][0]:12.1f}' for label in checkouts)
         if args.baseline:
             this, base = best['this'][node], best['baseline'][node]
             same = 'yes' if this[1:] == base[1:] else f'NO ({this[1]} vs {base[1]})'
@@ -218,8 +233,8 @@ def main() -> int:
         else:
             line += f'   {best["this"][node][1]} ({best["this"][node][2]} messages)'
         print(line)
-    total = {label: sum(best[label][n][0] for n in NODES) for label in checkouts}
-    print(f'{"sum":<11}' + ''.join(f'{total[label]:12.1f}' for label in checkouts)
+    total = {label: sum(best[label][n][0] for n in NODES[:4]) for label in checkouts}
+    print(f'{"sum (healthy)":<18}' + ''.join(f'{total[label]:12.1f}' for label in checkouts)
           + (f'  {total["baseline"] / total["this"]:8.2f}x' if args.baseline else ''))
     return 0
 
