@@ -399,6 +399,9 @@ def recorded_topics(n_observers: int, bank_nodes: int) -> list[str]:
     return list(contract_topics(n_observers, residuals='merged' if bank_nodes == 1 else 'split'))
 
 
+LOCKSTEP_MAX_LAG_SAMPLES = 500     # half the per-sample topics' QoS depth (1000)
+
+
 def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: int,
                         record: bool) -> list[str]:
     """``-p`` values that make the simulator wait for the whole graph, then pace it."""
@@ -412,12 +415,15 @@ def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: 
     if record:
         required += [f'{contract.STATE}=1', f'{contract.GROUND_ACCELERATION}=1',
                      f'{contract.FAULT_TRUTH}=1']
-    # lockstep also waits for the residuals, so no observer falls behind the plant, and
-    # keeps the supervisor within 500 samples, half its queue depth
-    lockstep = [contract.COMMAND] + residuals
+    # lockstep waits for the command of each sample (the plant needs it), and keeps the
+    # bank and the supervisor within 500 samples, half their queue depth: no observer falls
+    # behind the plant by more, and neither holds up the loop (they are off the command
+    # path; the bank takes its messages in batches, uio_bank.nodes.bank.BATCH_PERIOD_S)
+    lockstep = [contract.COMMAND]
+    lag = [f'{topic}={LOCKSTEP_MAX_LAG_SAMPLES}' for topic in [contract.DIAGNOSIS] + residuals]
     return [f'simulator.scenario:={scenario}', f'simulator.mode:={mode}',
             f"simulator.lockstep_topics:=[{','.join(repr(t) for t in lockstep)}]",
-            f"simulator.lockstep_max_lag:=['{contract.DIAGNOSIS}=500']",
+            f"simulator.lockstep_max_lag:=[{','.join(repr(t) for t in lag)}]",
             f"simulator.required_subscribers:=[{','.join(repr(r) for r in required)}]"]
 
 

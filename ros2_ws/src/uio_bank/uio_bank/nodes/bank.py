@@ -179,5 +179,12 @@ class UioBankNode(Node):
             f'({counters.released} paired)')
 
 
+# Off the command path (the controller answers the measurement; the bank's residuals go to
+# the supervisor and the bag): at most one wait per 2 ms (sil_common.ros.SampleLoop), the
+# ~4 messages arrived meanwhile taken in one go, instead of a wake-up per message: -30 % of
+# the bank's CPU per sample, at most 2 ms more diagnosis latency (docs/performance.md).
+BATCH_PERIOD_S = 0.002
+
+
 def main(args=None):
-    return run_node(UioBankNode, args)
+    return run_node(UioBankNode, args, batch_period_s=BATCH_PERIOD_S)

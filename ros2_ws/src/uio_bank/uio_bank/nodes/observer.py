@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from sil_common.parameters import ParameterError, get_float
 from sil_common.ros import run_node
-from uio_bank.nodes.bank import UioBankNode
+from uio_bank.nodes.bank import BATCH_PERIOD_S, UioBankNode
 
 
 class UioObserverNode(UioBankNode):
@@ -22,4 +22,4 @@ class UioObserverNode(UioBankNode):
 
 
 def main(args=None):
-    return run_node(UioObserverNode, args)
+    return run_node(UioObserverNode, args, batch_period_s=BATCH_PERIOD_S)
