@@ -255,6 +255,8 @@ def main() -> int:
     exit_code = 0
     cpu: dict[str, float] = {}
     main_thread_cpu: dict[str, float] = {}
+    running_cpu: dict[str, float] = {}       # from the first sample on (--stats)
+    running_main_cpu: dict[str, float] = {}
     priority = realtime_prefix(args.rt_priority) if args.mode == 'realtime' else []
     # what children reaped before the graph used (run.sh's set-up runs in this process
     # before it execs this script): not the simulator's
@@ -279,8 +281,14 @@ def main() -> int:
         graph.start('simulator', priority + executable('building_sim', 'simulator') + ros_args
                     + [arg for item in sim_overrides for arg in ('-p', item)], echo=True)
         simulator = graph.processes['simulator']
+        # the nodes' CPU when the first sample arrives: start-up (imports, the bank's
+        # design, discovery) is not CPU per sample (--stats: the watcher sees samples)
+        cpu_at_start = main_thread_cpu_at_start = None
         while simulator.poll() is None and not interrupted:
             executor.spin_once(timeout_sec=0.1)
+            if cpu_at_start is None and watcher.first_measurement_at is not None:
+                cpu_at_start = graph.cpu_seconds()
+                main_thread_cpu_at_start = graph.cpu_seconds(main_thread=True)
             dead = [(n, c) for n, c in graph.dead() if n != 'simulator']
             if dead:
                 graph.report_death(*dead[0])
@@ -304,6 +312,11 @@ def main() -> int:
             # is what the reaped children used
             usage = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpu['simulator'] = usage.ru_utime + usage.ru_stime - children_before
+        if cpu_at_start is not None:
+            running_cpu = {n: c - cpu_at_start[n] for n, c in cpu.items() if n in cpu_at_start}
+            running_main_cpu = {n: c - main_thread_cpu_at_start[n]
+                                for n, c in main_thread_cpu.items()
+                                if n in main_thread_cpu_at_start}
     finally:
         graph.stop()
         executor.shutdown(timeout_sec=1.0)
@@ -319,6 +332,8 @@ def main() -> int:
                        match.groups(), strict=True)} if match else {}
         figures['cpu_s'] = cpu
         figures['main_thread_cpu_s'] = main_thread_cpu
+        figures['running_cpu_s'] = running_cpu
+        figures['running_main_thread_cpu_s'] = running_main_cpu
         write_stats(args.stats, figures, watcher, exit_code)
     if cpu:
         print('CPU seconds per node: ' + ', '.join(f'{n} {c:.1f}' for n, c in cpu.items()))
@@ -384,6 +399,9 @@ def recorded_topics(n_observers: int, bank_nodes: int) -> list[str]:
     return list(contract_topics(n_observers, residuals='merged' if bank_nodes == 1 else 'split'))
 
 
+LOCKSTEP_MAX_LAG_SAMPLES = 500     # half the per-sample topics' QoS depth (1000)
+
+
 def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: int,
                         record: bool) -> list[str]:
     """``-p`` values that make the simulator wait for the whole graph, then pace it."""
@@ -397,12 +415,15 @@ def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: 
     if record:
         required += [f'{contract.STATE}=1', f'{contract.GROUND_ACCELERATION}=1',
                      f'{contract.FAULT_TRUTH}=1']
-    # lockstep also waits for the residuals, so no observer falls behind the plant, and
-    # keeps the supervisor within 500 samples, half its queue depth
-    lockstep = [contract.COMMAND] + residuals
+    # lockstep waits for the command of each sample (the plant needs it), and keeps the
+    # bank and the supervisor within 500 samples, half their queue depth: no observer falls
+    # behind the plant by more, and neither holds up the loop (they are off the command
+    # path; the bank takes its messages in batches, uio_bank.nodes.bank.BATCH_PERIOD_S)
+    lockstep = [contract.COMMAND]
+    lag = [f'{topic}={LOCKSTEP_MAX_LAG_SAMPLES}' for topic in [contract.DIAGNOSIS] + residuals]
     return [f'simulator.scenario:={scenario}', f'simulator.mode:={mode}',
             f"simulator.lockstep_topics:=[{','.join(repr(t) for t in lockstep)}]",
-            f"simulator.lockstep_max_lag:=['{contract.DIAGNOSIS}=500']",
+            f"simulator.lockstep_max_lag:=[{','.join(repr(t) for t in lag)}]",
             f"simulator.required_subscribers:=[{','.join(repr(r) for r in required)}]"]
 
 
