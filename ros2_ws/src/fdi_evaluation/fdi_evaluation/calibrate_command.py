@@ -1,6 +1,6 @@
 """``calibrate``: compute the supervisor's constants from fault-free runs, write them.
 
-    calibrate [--params-file FILE] [--output-dir DIR] [--bank paper robust] [--runs 3]
+    calibrate [--params-file FILE] [--output-dir DIR] [--bank paper robust both] [--runs 3]
               [--sequential-only]
 
 Runs, for each bank, ``--runs`` quiet fault-free records (scenario ``fault_free``) and
@@ -80,7 +80,7 @@ def main(argv=None) -> int:
     parser.add_argument('--params-file', default=str(default_parameter_file()))
     parser.add_argument('--output-dir', help='directory of relative calibration file names '
                         '(default: the parameter file\'s)')
-    parser.add_argument('--bank', nargs='+', default=['paper', 'robust'])
+    parser.add_argument('--bank', nargs='+', default=['paper', 'robust', 'both'])
     parser.add_argument('--runs', type=int, default=3)
     parser.add_argument('--stiffness', type=float, nargs='+', default=[0.95, 1.0, 1.05])
     parser.add_argument('--duration-s', type=float, default=None)

@@ -51,7 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fdi_evaluation import fast_kernels
-from fdi_supervisor.evaluation import leakage_threshold, whitened_energy
+from fdi_supervisor.evaluation import leakage_threshold, quiet_rows_off, whitened_energy
 from fdi_supervisor.evaluation import threshold as evaluation_threshold
 from fdi_supervisor.supervisor import DiagnosisRecord, Supervisor, SupervisorConfig, supervise
 
@@ -92,6 +92,10 @@ def evaluate(config: SupervisorConfig, residuals: np.ndarray, measurement: np.nd
                command)),
            out.evaluation, out.output_excitation, out.input_excitation, out.threshold,
            out.alarm_mask)
+    if c.quiet_only is not None:    # uio.bank: both: no threshold on them while shaking
+        previous_y = np.concatenate([[0.0], out.output_excitation[:-1]])
+        out.threshold[:] = quiet_rows_off(c, out.threshold, previous_y)
+        out.alarm_mask[:] = _alarm_masks(c, out.evaluation, out.threshold)
     return out
 
 

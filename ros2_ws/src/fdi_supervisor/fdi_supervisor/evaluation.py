@@ -17,6 +17,10 @@ For observer i with residual r_i(k) in R^p (m/s):
   (calibrated for a per-sample false-alarm probability), a_i (s/m) and b_i (1/N) bound
   the residual that model mismatch and unmodelled excitation produce per unit of
   measured response and commanded force;
+* rows for a quiet building only (``EvaluationConstants.quiet_only``, the combined bank's
+  paper rows that see the ground motion, uio_bank.bank.CombinedBank): Th_i = +inf while
+  e_y > ``shaking_level_m_s`` (the supervisor's ground-motion level): their J_i answers
+  the ground motion then, so they neither alarm nor count in the leakage rule;
 * alarm ``J_i(k) > Th_i(k)`` on usable observers only;
 * sequential test (optional, ``EvaluationConstants.sequential``): a CUSUM of each
   observer's whitened energy eps_i(k) = |W_i r_i(k)|^2 / rho_i (mean 1 under noise)
@@ -102,7 +106,9 @@ class EvaluationConstants:
     ``whitening``: list of W_i (rho_i x p); ``noise_threshold`` theta_i (1);
     ``output_gain`` a_i (s/m); ``input_gain`` b_i (1/N); ``usable`` observers that may
     alarm; ``window_samples`` N_w; ``excitation_time_constant_s`` tau_e;
-    ``sample_time_s`` Ts; ``sequential``: the CUSUM's constants, None: no sequential test.
+    ``sample_time_s`` Ts; ``sequential``: the CUSUM's constants, None: no sequential test;
+    ``quiet_only``: observers with no threshold (+inf) while e_y > ``shaking_level_m_s``
+    (m/s), None: none (:func:`threshold`).
     """
 
     whitening: tuple[np.ndarray, ...]
@@ -114,9 +120,14 @@ class EvaluationConstants:
     excitation_time_constant_s: float
     sample_time_s: float
     sequential: SequentialConstants | None = None
+    quiet_only: np.ndarray | None = None
+    shaking_level_m_s: float = math.inf
 
     def __post_init__(self):
         n = len(self.whitening)
+        if self.quiet_only is not None and np.shape(self.quiet_only) != (n,):
+            raise ValueError(f'quiet_only: expected {n} values (one per observer), '
+                             f'got shape {np.shape(self.quiet_only)}')
         if self.sequential is not None and np.shape(self.sequential.limit) != (n,):
             raise ValueError(f'sequential limit: expected {n} values (one per observer), '
                              f'got shape {np.shape(self.sequential.limit)}')
@@ -199,11 +210,25 @@ def squared_norm(vector) -> float:
 
 def threshold(constants: EvaluationConstants, output_excitation: np.ndarray,
               input_excitation: np.ndarray) -> np.ndarray:
-    """Th_i = theta_i + a_i e_y + b_i e_u; (...,) excitations -> (..., n_obs)."""
+    """Th_i = theta_i + a_i e_y + b_i e_u; (...,) excitations -> (..., n_obs); +inf on
+    the ``quiet_only`` rows where e_y > ``shaking_level_m_s`` (:func:`quiet_rows_off`)."""
     e_y, e_u = output_excitation, input_excitation
     if not (isinstance(e_y, float) and isinstance(e_u, float)):   # arrays: a row per sample
         e_y, e_u = np.asarray(e_y)[..., None], np.asarray(e_u)[..., None]
-    return constants.noise_threshold + constants.output_gain * e_y + constants.input_gain * e_u
+    value = constants.noise_threshold + constants.output_gain * e_y + constants.input_gain * e_u
+    return value if constants.quiet_only is None else quiet_rows_off(constants, value,
+                                                                      output_excitation)
+
+
+def quiet_rows_off(constants: EvaluationConstants, threshold: np.ndarray,
+                   output_excitation) -> np.ndarray:
+    """``threshold`` (..., n_obs) with +inf on the ``quiet_only`` rows at the samples where
+    the excitation e_y (...,) m/s (the one the threshold is computed on) is above
+    ``shaking_level_m_s``: while the building shakes those rows do not count."""
+    if constants.quiet_only is None:
+        return threshold
+    shaking = np.asarray(output_excitation)[..., None] > constants.shaking_level_m_s
+    return np.where(constants.quiet_only & shaking, np.inf, threshold)
 
 
 def leakage_threshold(threshold: np.ndarray, evaluation: np.ndarray, usable: np.ndarray,

@@ -188,6 +188,8 @@ class SupervisorConfig:
                 peak_gain=bank.peak_gain,
                 # a design without DC gains (the MR extended one): every episode may end
                 dc_gain=getattr(bank, 'dc_gain', None),
+                # uio.bank: both (uio_bank.bank.CombinedBank): the rows for a quiet building
+                quiet_only=getattr(bank, 'quiet_only', None),
                 sample_time_s=get_float(params, 'sample_time_s'),
                 **{key: settings[key] for key in SETTINGS}, **sequential)
         except SupervisorConfigError as error:
@@ -228,7 +230,7 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
                            sensitivity_ratio: float = 0.0,
                            leakage_ratio: float = 0.0, isolation_window_s: float = 0.0,
                            episode_hold_s: float = 0.0,
-                           dc_gain=None,
+                           dc_gain=None, quiet_only=None,
                            sequential_reference: float | None = None,
                            sequential_drift_gain=None, sequential_limit=None,
                            sequential_cap: float = 2.0) -> SupervisorConfig:
@@ -254,6 +256,10 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
     a fault with a persistent signature ends so: ``dc_gain`` (n_obs, n_faults, with
     ``peak_gain``) >= ``PERSISTENT_GAIN_RATIO`` x peak gain on some usable sensitive
     observer (None: every fault).
+    ``quiet_only`` (n_obs bool, None: none): observers used while the building is quiet
+    only: no threshold (+inf) while the excitation e_y the threshold is computed on (held
+    in an episode) is above ``ground_motion_level_m_s`` (the combined bank's paper rows
+    that see the ground motion, docs/supervisor.md "Both banks").
     Sequential test (CUSUM, fdi_supervisor.evaluation; None: off): ``sequential_reference``
     kappa_q, calibrated ``sequential_drift_gain`` kappa_e,i and ``sequential_limit`` h_i
     (n_obs each), ``sequential_cap`` (S_i <= cap h_i).
@@ -275,11 +281,13 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
     per_observer = {}
     for name, values in (('noise_threshold', noise_threshold),
                          ('output_gain_s_per_m', output_gain_s_per_m),
-                         ('input_gain_per_N', input_gain_per_N), ('usable', usable)):
+                         ('input_gain_per_N', input_gain_per_N), ('usable', usable),
+                         ('quiet_only', np.zeros(n_obs) if quiet_only is None else quiet_only)):
         if np.shape(values) != (n_obs,):
             raise SupervisorConfigError(name, f'expected {n_obs} values (one per observer), '
                                         f'got shape {np.shape(values)}')
-        per_observer[name] = np.asarray(values, dtype=bool if name == 'usable' else float)
+        per_observer[name] = np.asarray(values, dtype=bool if name in ('usable', 'quiet_only')
+                                        else float)
     if not sample_time_s > 0:
         raise SupervisorConfigError('sample_time_s', f'must be > 0, got {sample_time_s}')
 
@@ -341,7 +349,9 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
         output_gain=per_observer['output_gain_s_per_m'],
         input_gain=per_observer['input_gain_per_N'], usable=per_observer['usable'],
         window_samples=window, excitation_time_constant_s=float(excitation_time_constant_s),
-        sample_time_s=float(sample_time_s), sequential=sequential)
+        sample_time_s=float(sample_time_s), sequential=sequential,
+        quiet_only=None if quiet_only is None else per_observer['quiet_only'],
+        shaking_level_m_s=float(ground_motion_level_m_s))
     ts_ns = round(sample_time_s * NS)
     return SupervisorConfig(
         evaluation=evaluation, structure=structure, required=required, fault_names=names,

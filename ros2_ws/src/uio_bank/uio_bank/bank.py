@@ -4,6 +4,12 @@ Numbering (p sensors = n stories, m dampers; m + p + 2 observers, 8 on the paper
 3-story, 3-damper building): observers 1..m decoupled from actuator i, m+1 from the
 ground motion, m+2..m+1+p from sensor j (augmented state, eq. 24-25), m+p+2 the last one.
 
+``'both'``: the robust bank's observers 1..m+p+2, then the paper bank's as m+p+3..2(m+p+2)
+(:class:`CombinedBank`): one structure matrix, the two stacked; the paper rows that see the
+ground motion are used while the building is quiet only (the supervisor gives them no
+threshold while it shakes), so sensor 1 and damper 1, alike in the robust bank, are told
+apart by the paper rows in a quiet building.
+
 ``'paper'``: exactly the paper's unknown inputs; the last observer is decoupled from all
 dampers (E1 = B). When rank(C B) = p (p = m velocity outputs, as in the paper) this
 leaves no residual (C T = 0): it is blind and marked unusable. Every observer but m+1
@@ -28,7 +34,7 @@ adapter from the parameter file.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -51,7 +57,9 @@ from uio_bank.design import (
     design_uio,
 )
 
-BANK_KINDS = ('paper', 'robust')
+BANK_KINDS = ('paper', 'robust', 'both')
+# the banks 'both' stacks, in its row order (robust rows first, then the paper's)
+COMBINED_KINDS = ('robust', 'paper')
 GROUND_MOTION = 'ground_motion'
 
 
@@ -75,8 +83,8 @@ class DesignSettings:
     """How the bank is designed and analysed; the ``uio.*`` keys of the parameter file.
 
     No field has a default: the values live in the parameter file alone
-    (:meth:`from_parameters`); a notebook builds one by name. ``kind`` 'paper' | 'robust'
-    (``uio.bank``); ``k1_method`` 'riccati' (needs ``process_weight`` q and
+    (:meth:`from_parameters`); a notebook builds one by name. ``kind`` 'paper' | 'robust' |
+    'both' (``uio.bank``); ``k1_method`` 'riccati' (needs ``process_weight`` q and
     ``noise_weight`` r, ``uio.k1_process_weight``/``uio.k1_noise_weight``) | 'place'
     (needs ``bandwidth_rad_s``, ``uio.k1_bandwidth_rad_s``); ``structure_threshold``
     (sensitive if the band gain > this x the largest over observers); ``band_hz`` (low,
@@ -278,6 +286,9 @@ def design_bank(discrete_model: DiscreteModel,
     if not isinstance(settings, DesignSettings):
         settings = DesignSettings.from_parameters(settings)
     check_band(settings.band_hz, discrete_model.sample_time)
+    if settings.kind == 'both':
+        return combine_banks(*(design_bank(discrete_model, replace(settings, kind=kind))
+                               for kind in COMBINED_KINDS), settings)
     model = discrete_model
     observers = _design_observers(model, settings)
     Ts = model.sample_time
@@ -297,6 +308,46 @@ def design_bank(discrete_model: DiscreteModel,
                       fault_names=fault_names(model.n_inputs, model.n_outputs),
                       peak_gain=peak, dc_gain=dc, noise_gain=np.array(noise),
                       noise_peak_gain=np.array(noise_peak), structure=structure, usable=usable)
+
+
+@dataclass(frozen=True)
+class CombinedBank(BankDesign):
+    """``uio.bank: both``: the robust bank's observers, then the paper bank's, as one bank.
+
+    Every field of :class:`BankDesign` is the two banks' stacked, robust rows first
+    (observers 1..n, the paper's n+1..2n, n = m + p + 2, their roles prefixed
+    ``paper:``), so the runtime, the nodes, the calibration and the supervisor take it as
+    any bank; each bank's structure is decided within its own rows (``structure`` is the
+    two matrices stacked). ``banks``: the (robust, paper) designs. ``quiet_only``: the
+    rows used while the building is quiet only - the paper rows that see the ground
+    motion (all of them but its ground-motion observer, and its blind last one): while
+    it shakes their residuals answer the ground motion, and the supervisor gives them no
+    threshold (fdi_supervisor.evaluation.threshold), so during shaking the bank isolates
+    as the robust bank does and in a quiet building with both.
+    """
+
+    banks: tuple[BankDesign, ...]
+    quiet_only: np.ndarray
+
+
+def combine_banks(robust: BankDesign, paper: BankDesign,
+                  settings: DesignSettings) -> CombinedBank:
+    """The :class:`CombinedBank` of a robust and a paper bank of the same model."""
+    if (robust.kind, paper.kind) != COMBINED_KINDS or robust.fault_names != paper.fault_names:
+        raise ValueError(f'combine_banks needs a robust and a paper bank of one model, got '
+                         f'{robust.kind} and {paper.kind}')
+    n = robust.n_observers
+    observers = robust.observers + tuple(
+        Observer(n + o.number, f'paper: {o.role}', o.decoupled_from, o.design)
+        for o in paper.observers)
+    ground = paper.structure[:, paper.fault_names.index(GROUND_MOTION)]
+    stacked = {name: np.concatenate([getattr(robust, name), getattr(paper, name)])
+               for name in ('peak_gain', 'dc_gain', 'noise_gain', 'noise_peak_gain',
+                            'structure', 'usable')}
+    return CombinedBank(kind=settings.kind, settings=settings, model=robust.model,
+                        observers=observers, fault_names=robust.fault_names, **stacked,
+                        banks=(robust, paper),
+                        quiet_only=np.concatenate([np.zeros(n, bool), ground & paper.usable]))
 
 
 @dataclass(frozen=True)

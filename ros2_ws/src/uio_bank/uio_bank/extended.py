@@ -54,7 +54,7 @@ from typing import Any
 import numpy as np
 
 from sil_common.contract import component_names
-from sil_common.parameters import get_float, get_float_list
+from sil_common.parameters import ParameterError, get_float, get_float_list
 from uio_bank.analysis import band_peak_gain, series, structure_matrix
 from uio_bank.bank import GROUND_MOTION, BankDesign, bank_from_parameters
 from uio_bank.damper_residual import (
@@ -161,6 +161,9 @@ def extended_design(bank: BankDesign, damper: DamperResidualDesign,
                     load_cell_noise_std_N: float) -> ExtendedDesign:
     """The extended structure of ``bank`` (designed for the nominal model) and the damper
     residuals ``damper``; ``load_cell_noise_std_N`` only sets the noise figures."""
+    if bank.kind not in ('paper', 'robust'):
+        raise ParameterError(f'uio.bank: {bank.kind} runs with ideal actuators only; with MR '
+                             f'dampers (building.actuator: mr) choose paper or robust')
     m, p = bank.n_inputs, bank.n_outputs
     names = extended_fault_names(m, p)
     threshold = bank.settings.structure_threshold

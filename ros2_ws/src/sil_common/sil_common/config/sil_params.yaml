@@ -50,7 +50,7 @@
     uio:                             # unknown input observer bank (uio_bank, docs/uio.md)
       # the only place these values are written: uio_bank.bank.DesignSettings reads them,
       # design_uio has no defaults. Bank size m + p + 2 follows from building.*
-      bank: robust                   # paper | robust (also decoupled from the ground motion)
+      bank: robust                   # paper | robust (also decoupled from the ground motion) | both (robust + paper rows, docs/supervisor.md)
       k1_method: riccati             # riccati (dual Kalman gain) | place (real poles)
       k1_process_weight: 1.0         # riccati: Q = q I on the observable part of (C, TA)
       k1_noise_weight: 1.0e+6        # riccati: R = r I; large r = slow, sensitive (docs/uio.md)
@@ -120,5 +120,6 @@
       calibration_files:
         paper: calibration_paper.yaml
         robust: calibration_robust.yaml
+        both: calibration_both.yaml             # uio.bank: both (robust rows, then the paper's)
         paper_mr: calibration_paper_mr.yaml     # MR building: bank + damper-model residuals
         robust_mr: calibration_robust_mr.yaml
