@@ -203,7 +203,8 @@ class SupervisorConfig:
 SETTINGS = ('window_s', 'excitation_time_constant_s', 'warmup_s', 'max_gap_samples',
             'confirm_time_s', 'episode_timeout_s', 'release_time_s', 'required_gain_ratio',
             'ground_motion_level_m_s', 'mismatch_level_m_s', 'mismatch_bound',
-            'sensitivity_ratio', 'leakage_ratio', 'isolation_window_s', 'episode_hold_s')
+            'sensitivity_ratio', 'leakage_ratio', 'isolation_window_s', 'episode_hold_s',
+            'quiet_rows_level_m_s')
 # arguments of make_supervisor_config that come from the calibration file
 CALIBRATED = ('residual_covariance_m2_s2', 'noise_threshold', 'output_gain_s_per_m',
               'input_gain_per_N', 'sequential_drift_gain', 'sequential_limit')
@@ -231,6 +232,7 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
                            leakage_ratio: float = 0.0, isolation_window_s: float = 0.0,
                            episode_hold_s: float = 0.0,
                            dc_gain=None, quiet_only=None,
+                           quiet_rows_level_m_s: float | None = None,
                            sequential_reference: float | None = None,
                            sequential_drift_gain=None, sequential_limit=None,
                            sequential_cap: float = 2.0) -> SupervisorConfig:
@@ -258,8 +260,9 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
     observer (None: every fault).
     ``quiet_only`` (n_obs bool, None: none): observers used while the building is quiet
     only: no threshold (+inf) while the excitation e_y the threshold is computed on (held
-    in an episode) is above ``ground_motion_level_m_s`` (the combined bank's paper rows
-    that see the ground motion, docs/supervisor.md "Both banks").
+    in an episode) is above ``quiet_rows_level_m_s`` (None: ``ground_motion_level_m_s``)
+    (the combined bank's paper rows that see the ground motion, docs/supervisor.md "Both
+    banks").
     Sequential test (CUSUM, fdi_supervisor.evaluation; None: off): ``sequential_reference``
     kappa_q, calibrated ``sequential_drift_gain`` kappa_e,i and ``sequential_limit`` h_i
     (n_obs each), ``sequential_cap`` (S_i <= cap h_i).
@@ -314,6 +317,9 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
                                     f'{mismatch_level_m_s}')
     if not mismatch_bound >= 1:
         raise SupervisorConfigError('mismatch_bound', f'must be >= 1, got {mismatch_bound}')
+    if quiet_rows_level_m_s is not None and not quiet_rows_level_m_s >= 0:
+        raise SupervisorConfigError('quiet_rows_level_m_s', f'must be >= 0, got '
+                                    f'{quiet_rows_level_m_s}')
     if not 0 <= leakage_ratio < 1:
         raise SupervisorConfigError('leakage_ratio', f'must be in [0, 1), got {leakage_ratio}')
     if (required_gain_ratio or sensitivity_ratio) and peak_gain is None:
@@ -351,7 +357,8 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
         window_samples=window, excitation_time_constant_s=float(excitation_time_constant_s),
         sample_time_s=float(sample_time_s), sequential=sequential,
         quiet_only=None if quiet_only is None else per_observer['quiet_only'],
-        shaking_level_m_s=float(ground_motion_level_m_s))
+        shaking_level_m_s=float(ground_motion_level_m_s if quiet_rows_level_m_s is None
+                                else quiet_rows_level_m_s))
     ts_ns = round(sample_time_s * NS)
     return SupervisorConfig(
         evaluation=evaluation, structure=structure, required=required, fault_names=names,

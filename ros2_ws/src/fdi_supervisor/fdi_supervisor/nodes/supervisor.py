@@ -89,6 +89,10 @@ class SupervisorNode(Node):
             raise ParameterError('supervisor.residual_input: split needs ideal actuators (the '
                                  'eight-node form); with MR dampers (building.actuator: mr) '
                                  'the one-node bank\'s merged /uio/residuals')
+        if bank.kind == 'both' and not self.merged:
+            raise ParameterError('supervisor.residual_input: split takes the eight-node form of '
+                                 'one bank; uio.bank: both needs the one-node bank\'s merged '
+                                 '/uio/residuals')
         residual_topics = ([contract.RESIDUALS] if self.merged
                            else contract.residual_topics(self.n_observers))
         # the excitation's inputs: y_k and e_u (the commanded forces; MR: the load cells,

@@ -80,6 +80,9 @@
       release_time_s: 0.0            # no alarm this long releases an isolated fault; 0 latches
       episode_hold_s: 1.0            # no alarm this long ends an isolated episode (a fault with a persistent signature): ERROR -> latched WARN until /fdi/reset; 0: never
       ground_motion_level_m_s: 5.0e-3   # e_y above this: shaking, reported as excitation
+      # uio.bank: both - the paper rows that see the ground motion have no threshold while the
+      # e_y of the threshold is above this (docs/supervisor.md "Both banks")
+      quiet_rows_level_m_s: 5.0e-3
       # the model_mismatch hypothesis (docs/supervisor.md): off by default in this version -
       # with it on no component is ever named wrongly over stiffness 0.70-1.30 x damping
       # 0.5-2, but faults starting in the strong motion are reported as mismatch (and a
