@@ -39,9 +39,19 @@ def paper(params):
     return fast_chain.FastChain(paper_params, closed_loop.design(paper_params))
 
 
+@pytest.fixture(scope='module')
+def both(params):
+    both_params = dict(params, **{'uio.bank': 'both'})
+    return fast_chain.FastChain(both_params, closed_loop.design(both_params))
+
+
 def assert_close(fast, reference, what):
     fast, reference = np.asarray(fast), np.asarray(reference)
     assert fast.shape == reference.shape, what
+    # +inf: a threshold that does not apply (uio.bank: both, shaking) - at the same samples
+    infinite = np.isinf(reference)
+    assert np.array_equal(np.isinf(fast), infinite), f'{what}: not infinite at the same samples'
+    fast, reference = fast[~infinite], reference[~infinite]
     scale = np.abs(reference).max(initial=0.0)
     error = np.abs(fast - reference).max(initial=0.0)
     assert error <= RTOL * scale, f'{what}: error {error:.3g} against scale {scale:.3g}'
@@ -193,6 +203,47 @@ def test_fault_masks_are_the_faults_own_answers():
                               [fault.present(t) for t in time_s])
 
 
+def weak_elcentro(peak_m_s2: float, fault: Fault, duration_s: float = 5.0):
+    base = load_scenario('elcentro')
+    return base.replace(duration_s=duration_s, faults=(fault,), ground_motion=dataclasses.replace(
+        base.ground_motion, peak_m_s2=peak_m_s2))
+
+
+@pytest.mark.parametrize('scenario', [
+    load_scenario('fault_free').replace(duration_s=3.0, faults=(
+        Fault('sensor_1', 'bias', 1.5, 0.02),)),                 # quiet: the paper rows count
+    load_scenario('elcentro_sensor_fault').replace(duration_s=6.0),
+    # e_y crosses the quiet rows' level (5 mm/s) at 2-2.2 s: their Th_i goes to +inf
+    weak_elcentro(0.1, Fault('sensor_1', 'intermittent', 2.0, 0.01, period_s=0.5, duty=0.5)),
+    weak_elcentro(0.2, Fault('actuator_1', 'additive', 2.1, 3.0e4))])
+def test_both_banks_match_the_python_chain(both, scenario):
+    """uio.bank: both (16 rows, the paper rows' threshold +inf while the building shakes)."""
+    diagnosis = compare_runs(both, scenario)
+    assert len(diagnosis.changes) >= 3
+
+
+def test_both_banks_decisions_on_synthetic_records(both):
+    """Synthetic records whose e_y crosses the quiet rows' level in and out of episodes."""
+    rng = np.random.default_rng(12)
+    quiet_rows = both.supervisor.evaluation.quiet_only
+    off_in_episode = off_outside = 0
+    for trial in range(8):
+        config = both.supervisor
+        if trial % 2:
+            config = dataclasses.replace(
+                config, episode_timeout_ns=int(rng.integers(5, 300)) * 1_000_000,
+                confirm_time_ns=int(rng.integers(0, 100)) * 1_000_000,
+                episode_hold_ns=int(rng.integers(1, 300)) * 1_000_000)
+        record = synthetic_record(rng, config)
+        expected = supervise(config, *record)
+        assert_same_diagnosis(supervise_fast(config, *record), expected)
+        off = np.isinf(expected.threshold[:, quiet_rows]).all(axis=1)
+        episode = expected.levels[:, expected.status_names.index('fdi')] == 1
+        off_in_episode += int((off & episode).sum())
+        off_outside += int((off & ~episode).sum())
+    assert off_in_episode > 0 and off_outside > 0
+
+
 def test_another_building_size(params):
     """Stories and dampers follow the parameter file: a 2-story building, 1 damper."""
     two_story = dict(params, **{'building.story_mass_kg': [1e3, 1e3],
@@ -211,18 +262,20 @@ def test_another_building_size(params):
         assert_close(getattr(simulation, name), getattr(expected, name), name)
 
 
-def test_bank_of_any_orders_matches_run_bank(paper, robust):
+def test_bank_of_any_orders_matches_run_bank(paper, robust, both):
     """Observer orders 0..6 (the paper bank has an order-0 observer)."""
     rng = np.random.default_rng(2)
     y, u = 1e-3 * rng.standard_normal((3000, 3)), 1e3 * rng.standard_normal((3000, 3))
-    for chain in (paper, robust):
+    for chain in (paper, robust, both):
         expected = closed_loop.residual_array(chain.bank, y, u)
         residuals = chain.residuals(y, u)
         for i in range(expected.shape[1]):
             assert_close(residuals[:, i], expected[:, i], f'{chain.bank.kind} residual {i + 1}')
 
 
-def test_unheld_threshold_is_the_supervisors_formula_bit_for_bit(robust):
+@pytest.mark.parametrize('kind', ['robust', 'both'])
+def test_unheld_threshold_is_the_supervisors_formula_bit_for_bit(request, kind):
+    robust = request.getfixturevalue(kind)
     run = robust.run(load_scenario('elcentro_actuator_fault'))
     unheld = evaluate(robust.supervisor, run.residuals, run.simulation.measurement,
                       run.simulation.command)
