@@ -53,7 +53,7 @@ def _run(main: Callable[[argparse.Namespace], int], parser: argparse.ArgumentPar
 def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--params', default=None,
                         help='parameter file (default: the shipped sil_params.yaml)')
-    parser.add_argument('--bank', choices=('paper', 'robust'), default=None,
+    parser.add_argument('--bank', choices=('paper', 'robust', 'both'), default=None,
                         help='observer bank (default: uio.bank of the parameter file)')
 
 
@@ -89,9 +89,10 @@ def _plot_bag(bag: str | Path, out: Path, options, stem: str | None = None
     from fdi_evaluation.plots import plot_banks, plot_residual_evaluations, plot_response
     record = load_record(bag, response=True)
     stem = stem or record.path.name
+    chosen_kind = options.bank or load_parameters(options.params)['uio.bank']
     analyses = {kind: analyze(record, _parameters(options, kind))
-                for kind in ('paper', 'robust')}
-    chosen = analyses[options.bank or load_parameters(options.params)['uio.bank']]
+                for kind in dict.fromkeys(('paper', 'robust', chosen_kind))}
+    chosen = analyses[chosen_kind]
     return [plot_residual_evaluations(chosen, out / f'{stem}_residuals.png'),
             plot_response(record, out / f'{stem}_response.png'),
             plot_banks(analyses['paper'], analyses['robust'], out / f'{stem}_banks.png')
