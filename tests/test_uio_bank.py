@@ -404,7 +404,7 @@ def test_bank_from_matrices_equals_the_parameter_file_adapter(params, banks):
 
 
 @pytest.mark.parametrize('change, message', [
-    ({'kind': 'both'}, r'uio.bank: .both. is not one of paper, robust'),
+    ({'kind': 'hybrid'}, r'uio.bank: .hybrid. is not one of paper, robust, both'),
     ({'noise_weight': None}, r'uio.k1_noise_weight must be positive, got None'),
     ({'k1_method': 'place', 'bandwidth_rad_s': None}, r'uio.k1_bandwidth_rad_s must be'),
     ({'process_weight': -1.0}, r'uio.k1_process_weight must be positive'),
