@@ -4,7 +4,9 @@ Subscribes /building/measurement (y_k) and /control/command (u_k), pairs them by
 (sil_common.pairing) and publishes one /uio/residuals per sample: JointState, ``name``
 observer_<i>/story_<j>, ``velocity`` = every observer's r_k (m/s), stamp t_k. The
 single-observer node (observer.py) publishes its /uio/residual_<i> instead (``name``
-story_1..n). The bank design comes from the ``uio.*`` parameters. All streams are CDR
+story_1..n). The bank design comes from the ``uio.*`` parameters (``uio.bank: both``:
+the robust bank's observers 1..n_obs then the paper bank's, 2 n_obs rows, the one-node
+bank only: uio_bank.bank.CombinedBank). All streams are CDR
 bytes (``sil_common.cdr``): no rclpy message conversion per sample.
 
 MR dampers (``building.actuator: mr``): the damper-aware monitor of the offline chain
