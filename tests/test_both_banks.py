@@ -169,3 +169,9 @@ def test_both_banks_refuse_mr_dampers_and_a_bad_level():
     with pytest.raises(ValueError, match='quiet_rows_level_m_s: must be >= 0'):
         make_supervisor_config(**arguments, quiet_only=bank.quiet_only,
                                quiet_rows_level_m_s=-1.0)
+    sequential = dict(sequential_reference=2.0, sequential_limit=np.full(n, 100.0),
+                      sequential_drift_gain=np.where(bank.quiet_only, 0.0, 1.0))
+    with pytest.raises(ValueError, match='sequential_drift_gain: must be > 0 on the rows'):
+        make_supervisor_config(**arguments, quiet_only=bank.quiet_only, **sequential)
+    sequential['sequential_drift_gain'] = np.ones(n)
+    make_supervisor_config(**arguments, quiet_only=bank.quiet_only, **sequential)

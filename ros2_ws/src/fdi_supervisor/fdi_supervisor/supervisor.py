@@ -350,6 +350,12 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
         except ValueError as error:
             argument = str(error).split(' ')[0]
             raise SupervisorConfigError(f'sequential_{argument}', str(error)) from None
+    if sequential is not None and quiet_only is not None and np.any(
+            per_observer['quiet_only'] & per_observer['usable'] & ~(sequential.drift_gain > 0)):
+        # their Th_i is +inf while the building shakes: the drift kappa_e (s^2 - 1) must be
+        # +inf too (S_i = 0), and 0 x inf is not
+        raise SupervisorConfigError('sequential_drift_gain', 'must be > 0 on the rows used '
+                                    'while the building is quiet only (quiet_only)')
     evaluation = EvaluationConstants(
         whitening=whitening, noise_threshold=per_observer['noise_threshold'],
         output_gain=per_observer['output_gain_s_per_m'],
