@@ -97,7 +97,15 @@ def test_the_calibration_of_both_is_the_two_calibrations_stacked(banks):
         stacked = np.concatenate([getattr(files['robust'], name), getattr(files['paper'], name)])
         np.testing.assert_allclose(getattr(files['both'], name), stacked, rtol=1e-8, atol=0,
                                    err_msg=name)
-    closed_loop.supervisor_config(BOTH, both)     # the shipped file fits the design
+    # the shipped file fits the design; the structure the isolation uses (sensitivity_ratio
+    # on the 16 rows' column maxima) and R_f are each bank's own, stacked
+    together = closed_loop.supervisor_config(BOTH, both)
+    alone = [closed_loop.supervisor_config(dict(PARAMS, **{'uio.bank': kind}), bank)
+             for kind, bank in (('robust', robust), ('paper', paper))]
+    for name in ('structure', 'required'):
+        np.testing.assert_array_equal(getattr(together, name), np.concatenate(
+            [getattr(config, name) for config in alone]), err_msg=name)
+    assert not together.structure[0, 3] and not together.structure[4, 0]   # 2.8e-4, 6.4e-4
 
 
 def quiet_fault(component: str, magnitude: float) -> object:
