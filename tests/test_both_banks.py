@@ -23,6 +23,7 @@ from fdi_supervisor.evaluation import evaluate_segment
 from fdi_supervisor.supervisor import make_supervisor_config
 from sil_common.parameters import ParameterError, load_parameters
 from uio_bank.bank import CombinedBank, bank_from_parameters
+from uio_bank.extended import extended_from_parameters
 from uio_bank.runtime import ResidualBank, run_bank
 
 PARAMS = load_parameters()
@@ -160,10 +161,10 @@ def test_while_the_building_shakes_both_banks_decide_as_the_robust_bank(banks):
     assert np.isfinite(together.threshold[before][:, ~both.quiet_only]).all()
 
 
-def test_both_banks_refuse_mr_dampers_and_a_bad_level():
+def test_both_banks_refuse_mr_dampers_and_a_bad_level(banks):
+    bank = banks[2]
     with pytest.raises(ParameterError, match='uio.bank: both runs with ideal actuators only'):
-        closed_loop.design(dict(BOTH, **{'building.actuator': 'mr'}))
-    bank = bank_from_parameters(BOTH)
+        extended_from_parameters(dict(BOTH, **{'building.actuator': 'mr'}), bank)
     n = bank.n_observers
     arguments = dict(residual_covariance_m2_s2=np.tile(np.eye(3), (n, 1, 1)),
                      noise_threshold=np.ones(n), output_gain_s_per_m=np.zeros(n),
