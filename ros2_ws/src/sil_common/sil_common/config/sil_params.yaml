@@ -50,7 +50,7 @@
     uio:                             # unknown input observer bank (uio_bank, docs/uio.md)
       # the only place these values are written: uio_bank.bank.DesignSettings reads them,
       # design_uio has no defaults. Bank size m + p + 2 follows from building.*
-      bank: robust                   # paper | robust (also decoupled from the ground motion)
+      bank: robust                   # paper | robust (also decoupled from the ground motion) | both (robust + paper rows, docs/supervisor.md)
       k1_method: riccati             # riccati (dual Kalman gain) | place (real poles)
       k1_process_weight: 1.0         # riccati: Q = q I on the observable part of (C, TA)
       k1_noise_weight: 1.0e+6        # riccati: R = r I; large r = slow, sensitive (docs/uio.md)
@@ -80,6 +80,9 @@
       release_time_s: 0.0            # no alarm this long releases an isolated fault; 0 latches
       episode_hold_s: 1.0            # no alarm this long ends an isolated episode (a fault with a persistent signature): ERROR -> latched WARN until /fdi/reset; 0: never
       ground_motion_level_m_s: 5.0e-3   # e_y above this: shaking, reported as excitation
+      # uio.bank: both - the paper rows that see the ground motion have no threshold while the
+      # e_y of the threshold is above this (docs/supervisor.md "Both banks")
+      quiet_rows_level_m_s: 5.0e-3
       # the model_mismatch hypothesis (docs/supervisor.md): off by default in this version -
       # with it on no component is ever named wrongly over stiffness 0.70-1.30 x damping
       # 0.5-2, but faults starting in the strong motion are reported as mismatch (and a
@@ -127,5 +130,6 @@
       calibration_files:
         paper: calibration_paper.yaml
         robust: calibration_robust.yaml
+        both: calibration_both.yaml             # uio.bank: both (robust rows, then the paper's)
         paper_mr: calibration_paper_mr.yaml     # MR building: bank + damper-model residuals
         robust_mr: calibration_robust_mr.yaml
