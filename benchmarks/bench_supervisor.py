@@ -102,13 +102,15 @@ def main() -> int:
     times = [int(t) for t in run.time_ns]
     residuals, y, u = run.residuals, sim.measurement, sim.command
     n = len(times)
-    config = offline.supervisor_config(params, bank)
-    # the uncertainty threshold (docs/supervisor.md "Thresholds matched to the uncertainty")
-    config_on = offline.supervisor_config(
-        load_parameters(overrides={'supervisor.uncertainty_threshold': True}), bank)
-    config_tracking = offline.supervisor_config(load_parameters(overrides={
-        'supervisor.uncertainty_threshold': True,
-        'supervisor.uncertainty_tracking_time_constant_s': 2.0}), bank)
+    # the calibrated thresholds alone, the uncertainty threshold without and with tracking
+    # (the default; docs/supervisor.md "Thresholds matched to the uncertainty")
+    config = offline.supervisor_config(
+        load_parameters(overrides={'supervisor.uncertainty_threshold': False}), bank)
+    config_on = offline.supervisor_config(load_parameters(overrides={
+        'supervisor.uncertainty_tracking_time_constant_s': 0.0}), bank)
+    config_tracking = offline.supervisor_config(params, bank)
+    assert config_tracking.uncertainty.tracking_pole > 0, 'the default tracks'
+    from fdi_evaluation.fast_supervisor import supervise_fast
 
     def node_steps(module, cfg):
         supervisor = module.Supervisor(cfg)
@@ -130,11 +132,21 @@ def main() -> int:
         lambda: node_steps(sys.modules['fdi_supervisor.supervisor'], config_on), args.repeats)
     tracking_s = cpu_seconds(lambda: supervise(config_tracking, times, residuals, y, u),
                              args.repeats)
-    rows = [('supervise (batch, offline diagnosis)', batch_s),
-            ('Supervisor.step one by one (node)', node_s),
+    tracking_node_s = cpu_seconds(
+        lambda: node_steps(sys.modules['fdi_supervisor.supervisor'], config_tracking),
+        args.repeats)
+    supervise_fast(config_tracking, times, residuals, y, u)     # compile once
+    fast_s = cpu_seconds(lambda: supervise_fast(config, times, residuals, y, u), args.repeats)
+    fast_tracking_s = cpu_seconds(
+        lambda: supervise_fast(config_tracking, times, residuals, y, u), args.repeats)
+    rows = [('supervise, calibrated thresholds', batch_s),
+            ('Supervisor.step one by one (node), calibrated', node_s),
             ('supervise, uncertainty threshold on', on_batch_s),
             ('Supervisor.step one by one, uncertainty threshold on', on_node_s),
-            ('supervise, uncertainty threshold and tracking on', tracking_s),
+            ('supervise, uncertainty threshold and tracking (default)', tracking_s),
+            ('Supervisor.step one by one, tracking (default, node)', tracking_node_s),
+            ('supervise_fast (campaigns), calibrated thresholds', fast_s),
+            ('supervise_fast (campaigns), tracking (default)', fast_tracking_s),
             ('evaluate_segment (vectorised J, e; calibration)',
              cpu_seconds(lambda: evaluate_segment(config.evaluation, residuals, y, u),
                          args.repeats)),
@@ -155,7 +167,8 @@ def main() -> int:
               f'{args.seconds / seconds:12.0f}')
     print(f'ratio uncertainty threshold on / off: supervise {on_batch_s / batch_s:.2f}, '
           f'node step {on_node_s / node_s:.2f}; '
-          f'with tracking: supervise {tracking_s / batch_s:.2f}')
+          f'with tracking: supervise {tracking_s / batch_s:.2f}, node step '
+          f'{tracking_node_s / node_s:.2f}, supervise_fast {fast_tracking_s / fast_s:.2f}')
     if args.before:
         print(f'ratio now / {args.before}: supervise {batch_s / old_batch_s:.2f}, '
               f'node step {node_s / old_node_s:.2f}')

@@ -1,6 +1,8 @@
 # The uncertainty threshold with on-line tracking of the stiffness and damping scale
 # errors (RLS, 2 s forgetting, frozen during alarm episodes): the bound is then that of
-# the tracking error.
+# the tracking error. These are the shipped defaults since tracking became the default
+# (kept so that specs naming this overlay run as before); `calibrated_thresholds.yaml`
+# turns it off.
 /**:
   ros__parameters:
     supervisor:
