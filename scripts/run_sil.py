@@ -424,6 +424,8 @@ def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: 
     return [f'simulator.scenario:={scenario}', f'simulator.mode:={mode}',
             f"simulator.lockstep_topics:=[{','.join(repr(t) for t in lockstep)}]",
             f"simulator.lockstep_max_lag:=[{','.join(repr(t) for t in lag)}]",
+            # the residuals of the last sample are in before the run ends (nothing lost)
+            f"simulator.lockstep_final_topics:=[{','.join(repr(t) for t in residuals)}]",
             f"simulator.required_subscribers:=[{','.join(repr(r) for r in required)}]"]
 
 

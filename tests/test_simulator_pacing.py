@@ -128,6 +128,22 @@ def test_lag_stream_holds_sample_k_plus_1_until_its_stamp_is_within_the_lag_of_t
     assert computed == list(range(len(computed))) and len(computed) > 300
 
 
+def test_the_last_sample_waits_for_the_final_lag_streams():
+    """/uio/residuals may lag 500 samples while the run goes on, but the last sample's
+    command is released only once the residuals stamped with it are in (nothing of the
+    bank still in flight when the run ends), and it says so while it waits."""
+    gate = LockstepGate(TS_NS, [COMMAND], {RESIDUAL: 500}, timeout_s=1.0,
+                        final_topics=[RESIDUAL])
+    gate.wait_for(10)                                   # not the last: the lag is enough
+    assert gate.command(10 * TS_NS, np.zeros(3)) is not None
+    gate.wait_for(11, final=True)
+    assert gate.command(11 * TS_NS, np.zeros(3)) is None
+    assert gate.missing() == [f'{RESIDUAL} (the last sample, 0.011 s)']
+    assert gate.lag(RESIDUAL, 10 * TS_NS) is None       # one behind: still waiting
+    released = gate.lag(RESIDUAL, 11 * TS_NS)
+    assert released is not None and gate.missing() == []
+
+
 def test_lag_stamps_count_while_closed_and_out_of_order():
     gate = LockstepGate(TS_NS, [COMMAND], {DIAGNOSIS: 0}, timeout_s=1.0)
     assert gate.lag(DIAGNOSIS, 7 * TS_NS) is None          # before sample 7 is even out
@@ -271,6 +287,8 @@ def test_pacing_settings_from_the_parameter_file():
     ({'simulator.lockstep_max_lag': ['/fdi/diagnosis=many']},
      "simulator.lockstep_max_lag: '/fdi/diagnosis=many' is not topic=count"),
     ({'simulator.mode': 'fast'}, 'simulator.mode'),
+    ({'simulator.lockstep_final_topics': [RESIDUAL]},
+     f'simulator.lockstep_final_topics: {RESIDUAL} is not a simulator.lockstep_max_lag'),
 ])
 def test_bad_pacing_parameters_give_one_line_errors(overrides, message):
     with pytest.raises(ParameterError) as error:

@@ -10,7 +10,10 @@ time without DDS. The simulator node only forwards its topics here.
   ``lockstep_max_lag`` stream's latest stamp is at most its lag behind t_k (a
   :class:`sil_common.pacing.PaceGate`, the one replay's ``--pace-topic`` uses). The message
   that completes the set returns the command, and the gate stays closed until the next
-  sample is published. The run is bit-identical whatever the load: the plant sees exactly
+  sample is published. The last sample also waits for the message stamped with it on
+  every ``lockstep_final_topics`` stream (lag streams published every sample: the run
+  ends with nothing of theirs still in flight, however far they were allowed to lag).
+  The run is bit-identical whatever the load: the plant sees exactly
   the answer to each sample. The stall clock starts when the wait for sample k starts;
   ``stalled()`` says it ran longer than ``lockstep_timeout_s``.
 - **Realtime** (:class:`RealtimeDeadlines`). Deadline k = start + k Ts on the steady
@@ -44,6 +47,7 @@ class PacingSettings:
     lockstep_timeout_s: float               # wall seconds without progress before stopping
     lockstep_max_lag: Mapping[str, int]     # topic -> samples its latest stamp may lag t_k
     required_subscribers: Mapping[str, int]  # topic -> count to wait for before sample 0
+    lockstep_final_topics: tuple[str, ...] = ()   # lag streams the last sample waits for
 
     @classmethod
     def from_parameters(cls, params: Mapping) -> PacingSettings:
@@ -57,7 +61,12 @@ class PacingSettings:
                                  'simulator.required_subscribers')
         max_lag = _parse_counts(params.get('simulator.lockstep_max_lag', []),
                                 'simulator.lockstep_max_lag')
-        return cls(mode, topics, timeout_s, max_lag, required)
+        final = tuple(_string_list(params.get('simulator.lockstep_final_topics', [])))
+        unknown = [topic for topic in final if topic not in max_lag]
+        if unknown:
+            raise ParameterError(f'simulator.lockstep_final_topics: {unknown[0]} is not a '
+                                 f'simulator.lockstep_max_lag stream')
+        return cls(mode, topics, timeout_s, max_lag, required, final)
 
 
 class LockstepGate:
@@ -72,7 +81,8 @@ class LockstepGate:
 
     def __init__(self, sample_time_ns: int, topics: Sequence[str],
                  max_lag_samples: Mapping[str, int], timeout_s: float,
-                 now: Callable[[], float] = time.monotonic):
+                 now: Callable[[], float] = time.monotonic,
+                 final_topics: Sequence[str] = ()):
         self.sample_time_ns = sample_time_ns
         # the command is always awaited (it is what the plant steps with); the other
         # topics' stamps are only compared
@@ -81,6 +91,8 @@ class LockstepGate:
                           for topic, samples in max_lag_samples.items()}
         self.timeout_s = timeout_s
         self.now = now
+        self.final_topics = tuple(final_topics)    # lag streams the last sample waits for
+        self.final = False                     # the awaited sample is the last one
         self.index: int | None = None          # sample whose answers are awaited; None: closed
         self.wait_started_s = 0.0              # now() when that wait started
         self.arrived: dict[str, int] = {}      # lockstep topic -> latest stamp accepted, ns
@@ -91,9 +103,11 @@ class LockstepGate:
     def waiting(self) -> bool:
         return self.index is not None
 
-    def wait_for(self, index: int) -> None:
-        """Sample ``index`` is being published: await its answers; the stall clock restarts."""
+    def wait_for(self, index: int, final: bool = False) -> None:
+        """Sample ``index`` is being published: await its answers (``final``: it is the
+        run's last, also await ``final_topics`` at its stamp); the stall clock restarts."""
         self.index = index
+        self.final = final
         self.wait_started_s = self.now()
         self.pending = None
 
@@ -134,7 +148,14 @@ class LockstepGate:
                 latest = 'none' if gate.answered_ns is None else f'{gate.answered_ns / 1e9:.3f} s'
                 missing.append(f'{topic} (latest {latest}, needs '
                                f'{(expected - gate.lag_ns) / 1e9:.3f} s)')
+        if self.final:
+            missing += [f'{topic} (the last sample, {expected / 1e9:.3f} s)'
+                        for topic in self.final_topics if not self._caught_up(topic, expected)]
         return missing
+
+    def _caught_up(self, topic: str, expected_ns: int) -> bool:
+        answered = self.lag_gates[topic].answered_ns
+        return answered is not None and answered >= expected_ns
 
     def _accept(self, topic: str, stamp_ns: int) -> bool:
         if not self.waiting:
@@ -157,6 +178,8 @@ class LockstepGate:
         if not all(self._arrived(t, expected) for t in self.topics):
             return None
         if not all(gate.may_publish(expected, 0) for gate in self.lag_gates.values()):
+            return None
+        if self.final and not all(self._caught_up(t, expected) for t in self.final_topics):
             return None
         command, self.pending, self.index = self.pending, None, None
         return command

@@ -15,6 +15,9 @@ publishes in the measurement's ``effort``). Parameters (``simulator.*`` in the p
   until that topic's latest stamp is at most ``samples`` behind t_k. For streams that are
   not published every sample (/fdi/diagnosis: at least every 100 samples), this bounds a
   slow subscriber's backlog below the queue depth, so nothing is lost.
+- ``lockstep_final_topics``: lag streams published every sample (/uio/residuals): the
+  last sample also waits for their message stamped with it, so the run does not end
+  while they are still up to their lag behind.
 - ``required_subscribers``: ``topic=count`` entries to wait for before sample 0.
 - ``lockstep_timeout_s``: a lockstep run that makes no progress this long stops with an error.
 
@@ -66,7 +69,8 @@ class SimulatorNode(Node):
         self.gate = self.realtime = None
         if pacing.mode == 'lockstep':
             self.gate = LockstepGate(self.sim.sample_time_ns, pacing.lockstep_topics,
-                                     pacing.lockstep_max_lag, pacing.lockstep_timeout_s)
+                                     pacing.lockstep_max_lag, pacing.lockstep_timeout_s,
+                                     final_topics=pacing.lockstep_final_topics)
         else:
             self.realtime = RealtimeDeadlines(self.sim.sample_time_s, m)
         # MR dampers: the load cells ride in the measurement's effort, the voltages in the
@@ -286,7 +290,8 @@ class SimulatorNode(Node):
     # -- messages out -------------------------------------------------------------------
     def publish_sample(self, sample: Sample) -> None:
         if self.gate is not None:
-            self.gate.wait_for(sample.index)       # its answers count from now
+            # its answers count from now (the last sample's: the lag streams' too)
+            self.gate.wait_for(sample.index, final=sample.index == self.sim.n_samples - 1)
         time_ns = sample.time_ns
         self.clock_pub.publish(cdr.encode_clock(time_ns))
         self.measurement_pub.publish(self.measurement_bytes.encode(
