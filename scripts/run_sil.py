@@ -421,6 +421,10 @@ def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: 
     # path; the bank takes its messages in batches, uio_bank.nodes.bank.BATCH_PERIOD_S)
     lockstep = [contract.COMMAND]
     lag = [f'{topic}={LOCKSTEP_MAX_LAG_SAMPLES}' for topic in [contract.DIAGNOSIS] + residuals]
+    if record:
+        # and the recorder within 500 samples of the plant, half the writers' history
+        # (1000): a recorder starved for longer lost samples (docs/performance.md)
+        lag.append(f'{contract.RECORDER_PROGRESS}={LOCKSTEP_MAX_LAG_SAMPLES}')
     return [f'simulator.scenario:={scenario}', f'simulator.mode:={mode}',
             f"simulator.lockstep_topics:=[{','.join(repr(t) for t in lockstep)}]",
             f"simulator.lockstep_max_lag:=[{','.join(repr(t) for t in lag)}]",

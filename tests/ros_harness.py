@@ -71,3 +71,43 @@ def record_graph(bag: Path, *options: str, timeout_s: float = 300.0):
                          text=True, capture_output=True, timeout=timeout_s)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     return run
+
+
+def bag_statuses(bag, topic):
+    """(stamp, [(name, level, message, hardware_id, values)]) of every DiagnosticArray
+    of ``topic`` in ``bag`` (a sil_bag.reader bag)."""
+    from sil_common import cdr
+    raw = bag.raw(topic)
+    return [(stamp, [(s.name, s.level, s.message, s.hardware_id, s.values)
+                     for s in cdr.decode_diagnostic_array(data)[1]])
+            for stamp, data in zip(raw.log_time_ns, raw.data, strict=True)]
+
+
+def sample_decisions(graph_bag, offline_bag):
+    """The /fdi/diagnosis decisions of a graph bag and of the offline bag of the same run,
+    as (stamp, [(name, level, message, hardware_id, values)]) lists, the graph's without
+    what a loaded machine adds: the wall-clock watchdog's STALE (the graph stalled > its
+    timeout) and the decision the node republishes after it (a change for the node),
+    which is checked here to be the offline decision in force at that sample."""
+    from sil_common import contract
+
+    def decisions(bag):
+        return bag_statuses(bag, contract.DIAGNOSIS)
+
+    def watchdog(statuses):
+        return dict((n, m) for n, _, m, *_ in statuses)['fdi'].startswith(
+            contract.WATCHDOG_MESSAGES)
+    offline = [(s, st) for s, st in decisions(offline_bag) if not watchdog(st)]
+    offline_stamps = {s for s, _ in offline}
+    graph, after_watchdog = [], False
+    for stamp, statuses in decisions(graph_bag):
+        if watchdog(statuses):
+            after_watchdog = True
+            continue
+        if after_watchdog and stamp not in offline_stamps:
+            in_force = [st for s, st in offline if s <= stamp][-1]
+            assert [row[:4] for row in statuses] == [row[:4] for row in in_force], stamp
+        else:
+            graph.append((stamp, statuses))
+        after_watchdog = False
+    return graph, offline

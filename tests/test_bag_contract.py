@@ -11,12 +11,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_harness import record_graph
+from ros_harness import bag_statuses, record_graph, sample_decisions
 
 from building_sim.scenario import load_scenario
 from fdi_evaluation.simulated_bag import write_simulated_bag
 from sil_bag.reader import read_bag, read_diagnostics, read_joint_states
-from sil_common import cdr, contract
+from sil_common import contract
 from sil_common.parameters import load_parameters
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -67,15 +67,8 @@ def test_residuals_equal_to_rounding(bags):
     assert np.all(np.abs(node.velocity - batch.velocity) <= 1e-9 * scale + 1e-18)
 
 
-def _diagnostics(bag, topic):
-    return [(stamp, [(s.name, s.level, s.message, s.hardware_id, s.values)
-                     for s in cdr.decode_diagnostic_array(data)[1]])
-            for stamp, data in zip(bag.raw(topic).log_time_ns, bag.raw(topic).data,
-                                   strict=True)]
-
-
 def test_fault_truth_is_the_same_message_at_the_same_samples(bags):
-    graph, offline = (_diagnostics(b, contract.FAULT_TRUTH) for b in bags)
+    graph, offline = (bag_statuses(b, contract.FAULT_TRUTH) for b in bags)
     assert graph == offline
     levels = {stamp: dict((name, level) for name, level, *_ in statuses)
               for stamp, statuses in graph}
@@ -85,25 +78,7 @@ def test_fault_truth_is_the_same_message_at_the_same_samples(bags):
 
 
 def test_diagnoses_are_the_same_decisions_with_the_same_values(bags):
-    def watchdog(statuses):     # the wall-clock watchdog's STALE: not a sample's decision
-        return dict((n, m) for n, _, m, *_ in statuses)['fdi'].startswith(
-            contract.WATCHDOG_MESSAGES)
-    offline = [(s, st) for s, st in _diagnostics(bags[1], contract.DIAGNOSIS)
-               if not watchdog(st)]
-    offline_stamps = {s for s, _ in offline}
-    graph, after_watchdog = [], False
-    for stamp, statuses in _diagnostics(bags[0], contract.DIAGNOSIS):
-        if watchdog(statuses):
-            after_watchdog = True     # the graph stalled > 0.5 s (a loaded machine)
-            continue
-        if after_watchdog and stamp not in offline_stamps:
-            # the decision republished after a STALE (a change for the node): it must be
-            # the batch decision in force at that sample
-            in_force = [st for s, st in offline if s <= stamp][-1]
-            assert [row[:4] for row in statuses] == [row[:4] for row in in_force], stamp
-        else:
-            graph.append((stamp, statuses))
-        after_watchdog = False
+    graph, offline = sample_decisions(*bags)
     assert [s for s, _ in graph] == [s for s, _ in offline]
     isolated = False
     for (stamp, node), (_, batch) in zip(graph, offline, strict=True):

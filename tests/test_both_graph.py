@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from ros_harness import sample_decisions
 
 from building_sim.scenario import load_scenario
 from fdi_evaluation import closed_loop
 from fdi_evaluation.simulated_bag import write_simulated_bag
 from sil_bag.reader import read_bag, read_joint_states
-from sil_common import cdr, contract
+from sil_common import contract
 from sil_common.parameters import load_parameters
 
 OVERRIDE = """\
@@ -60,16 +61,12 @@ def test_the_bank_node_publishes_both_banks_rows(runs):
 
 def test_the_supervisor_node_names_sensor_1_as_the_offline_chain(runs):
     stdout, graph, offline, _ = runs
-
-    def decisions(bag):     # not the wall-clock watchdog's STALE after the run
-        out = []
-        for data in bag.raw(contract.DIAGNOSIS).data:
-            stamp, statuses = cdr.decode_diagnostic_array(data)
-            if not statuses[-1].message.startswith(contract.WATCHDOG_MESSAGES):
-                out.append((stamp, [(s.name, s.level, s.message) for s in statuses]))
-        return out
-    expected = decisions(offline)
-    assert len(expected) > 10 and decisions(graph) == expected
+    # (sample_decisions: without the watchdog's STALE of a loaded machine and the
+    # republished decision after it)
+    node, expected = sample_decisions(graph, offline)
+    assert len(expected) > 10
+    assert [(s, [row[:3] for row in st]) for s, st in node] == \
+        [(s, [row[:3] for row in st]) for s, st in expected]
     assert expected[-1][1][-1][2].startswith('fault isolated: sensor_1 (onset 1.0')
     row = [line.split() for line in stdout.splitlines() if line.startswith('sensor_1 ')]
     assert row and row[0][-1] == 'isolated'

@@ -27,6 +27,7 @@ from pathlib import Path
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import JointState
 
 from sil_bag.topics import contract_topics, message_class, per_sample_topics, stamp_ns_of_cdr
 from sil_bag.writer import BagWriteError, BagWriter, GapCounter
@@ -62,6 +63,11 @@ class Recorder(Node):
             self.create_subscription(message_class(msgtype), topic,
                                      partial(self.on_message, topic), qos, raw=True)
         self.batch: list[tuple[str, int, bytes]] = []   # received, not yet handed to the writer
+        # how far the bag has got, for a lockstep plant to wait on (never recorded itself):
+        # the measurement's latest stamp, else the latest of any per-sample stream
+        self.progress = self.create_publisher(JointState, contract.RECORDER_PROGRESS,
+                                              SAMPLE_QOS)
+        self.progress_ns: int | None = None
         self.create_timer(BATCH_PERIOD_S, self.write_batch,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.stop_requested_at: float | None = None
@@ -130,6 +136,18 @@ class Recorder(Node):
                 and dropped_before == 0:
             self.get_logger().error(f'the writer is {self.writer.max_queue} messages behind: '
                                     'dropping messages (counted, reported at the end)')
+        self.publish_progress()
+
+    def publish_progress(self) -> None:
+        streams = self.gaps.topics
+        latest = (streams[contract.MEASUREMENT].last_ns if contract.MEASUREMENT in streams
+                  else None)
+        if latest is None:
+            latest = max((g.last_ns for g in streams.values() if g.last_ns is not None),
+                         default=None)
+        if latest is not None and latest != self.progress_ns:
+            self.progress_ns = latest
+            self.progress.publish(contract.joint_state(latest, []))
 
     def close(self) -> int:
         """Close the bag and report; the exit status (1: the bag lacks data it was sent)."""
