@@ -111,7 +111,12 @@ class Graph:
                 if p.poll() is not None]
 
     def stop(self, names=None) -> None:
-        """SIGINT (clean close: the recorder finishes its bag), then SIGTERM, then SIGKILL."""
+        """SIGINT (clean close: the recorder finishes its bag), then SIGTERM, then SIGKILL;
+        every node (``names`` None): the recorder first, so that it takes in what is still
+        on its way while the writers, whose histories hold it, are up."""
+        if names is None and 'recorder' in self.processes:
+            self.stop(['recorder'])
+            names = [n for n in self.processes if n != 'recorder']
         targets = [self.processes[n] for n in (names or self.processes)]
         for sig, wait_s in ((signal.SIGINT, STOP_TIMEOUT_S), (signal.SIGTERM, 3.0),
                             (signal.SIGKILL, 3.0)):
@@ -421,15 +426,18 @@ def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: 
     # path; the bank takes its messages in batches, uio_bank.nodes.bank.BATCH_PERIOD_S)
     lockstep = [contract.COMMAND]
     lag = [f'{topic}={LOCKSTEP_MAX_LAG_SAMPLES}' for topic in [contract.DIAGNOSIS] + residuals]
+    final = residuals + [f'{contract.DIAGNOSIS}={contract.DIAGNOSIS_PERIOD_SAMPLES - 1}']
     if record:
         # and the recorder within 500 samples of the plant, half the writers' history
         # (1000): a recorder starved for longer lost samples (docs/performance.md)
         lag.append(f'{contract.RECORDER_PROGRESS}={LOCKSTEP_MAX_LAG_SAMPLES}')
+        final.append(contract.RECORDER_PROGRESS)
     return [f'simulator.scenario:={scenario}', f'simulator.mode:={mode}',
             f"simulator.lockstep_topics:=[{','.join(repr(t) for t in lockstep)}]",
             f"simulator.lockstep_max_lag:=[{','.join(repr(t) for t in lag)}]",
-            # the residuals of the last sample are in before the run ends (nothing lost)
-            f"simulator.lockstep_final_topics:=[{','.join(repr(t) for t in residuals)}]",
+            # the last sample's residuals, the recorder at it, the supervisor within its
+            # publishing period of it, before the run ends (nothing lost)
+            f"simulator.lockstep_final_topics:=[{','.join(repr(t) for t in final)}]",
             f"simulator.required_subscribers:=[{','.join(repr(r) for r in required)}]"]
 
 

@@ -142,6 +142,17 @@ def test_the_last_sample_waits_for_the_final_lag_streams():
     assert gate.lag(RESIDUAL, 10 * TS_NS) is None       # one behind: still waiting
     released = gate.lag(RESIDUAL, 11 * TS_NS)
     assert released is not None and gate.missing() == []
+    # a stream published every 100 samples: within 99 of the last sample is enough
+    gate = LockstepGate(TS_NS, [COMMAND], {DIAGNOSIS: 500}, timeout_s=1.0,
+                        final_topics={DIAGNOSIS: 99})
+    gate.wait_for(250, final=True)
+    gate.lag(DIAGNOSIS, 150 * TS_NS)
+    assert gate.command(250 * TS_NS, np.zeros(3)) is None       # 100 behind: waits
+    assert gate.lag(DIAGNOSIS, 151 * TS_NS) is not None         # 99 behind: done
+    settings = PacingSettings.from_parameters(load_parameters(overrides={
+        'simulator.lockstep_max_lag': [f'{DIAGNOSIS}=500', f'{RESIDUAL}=500'],
+        'simulator.lockstep_final_topics': [RESIDUAL, f'{DIAGNOSIS}=99']}))
+    assert dict(settings.lockstep_final_topics) == {RESIDUAL: 0, DIAGNOSIS: 99}
 
 
 def test_lag_stamps_count_while_closed_and_out_of_order():

@@ -10,9 +10,10 @@ time without DDS. The simulator node only forwards its topics here.
   ``lockstep_max_lag`` stream's latest stamp is at most its lag behind t_k (a
   :class:`sil_common.pacing.PaceGate`, the one replay's ``--pace-topic`` uses). The message
   that completes the set returns the command, and the gate stays closed until the next
-  sample is published. The last sample also waits for the message stamped with it on
-  every ``lockstep_final_topics`` stream (lag streams published every sample: the run
-  ends with nothing of theirs still in flight, however far they were allowed to lag).
+  sample is published. The last sample also waits for every ``lockstep_final_topics``
+  stream to reach it (``topic=samples``: to within that many samples, for a stream not
+  published every sample): the run ends with nothing of theirs still in flight, however
+  far they were allowed to lag.
   The run is bit-identical whatever the load: the plant sees exactly
   the answer to each sample. The stall clock starts when the wait for sample k starts;
   ``stalled()`` says it ran longer than ``lockstep_timeout_s``.
@@ -26,6 +27,7 @@ time without DDS. The simulator node only forwards its topics here.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -47,7 +49,8 @@ class PacingSettings:
     lockstep_timeout_s: float               # wall seconds without progress before stopping
     lockstep_max_lag: Mapping[str, int]     # topic -> samples its latest stamp may lag t_k
     required_subscribers: Mapping[str, int]  # topic -> count to wait for before sample 0
-    lockstep_final_topics: tuple[str, ...] = ()   # lag streams the last sample waits for
+    # lag streams the last sample waits for -> samples their latest stamp may still lag it
+    lockstep_final_topics: Mapping[str, int] = dataclasses.field(default_factory=dict)
 
     @classmethod
     def from_parameters(cls, params: Mapping) -> PacingSettings:
@@ -61,7 +64,8 @@ class PacingSettings:
                                  'simulator.required_subscribers')
         max_lag = _parse_counts(params.get('simulator.lockstep_max_lag', []),
                                 'simulator.lockstep_max_lag')
-        final = tuple(_string_list(params.get('simulator.lockstep_final_topics', [])))
+        final = _parse_counts(params.get('simulator.lockstep_final_topics', []),
+                              'simulator.lockstep_final_topics', bare=0)
         unknown = [topic for topic in final if topic not in max_lag]
         if unknown:
             raise ParameterError(f'simulator.lockstep_final_topics: {unknown[0]} is not a '
@@ -82,7 +86,7 @@ class LockstepGate:
     def __init__(self, sample_time_ns: int, topics: Sequence[str],
                  max_lag_samples: Mapping[str, int], timeout_s: float,
                  now: Callable[[], float] = time.monotonic,
-                 final_topics: Sequence[str] = ()):
+                 final_topics: Mapping[str, int] | Sequence[str] = ()):
         self.sample_time_ns = sample_time_ns
         # the command is always awaited (it is what the plant steps with); the other
         # topics' stamps are only compared
@@ -91,7 +95,9 @@ class LockstepGate:
                           for topic, samples in max_lag_samples.items()}
         self.timeout_s = timeout_s
         self.now = now
-        self.final_topics = tuple(final_topics)    # lag streams the last sample waits for
+        # lag streams the last sample waits for -> samples they may still lag it (0: its own)
+        self.final_topics = (dict(final_topics) if isinstance(final_topics, Mapping)
+                             else dict.fromkeys(final_topics, 0))
         self.final = False                     # the awaited sample is the last one
         self.index: int | None = None          # sample whose answers are awaited; None: closed
         self.wait_started_s = 0.0              # now() when that wait started
@@ -155,7 +161,8 @@ class LockstepGate:
 
     def _caught_up(self, topic: str, expected_ns: int) -> bool:
         answered = self.lag_gates[topic].answered_ns
-        return answered is not None and answered >= expected_ns
+        allowed_ns = self.final_topics[topic] * self.sample_time_ns
+        return answered is not None and answered >= expected_ns - allowed_ns
 
     def _accept(self, topic: str, stamp_ns: int) -> bool:
         if not self.waiting:
@@ -234,15 +241,15 @@ def _string_list(value) -> list[str]:
     return [value] if isinstance(value, str) else [str(v) for v in value]
 
 
-def _parse_counts(entries, key: str) -> dict[str, int]:
-    """``['topic=3', ...]`` -> ``{'topic': 3}`` (a bare topic counts 1)."""
+def _parse_counts(entries, key: str, bare: int = 1) -> dict[str, int]:
+    """``['topic=3', ...]`` -> ``{'topic': 3}`` (a bare topic counts ``bare``)."""
     counts: dict[str, int] = {}
     for entry in _string_list(entries):
         if not entry.strip():
             continue
         topic, _, count = entry.partition('=')
         try:
-            counts[topic] = int(count or 1)
+            counts[topic] = int(count) if count else bare
         except ValueError:
             raise ParameterError(f'{key}: {entry!r} is not topic=count') from None
     return counts

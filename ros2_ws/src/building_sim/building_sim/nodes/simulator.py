@@ -15,9 +15,9 @@ publishes in the measurement's ``effort``). Parameters (``simulator.*`` in the p
   until that topic's latest stamp is at most ``samples`` behind t_k. For streams that are
   not published every sample (/fdi/diagnosis: at least every 100 samples), this bounds a
   slow subscriber's backlog below the queue depth, so nothing is lost.
-- ``lockstep_final_topics``: lag streams published every sample (/uio/residuals): the
-  last sample also waits for their message stamped with it, so the run does not end
-  while they are still up to their lag behind.
+- ``lockstep_final_topics``: ``topic`` or ``topic=samples`` entries, lag streams the last
+  sample also waits for: their latest stamp at most ``samples`` (default 0) behind it, so
+  the run does not end while they are still up to their lag behind.
 - ``required_subscribers``: ``topic=count`` entries to wait for before sample 0.
 - ``lockstep_timeout_s``: a lockstep run that makes no progress this long stops with an error.
 
