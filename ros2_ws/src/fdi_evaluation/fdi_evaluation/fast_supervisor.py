@@ -256,6 +256,14 @@ def _counted(config: SupervisorConfig, unheld: UnheldEvaluation, uncertainty):
     return threshold, _alarm_masks(c, unheld.evaluation, threshold)
 
 
+def _alarm_samples(alarm_mask: np.ndarray, warm: int) -> tuple[np.ndarray, np.ndarray]:
+    """The samples with an alarm from the first warmed-up one on, and the last sample of
+    each stretch of consecutive alarms among them."""
+    alarms = np.flatnonzero(alarm_mask)
+    alarms = alarms[alarms >= warm]
+    return alarms, alarms[np.diff(alarms, append=alarm_mask.size + 1) != 1]
+
+
 def _next(indices: np.ndarray, after: int, none: int) -> int:
     """The first of the sorted ``indices`` above ``after`` (``none`` if there is none)."""
     at = np.searchsorted(indices, after, side='right')
@@ -278,18 +286,18 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
         return supervise(config, time_ns, residuals, measurement, command)
     c = config.evaluation
     n = times.size
+    unheld = evaluate(config, residuals, measurement, command)
     uncertainty = None
     if config.uncertainty is not None:
         uncertainty = _Uncertainty(config.uncertainty, residuals, measurement)
-        e_y = evaluate(config, residuals, measurement, command).output_excitation
-        # Supervisor.learns: warmed up and moving, known now; learning_allowed (no
-        # episode, no latch) as if nothing ever stopped it, corrected at the decisions
-        learnable = (np.arange(n) >= config.warmup_samples) & (
-            np.concatenate([[0.0], e_y[:-1]]) > config.uncertainty.tracking_level_m_s)
-        allowed = np.ones(n, dtype=bool)
-        unheld = evaluate(config, uncertainty.residuals(learnable), measurement, command)
-    else:
-        unheld = evaluate(config, residuals, measurement, command)
+        if uncertainty.tracking:
+            # Supervisor.learns: warmed up and moving, known now (e_y does not depend on
+            # the residuals); learning_allowed (no episode, no latch) as if nothing ever
+            # stopped it, corrected at the decisions
+            learnable = (np.arange(n) >= config.warmup_samples) & (np.concatenate(
+                [[0.0], unheld.output_excitation[:-1]]) > config.uncertainty.tracking_level_m_s)
+            allowed = np.ones(n, dtype=bool)
+            unheld = evaluate(config, uncertainty.residuals(learnable), measurement, command)
     evaluation, e_y, e_u = unheld.evaluation, unheld.output_excitation, unheld.input_excitation
     threshold, alarm_mask = _counted(config, unheld, uncertainty)
     unheld_threshold = threshold.copy()       # Th outside episodes (the alarms that count)
@@ -309,10 +317,7 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
         sequential = _Sequential(c, residuals)
         statistic = sequential.path(0, n, threshold, np.zeros(c.n_observers))
         alarm_mask = alarm_mask | sequential.masks(statistic)
-    unheld_alarms = np.flatnonzero(alarm_mask)
-    unheld_alarms = unheld_alarms[unheld_alarms >= warm]
-    # the last sample of each stretch of consecutive alarms
-    alarm_run_ends = unheld_alarms[np.diff(unheld_alarms, append=n + 1) != 1]
+    unheld_alarms, alarm_run_ends = _alarm_samples(alarm_mask, warm)
 
     supervisor = Supervisor(config)
     isolator = supervisor.isolator
@@ -345,9 +350,7 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
                 evaluation[k + 1:] = again.evaluation[k + 1:]
                 threshold[k + 1:] = unheld_threshold[k + 1:] = counted[k + 1:]
                 alarm_mask[k + 1:] = mask[k + 1:]
-                unheld_alarms = np.flatnonzero(alarm_mask)
-                unheld_alarms = unheld_alarms[unheld_alarms >= warm]
-                alarm_run_ends = unheld_alarms[np.diff(unheld_alarms, append=n + 1) != 1]
+                unheld_alarms, alarm_run_ends = _alarm_samples(alarm_mask, warm)
 
     k = -1                      # last sample decided
     episode = None
@@ -414,8 +417,7 @@ def supervise_fast(config: SupervisorConfig, time_ns: Sequence[int], residuals: 
                 statistic[k + 1:] = sequential.path(k + 1, n, threshold[k + 1:], statistic[k])
                 alarm_mask = np.concatenate([alarm_mask[:k + 1], unheld.alarm_mask[k + 1:]
                                              | sequential.masks(statistic[k + 1:])])
-                unheld_alarms = np.flatnonzero(alarm_mask)
-                unheld_alarms = unheld_alarms[unheld_alarms >= warm]
+                unheld_alarms, alarm_run_ends = _alarm_samples(alarm_mask, warm)
     names = config.status_names
     levels = np.zeros((n, len(names)), dtype=np.int8)
     bounds = [index for index, _ in changes] + [n]
