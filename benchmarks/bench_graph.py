@@ -120,6 +120,10 @@ def main() -> None:
                         'sensor_noise: {std_m_s: 1.0e-4, seed: 1}\n')
     configurations = [('realtime, 1-node bank', ['--mode', 'realtime']),
                       ('realtime, SCHED_FIFO loop', ['--mode', 'realtime', '--rt-priority', '50']),
+                      ('realtime, monitors nice 10', ['--mode', 'realtime', '--monitor-nice', '10']),
+                      ('realtime, monitors nice 19', ['--mode', 'realtime', '--monitor-nice', '19']),
+                      ('realtime, FIFO + nice 10', ['--mode', 'realtime', '--rt-priority', '50',
+                                                    '--monitor-nice', '10']),
                       ('lockstep, 1-node bank', ['--mode', 'lockstep']),
                       ('lockstep, one process', ['--mode', 'lockstep', '--single-process']),
                       ('lockstep, 1 proc + rec. in it', ['--mode', 'lockstep', '--single-process',

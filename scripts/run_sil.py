@@ -46,19 +46,44 @@ def executable(package: str, name: str) -> list[str]:
     return [str(path)]
 
 
+# the nodes the plant waits for in realtime: never niced (--monitor-nice)
+COMMAND_PATH = ('simulator', 'controller')
+
+
+def lower_priority(pid: int, nice: int) -> None:
+    """Give a node's session the niceness ``nice`` as a scheduling group too.
+
+    Each node runs in a session of its own (start_new_session), and where the kernel
+    groups tasks by session (autogroup: /proc/PID/autogroup exists) the sessions share the
+    CPU as equals whatever the niceness of their processes; the group's own nice value is
+    what weighs them. Raising it needs no privilege; where it cannot be written the
+    process's own niceness (the ``nice`` prefix) is all there is."""
+    try:
+        Path(f'/proc/{pid}/autogroup').write_text(f'{nice}\n')
+    except OSError:
+        pass
+
+
 class Graph:
     """The node processes of one run; stops them all on the way out."""
 
-    def __init__(self, log_dir: Path):
+    def __init__(self, log_dir: Path, monitor_nice: int = 0):
         self.log_dir = log_dir
+        # niceness of every node off the command path (see lower_priority)
+        self.monitor_nice = monitor_nice
         self.processes: dict[str, subprocess.Popen] = {}
         self.reported: set[str] = set()       # deaths already reported during the run
         self.lock = threading.Lock()
 
     def start(self, name: str, command: list[str], echo: bool = False) -> None:
         log = open(self.log_dir / f'{name}.log', 'w')  # noqa: SIM115 - closed at exit
+        nice = self.monitor_nice if name not in COMMAND_PATH else 0
+        if nice and shutil.which('nice'):
+            command = ['nice', '-n', str(nice), *command]
         process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                    text=True, start_new_session=True)
+        if nice:
+            lower_priority(process.pid, nice)
         self.processes[name] = process
         threading.Thread(target=self._pump, args=(name, process, log, echo), daemon=True).start()
 
@@ -147,6 +172,11 @@ def main() -> int:
                         help='realtime mode: run simulator and controller with SCHED_FIFO '
                              f'priority P (chrt; default {RT_PRIORITY}: off; skipped with a '
                              'note where the system does not allow it)')
+    parser.add_argument('--monitor-nice', type=int, default=None, metavar='N',
+                        help='niceness of every node off the command path (bank, supervisor, '
+                             'recorder, bridge), so that the plant and the controller get '
+                             f'the CPU first (default {MONITOR_NICE} in realtime, 0 in '
+                             'lockstep; 0: off)')
     parser.add_argument('--params', type=Path, default=None, help='parameter file')
     parser.add_argument('--bag', type=Path, default=None,
                         help='bag directory to write (default bags/<scenario>_<time>)')
@@ -207,6 +237,11 @@ def main() -> int:
         print(f'error: {error}', file=sys.stderr)
         return 2
 
+    monitor_nice = (args.monitor_nice if args.monitor_nice is not None
+                    else MONITOR_NICE if args.mode == 'realtime' else 0)
+    if not 0 <= monitor_nice <= 19:
+        print(f'error: --monitor-nice {monitor_nice}: need 0..19', file=sys.stderr)
+        return 2
     stamp = datetime.datetime.now().strftime('%Y%m%d_%H%M%S')
     bag = args.bag or ROOT / 'bags' / f'{scenario.name}_{stamp}'
     record = not args.no_record
@@ -235,7 +270,7 @@ def main() -> int:
     watcher_factory = functools.partial(DiagnosisWatcher, measure_latency=bool(args.stats))
     ros_args = ['--ros-args', '--params-file', str(params_file)]
     if args.single_process:
-        graph = Graph(log_dir)
+        graph = Graph(log_dir, monitor_nice)
         if args.foxglove is not None:
             start_foxglove(graph, ros_args, args.foxglove)
         return run_single_process(params_file, sim_overrides, record, recorded, bag, scenario,
@@ -243,7 +278,7 @@ def main() -> int:
                                   recorder_in_process=args.recorder_in_process,
                                   graph=graph, ros_args=ros_args)
 
-    graph = Graph(log_dir)
+    graph = Graph(log_dir, monitor_nice)
     print(f'[run] scenario {scenario.name}: {scenario.description}')
     print(f'[run] mode {args.mode}, bank {args.bank}, ROS_DOMAIN_ID '
           f'{os.environ.get("ROS_DOMAIN_ID", "0")}, logs in {log_dir}')
@@ -348,6 +383,7 @@ def main() -> int:
 # off by default: with the loop at FIFO priority the bank starved and lost residual samples
 # on this 2-core machine under load (docs/performance.md); late commands are only counted
 RT_PRIORITY = 0
+MONITOR_NICE = 0
 
 DONE = re.compile(r'done: (\d+) samples, ([\d.]+) s simulated in ([\d.]+) s wall .*'
                   r'late commands (\d+), overruns (\d+)')
