@@ -33,8 +33,9 @@ from pathlib import Path
 
 # one BLAS thread (set before numpy loads): the figures are per core, as a campaign worker
 # runs (Dask workers set the same); two BLAS threads on tiny matrices only contend here
-for _variable in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
-    os.environ.setdefault(_variable, '1')
+from sil_common.blas import use_one_blas_thread  # noqa: E402
+
+use_one_blas_thread()
 
 ROOT = Path(__file__).resolve().parent.parent
 INSTALL = ROOT / 'ros2_ws' / 'install'

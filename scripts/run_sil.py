@@ -31,6 +31,12 @@ import threading
 import time
 from pathlib import Path
 
+from sil_common.blas import use_one_blas_thread  # noqa: E402 - before numpy loads
+
+# one BLAS thread (sil_common.blas): --single-process runs the nodes in this process, and
+# the node processes inherit the environment
+use_one_blas_thread()
+
 ROOT = Path(__file__).resolve().parent.parent
 INSTALL = ROOT / 'ros2_ws' / 'install'
 STOP_TIMEOUT_S = 10.0
