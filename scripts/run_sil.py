@@ -506,7 +506,7 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
     from building_sim.nodes.simulator import SimulatorNode
     from fdi_supervisor.nodes.supervisor import SupervisorNode
     from lqr_controller.nodes.controller import ControllerNode
-    from sil_common.ros import flush_publishers, make_executor
+    from sil_common.ros import flush_publishers, freeze_start_up_objects, make_executor
     from uio_bank.nodes.bank import UioBankNode
     ros_args = ['--ros-args', '--params-file', str(params_file)]
     for item in sim_overrides:
@@ -526,6 +526,7 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
     nodes.append(simulator)
     for node in nodes:
         executor.add_node(node)
+    freeze_start_up_objects()
     where = 'one process' + (' + recorder process' if record and not recorder_in_process else '')
     print(f'[run] scenario {scenario.name} in {where}, ROS_DOMAIN_ID '
           f'{os.environ.get("ROS_DOMAIN_ID", "0")}')

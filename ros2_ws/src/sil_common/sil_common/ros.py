@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -447,6 +448,28 @@ def flush_publishers(node: Node, timeout_s: float = ACK_TIMEOUT_S) -> list[str]:
     return late
 
 
+# SIL_GC_FREEZE=0: keep the start-up objects in the collector's care (benchmarks: the
+# figures without freeze_start_up_objects, side by side)
+GC_FREEZE_VARIABLE = 'SIL_GC_FREEZE'
+
+
+def freeze_start_up_objects() -> bool:
+    """Move every object alive now (imports, the model, the observer bank...) out of the
+    garbage collector's sight: a node calls it once it is built, before its first sample.
+
+    Why: the cyclic collector's oldest generation is swept every so often as objects
+    survive, and a sweep walks every object of the process: 14-20 ms for the supervisor's
+    ~83 000 (measured), a stall of the 1 kHz loop of that many samples (late commands in
+    the plant and controller, the latency p99 of the monitors). Frozen objects are never
+    swept (nor freed: they live as long as the node anyway); what the run allocates later
+    is collected as before. Returns False where $SIL_GC_FREEZE is 0."""
+    if os.environ.get(GC_FREEZE_VARIABLE, '1') == '0':
+        return False
+    gc.collect()
+    gc.freeze()
+    return True
+
+
 def run_node(factory: Callable[[], Node], args: list[str] | None = None,
              done: Callable[[Node], bool] | None = None,
              spin: Callable[[Node, Any, list], int] | None = None,
@@ -479,6 +502,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None,
             print(f'error: {error}', file=sys.stderr)
             return 2
         executor.add_node(node)
+        freeze_start_up_objects()
         profile = _start_profile()
         try:
             if spin is not None:
