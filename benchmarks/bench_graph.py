@@ -34,6 +34,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 EVENTS = '[events]'          # marks a configuration run with SIL_EXECUTOR=events
+ENV = 'env:'                 # 'env:NAME=VALUE' in a configuration's options: its environment
 # rerun with the previous executor, side by side
 BEFORE = ('realtime, 1-node bank', 'lockstep, 1-node bank', 'lockstep, 1 proc, no bag')
 
@@ -56,7 +57,7 @@ def bag_complete(bag: Path, samples: int) -> str:
 
 
 def run(name: str, scenario: Path, workdir: Path, *options: str, executor: str = '',
-        checkout: Path = ROOT) -> dict:
+        checkout: Path = ROOT, environment: dict | None = None) -> dict:
     """One run_sil.py run; ``checkout``: the tree whose scripts/run_sil.py runs, in that
     tree's environment (its scripts/env.sh) when it is not this one."""
     stats = workdir / f'{name}.json'
@@ -66,6 +67,7 @@ def run(name: str, scenario: Path, workdir: Path, *options: str, executor: str =
     env = dict(os.environ, ROS_DOMAIN_ID=domain)
     if executor:
         env['SIL_EXECUTOR'] = executor
+    env.update(environment or {})
     command = [sys.executable, str(checkout / 'scripts' / 'run_sil.py'), '--scenario',
                str(scenario), '--bag', str(bag), '--stats', str(stats), *options]
     if checkout != ROOT:
@@ -76,6 +78,7 @@ def run(name: str, scenario: Path, workdir: Path, *options: str, executor: str =
     load = os.getloadavg()[0]
     print(f'[bench] {name}: {" ".join(options) or "defaults"}'
           + (f' SIL_EXECUTOR={executor}' if executor else '')
+          + ''.join(f' {k}={v}' for k, v in (environment or {}).items())
           + (f' ({checkout})' if checkout != ROOT else '') + f' (load {load:.1f})', flush=True)
     result = subprocess.run(command, capture_output=True, text=True, env=env, timeout=1800)
     if result.returncode != 0 or not stats.exists():
@@ -120,10 +123,13 @@ def main() -> None:
                         'sensor_noise: {std_m_s: 1.0e-4, seed: 1}\n')
     configurations = [('realtime, 1-node bank', ['--mode', 'realtime']),
                       ('realtime, SCHED_FIFO loop', ['--mode', 'realtime', '--rt-priority', '50']),
-                      ('realtime, monitors nice 10', ['--mode', 'realtime', '--monitor-nice', '10']),
-                      ('realtime, monitors nice 19', ['--mode', 'realtime', '--monitor-nice', '19']),
+                      ('realtime, monitors nice 10', ['--mode', 'realtime',
+                                                     '--monitor-nice', '10']),
                       ('realtime, FIFO + nice 10', ['--mode', 'realtime', '--rt-priority', '50',
                                                     '--monitor-nice', '10']),
+                      ('realtime, no GC freeze', ['--mode', 'realtime', 'env:SIL_GC_FREEZE=0']),
+                      ('realtime, FIFO, no GC freeze', ['--mode', 'realtime', '--rt-priority', '50',
+                                                        'env:SIL_GC_FREEZE=0']),
                       ('lockstep, 1-node bank', ['--mode', 'lockstep']),
                       ('lockstep, one process', ['--mode', 'lockstep', '--single-process']),
                       ('lockstep, 1 proc + rec. in it', ['--mode', 'lockstep', '--single-process',
@@ -150,8 +156,10 @@ def main() -> None:
     checkouts = [('', ROOT)] + ([(' [baseline]', args.baseline.resolve())] if args.baseline
                                 else [])
     rows = [run(f'run{i}{"b" if suffix else ""}', scenario, workdir,
-                *[o for o in options if o != EVENTS],
-                executor='events' if EVENTS in options else '', checkout=checkout)
+                *[o for o in options if o != EVENTS and not o.startswith(ENV)],
+                executor='events' if EVENTS in options else '', checkout=checkout,
+                environment=dict(o[len(ENV):].split('=', 1) for o in options
+                                 if o.startswith(ENV)))
             | {'label': label + suffix}
             for i, (label, options) in enumerate(configurations)
             for suffix, checkout in checkouts]

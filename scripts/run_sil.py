@@ -175,14 +175,15 @@ def main() -> int:
     parser.add_argument('--bank', choices=('one', 'eight'), default='one',
                         help='one uio_bank node, or eight uio_observer processes')
     parser.add_argument('--rt-priority', type=int, default=RT_PRIORITY, metavar='P',
-                        help='realtime mode: run simulator and controller with SCHED_FIFO '
-                             f'priority P (chrt; default {RT_PRIORITY}: off; skipped with a '
-                             'note where the system does not allow it)')
+                        help='realtime mode: run simulator and controller, the command path, '
+                             f'at SCHED_FIFO priority P (chrt; default {RT_PRIORITY}; 0: off). '
+                             'Where the system does not allow it (no root, CAP_SYS_NICE or '
+                             'rtprio limit) a note says so and --monitor-nice applies instead')
     parser.add_argument('--monitor-nice', type=int, default=None, metavar='N',
                         help='niceness of every node off the command path (bank, supervisor, '
                              'recorder, bridge), so that the plant and the controller get '
-                             f'the CPU first (default {MONITOR_NICE} in realtime, 0 in '
-                             'lockstep; 0: off)')
+                             f'the CPU first (default: {MONITOR_NICE} in realtime mode where '
+                             'SCHED_FIFO is not in effect, else 0)')
     parser.add_argument('--params', type=Path, default=None, help='parameter file')
     parser.add_argument('--bag', type=Path, default=None,
                         help='bag directory to write (default bags/<scenario>_<time>)')
@@ -243,11 +244,18 @@ def main() -> int:
         print(f'error: {error}', file=sys.stderr)
         return 2
 
-    monitor_nice = (args.monitor_nice if args.monitor_nice is not None
-                    else MONITOR_NICE if args.mode == 'realtime' else 0)
-    if not 0 <= monitor_nice <= 19:
-        print(f'error: --monitor-nice {monitor_nice}: need 0..19', file=sys.stderr)
+    if not 0 <= args.rt_priority <= 99:
+        print(f'error: --rt-priority {args.rt_priority}: need 0..99', file=sys.stderr)
         return 2
+    if args.monitor_nice is not None and not 0 <= args.monitor_nice <= 19:
+        print(f'error: --monitor-nice {args.monitor_nice}: need 0..19', file=sys.stderr)
+        return 2
+    # the command path first (docs/performance.md, "Scheduling"): SCHED_FIFO for it where
+    # allowed, else the monitors niced
+    priority = (realtime_prefix(args.rt_priority)
+                if args.mode == 'realtime' and not args.single_process else [])
+    monitor_nice = (args.monitor_nice if args.monitor_nice is not None
+                    else MONITOR_NICE if args.mode == 'realtime' and not priority else 0)
     stamp = datetime.datetime.now().strftime('%Y%m%d_%H%M%S')
     bag = args.bag or ROOT / 'bags' / f'{scenario.name}_{stamp}'
     record = not args.no_record
@@ -303,7 +311,6 @@ def main() -> int:
     main_thread_cpu: dict[str, float] = {}
     running_cpu: dict[str, float] = {}       # from the first sample on (--stats)
     running_main_cpu: dict[str, float] = {}
-    priority = realtime_prefix(args.rt_priority) if args.mode == 'realtime' else []
     # what children reaped before the graph used (run.sh's set-up runs in this process
     # before it execs this script): not the simulator's
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -386,10 +393,12 @@ def main() -> int:
     return exit_code
 
 
-# off by default: with the loop at FIFO priority the bank starved and lost residual samples
-# on this 2-core machine under load (docs/performance.md); late commands are only counted
-RT_PRIORITY = 0
-MONITOR_NICE = 0
+# realtime mode: the plant and the controller at SCHED_FIFO 10 (above every ordinary
+# process; the value matters only against other real-time tasks); where that is not
+# allowed, the monitors at nice 10. Measured on 40 s of El Centro (docs/performance.md):
+# late commands 27-30 % -> 0.5-0.7 % with FIFO, 8-18 % with the niceness alone
+RT_PRIORITY = 10
+MONITOR_NICE = 10
 
 DONE = re.compile(r'done: (\d+) samples, ([\d.]+) s simulated in ([\d.]+) s wall .*'
                   r'late commands (\d+), overruns (\d+)')
@@ -407,19 +416,22 @@ def write_stats(path: Path, figures: dict, watcher, exit_code: int) -> None:
 
 
 def realtime_prefix(priority: int) -> list[str]:
-    """``chrt -f P`` where SCHED_FIFO is allowed (root, or CAP_SYS_NICE), else [].
+    """``chrt -f P`` where SCHED_FIFO is allowed (root, CAP_SYS_NICE or an rtprio limit),
+    else [] (P 0: off).
 
-    Realtime mode needs the answer to y_k within one period: under load the scheduler
-    otherwise lets the plant and the controller wait behind the monitor and the recorder
-    (measured: most commands late). Only the plant-controller loop gets the priority; the
-    bank, supervisor and recorder stay ordinary processes, so they cannot be starved of the
-    CPU the loop leaves (it needs about a third of one core)."""
+    Realtime mode needs the answer to y_k within one period: the scheduler otherwise lets
+    the plant and the controller wait behind the monitor and the recorder (measured: 27-61 %
+    of the commands late). Only the plant-controller loop gets the priority; the bank,
+    supervisor and recorder stay ordinary processes, not niced (against other work on the
+    machine niced monitors lost samples), and take the CPU the loop leaves (about a third
+    of the two cores). The nodes run one BLAS thread (sil_common.blas): OpenBLAS's
+    spin-waiting workers livelocked two FIFO processes."""
     if priority <= 0 or shutil.which('chrt') is None:
         return []
     allowed = subprocess.run(['chrt', '-f', str(priority), 'true'], capture_output=True)
     if allowed.returncode != 0:
         print(f'[run] note: SCHED_FIFO not allowed here ({allowed.stderr.decode().strip()}); '
-              'realtime nodes run at normal priority')
+              'simulator and controller at normal priority, the monitors niced')
         return []
     return ['chrt', '-f', str(priority)]
 
