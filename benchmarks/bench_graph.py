@@ -121,16 +121,19 @@ def main() -> None:
     scenario.write_text(f'duration_s: {args.seconds}\n'
                         'ground_motion: {kind: elcentro, peak_m_s2: 1.0}\n'
                         'sensor_noise: {std_m_s: 1.0e-4, seed: 1}\n')
+    # the defaults first (realtime: the command path at SCHED_FIFO where allowed), then the
+    # scheduling and collector levers each without the others, side by side
     configurations = [('realtime, 1-node bank', ['--mode', 'realtime']),
-                      ('realtime, SCHED_FIFO loop', ['--mode', 'realtime', '--rt-priority', '50']),
-                      ('realtime, monitors nice 10', ['--mode', 'realtime',
-                                                     '--monitor-nice', '10']),
-                      ('realtime, FIFO + nice 10', ['--mode', 'realtime', '--rt-priority', '50',
-                                                    '--monitor-nice', '10']),
+                      ('realtime, no priority', ['--mode', 'realtime', '--rt-priority', '0',
+                                                 '--monitor-nice', '0']),
+                      ('realtime, monitors nice 10 only', ['--mode', 'realtime',
+                                                          '--rt-priority', '0',
+                                                          '--monitor-nice', '10']),
                       ('realtime, no GC freeze', ['--mode', 'realtime', 'env:SIL_GC_FREEZE=0']),
-                      ('realtime, FIFO, no GC freeze', ['--mode', 'realtime', '--rt-priority', '50',
-                                                        'env:SIL_GC_FREEZE=0']),
                       ('lockstep, 1-node bank', ['--mode', 'lockstep']),
+                      ('lockstep, FIFO loop', ['--mode', 'lockstep', '--rt-priority', '10']),
+                      ('lockstep, monitors nice 10', ['--mode', 'lockstep',
+                                                     '--monitor-nice', '10']),
                       ('lockstep, one process', ['--mode', 'lockstep', '--single-process']),
                       ('lockstep, 1 proc + rec. in it', ['--mode', 'lockstep', '--single-process',
                                                          '--recorder-in-process']),

@@ -174,11 +174,12 @@ def main() -> int:
                         help="default: the parameter file's simulator.mode (lockstep)")
     parser.add_argument('--bank', choices=('one', 'eight'), default='one',
                         help='one uio_bank node, or eight uio_observer processes')
-    parser.add_argument('--rt-priority', type=int, default=RT_PRIORITY, metavar='P',
-                        help='realtime mode: run simulator and controller, the command path, '
-                             f'at SCHED_FIFO priority P (chrt; default {RT_PRIORITY}; 0: off). '
-                             'Where the system does not allow it (no root, CAP_SYS_NICE or '
-                             'rtprio limit) a note says so and --monitor-nice applies instead')
+    parser.add_argument('--rt-priority', type=int, default=None, metavar='P',
+                        help='run simulator and controller, the command path, at SCHED_FIFO '
+                             f'priority P (chrt; default {RT_PRIORITY} in realtime mode, 0 in '
+                             'lockstep; 0: off). Where the system does not allow it (no root, '
+                             'CAP_SYS_NICE or rtprio limit) a note says so and --monitor-nice '
+                             'applies instead')
     parser.add_argument('--monitor-nice', type=int, default=None, metavar='N',
                         help='niceness of every node off the command path (bank, supervisor, '
                              'recorder, bridge), so that the plant and the controller get '
@@ -244,6 +245,8 @@ def main() -> int:
         print(f'error: {error}', file=sys.stderr)
         return 2
 
+    if args.rt_priority is None:
+        args.rt_priority = RT_PRIORITY if args.mode == 'realtime' else 0
     if not 0 <= args.rt_priority <= 99:
         print(f'error: --rt-priority {args.rt_priority}: need 0..99', file=sys.stderr)
         return 2
@@ -252,8 +255,7 @@ def main() -> int:
         return 2
     # the command path first (docs/performance.md, "Scheduling"): SCHED_FIFO for it where
     # allowed, else the monitors niced
-    priority = (realtime_prefix(args.rt_priority)
-                if args.mode == 'realtime' and not args.single_process else [])
+    priority = realtime_prefix(args.rt_priority) if not args.single_process else []
     monitor_nice = (args.monitor_nice if args.monitor_nice is not None
                     else MONITOR_NICE if args.mode == 'realtime' and not priority else 0)
     stamp = datetime.datetime.now().strftime('%Y%m%d_%H%M%S')
