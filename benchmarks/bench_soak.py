@@ -70,7 +70,8 @@ def main() -> int:
     run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_sil.py'), '--scenario',
                             str(scenario), '--mode', 'realtime', '--bag', str(bag), '--stats',
                             str(stats)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                           text=True, env=dict(os.environ, ROS_DOMAIN_ID='177'))
+                           text=True, env=dict(os.environ, ROS_DOMAIN_ID=os.environ.get(
+                               'ROS_DOMAIN_ID') or '177'))   # the caller's domain if it has one
     samples: list[tuple[float, dict[str, float]]] = []
     start = time.monotonic()
     while run.poll() is None:
