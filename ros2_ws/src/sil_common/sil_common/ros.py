@@ -6,7 +6,8 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Callable, MutableMapping
+import weakref
+from collections.abc import Callable, Iterable, MutableMapping
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from sil_common.contract import SAMPLE_QOS_DEPTH, SAMPLE_QOS_DURABILITY
+from sil_common.local_bus import LocalBus
 from sil_common.parameters import ParameterError, load_parameters, unknown_parameters
 
 # The Fast DDS profile scripts/env.sh loads (sil_common/config): every socket on loopback.
@@ -141,15 +143,120 @@ def make_executor(kind: str | None = None, **options):
     ``events`` (rclpy's EventsExecutor); ``kind`` None reads $SIL_EXECUTOR.
 
     Both spin with ``spin_once(timeout_sec)`` and a finite timeout. ``options`` go to
-    :class:`SampleLoop` (``batch_period_s``); EventsExecutor has none.
+    :class:`SampleLoop` (``batch_period_s``); EventsExecutor has none, and cannot spin a
+    context with a local bus (it would never drain it: refused).
     """
     kind = kind or os.environ.get(EXECUTOR_VARIABLE) or EXECUTORS[0]
     if kind not in EXECUTORS:
         raise ValueError(f'{EXECUTOR_VARIABLE}={kind}: need one of {", ".join(EXECUTORS)}')
     if kind == 'events':
+        if local_bus_of() is not None:
+            raise ValueError(f'{EXECUTOR_VARIABLE}=events: the local bus is drained by '
+                             'SampleLoop only (turn the bus off)')
         from rclpy.experimental import EventsExecutor
         return EventsExecutor()
     return SampleLoop(**options)
+
+
+# -- the local bus: in-process deliveries of the one-process graph ------------------------
+# One bus per rclpy context (run_sil.py --single-process attaches it); the nodes find it
+# through their context when they create their per-sample entities, before any executor
+# is theirs. Weak keys: a context that goes away takes its bus with it.
+_LOCAL_BUSES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def attach_local_bus(topics: Iterable[str], context=None) -> LocalBus:
+    """Give ``context`` (default: rclpy's) a :class:`sil_common.local_bus.LocalBus` for
+    ``topics``: the per-sample topics whose every publisher is a node of this process.
+
+    Attach it after ``rclpy.init`` and before creating the nodes: only entities created
+    afterwards by :func:`create_sample_publisher` / :func:`create_sample_subscription` use
+    it. The context's :class:`SampleLoop` drains it. It is closed and detached when the
+    context shuts down (rclpy's default context is reused by the next ``rclpy.init``).
+    """
+    context = context or rclpy.get_default_context()
+    if context in _LOCAL_BUSES:
+        raise ValueError('local bus: this context has one already')
+    bus = LocalBus(topics, depth=SAMPLE_QOS_DEPTH)
+    _LOCAL_BUSES[context] = bus
+
+    def detach() -> None:
+        if _LOCAL_BUSES.get(context) is bus:
+            del _LOCAL_BUSES[context]
+        bus.close()
+    context.on_shutdown(detach)
+    return bus
+
+
+def local_bus_of(context=None) -> LocalBus | None:
+    """The local bus of ``context`` (default: rclpy's), None when it has none (every node
+    run as a process of its own: ``ros2 run``)."""
+    return _LOCAL_BUSES.get(context or rclpy.get_default_context())
+
+
+class LocalBusPublisher:
+    """An rclpy publisher of a local-bus topic: each message goes to DDS, for the
+    subscribers of other processes (recorder, ``ros2 topic echo``, Foxglove: same topic,
+    type and bytes), and to this process's subscribers by the bus, whose subscriptions
+    are not DDS readers. Anything else is the rclpy publisher's (``wait_for_all_acked``...).
+    """
+
+    def __init__(self, publisher, bus: LocalBus):
+        self.publisher = publisher
+        self.bus = bus
+        self.topic_name = publisher.topic_name
+
+    def publish(self, msg) -> None:
+        self.publisher.publish(msg)
+        if isinstance(msg, bytes):
+            self.bus.publish(self.topic_name, msg)
+        elif self.bus.subscriber_count(self.topic_name):
+            from rclpy.serialization import serialize_message
+            self.bus.publish(self.topic_name, serialize_message(msg))
+
+    def get_subscription_count(self) -> int:
+        """Every subscriber the messages reach: DDS-matched (other processes) + local. The
+        simulator's start gate counts this (``simulator.required_subscribers``)."""
+        return self.publisher.get_subscription_count() + self.bus.subscriber_count(
+            self.topic_name)
+
+    def __getattr__(self, name):
+        return getattr(self.publisher, name)
+
+
+def create_sample_publisher(node: Node, msg_type, topic: str, qos: QoSProfile = SAMPLE_QOS):
+    """``node.create_publisher``, wrapped in a :class:`LocalBusPublisher` when the node's
+    context has a local bus that carries ``topic`` (remapped as rclpy remaps it)."""
+    publisher = node.create_publisher(msg_type, topic, qos)
+    bus = local_bus_of(node.context)
+    if bus is not None and bus.carries(publisher.topic_name):
+        return LocalBusPublisher(publisher, bus)
+    return publisher
+
+
+def create_sample_subscription(node: Node, msg_type, topic: str, callback: Callable,
+                               qos: QoSProfile = SAMPLE_QOS, raw: bool = False):
+    """``node.create_subscription``, or, when the node's context has a local bus that
+    carries ``topic``, a subscription of that bus and no DDS reader at all.
+
+    No DDS reader, rather than one that is created and never waited on: Fast DDS's
+    reception threads would still receive (and rmw queue) every message for it, the
+    ~25-30 us per delivery the bus is there to save; and one that is waited on too would
+    deliver each message twice. What this costs: ``ros2 topic info`` does not list the
+    in-process subscribers of the bus's topics. ``raw`` False: the callback gets the
+    message deserialised, as rclpy would hand it (the run script's watcher; not per sample).
+    """
+    bus = local_bus_of(node.context)
+    if bus is not None:
+        name = node.resolve_topic_name(topic)
+        if bus.carries(name):
+            return bus.subscribe(name, callback if raw else _deserialising(callback, msg_type))
+    return node.create_subscription(msg_type, topic, callback, qos, raw=raw)
+
+
+def _deserialising(callback: Callable, msg_type) -> Callable[[bytes], object]:
+    from rclpy.serialization import deserialize_message
+    return lambda data: callback(deserialize_message(data, msg_type))
 
 
 class SampleLoop:
@@ -166,6 +273,12 @@ class SampleLoop:
     (rclpy calls ``wake`` then). ``batch_period_s`` > 0: at most one wait per period (the
     rest slept), so a node off the command path takes its messages in batches and shares
     each wake-up among them, at the cost of up to that much latency.
+
+    Its context's local bus (:func:`attach_local_bus`, the one-process graph) is drained
+    here too: after the wait and the DDS takes, at most ``max_take`` deliveries per
+    ``spin_once`` (those the deliveries queue included, so a lockstep ping-pong runs
+    ~100 samples per call and the timers still run between); while deliveries are queued
+    the wait does not block, and a publish from another thread ends a blocked wait.
     """
 
     COLD_POLL_S = 0.1      # services, QoS events, guard conditions: this often at most
@@ -189,6 +302,7 @@ class SampleLoop:
         self._next_cold_poll = 0.0
         self._timers_due = 0.0
         self._behind = False           # the last take stopped at max_take: no sleep
+        self._bus: LocalBus | None = None   # the context's, looked up at each _collect
         self._context.on_shutdown(self.wake)
 
     # -- the executor API ---------------------------------------------------------------
@@ -216,9 +330,18 @@ class SampleLoop:
             with self._guard:
                 self._guard.trigger_guard_condition()
 
+    def _end_wait(self) -> None:
+        """The local bus's waker: a delivery was queued (by another thread) while this
+        loop waits; end the wait without re-collecting the entities."""
+        if not self._is_shutdown:
+            with self._guard:
+                self._guard.trigger_guard_condition()
+
     def shutdown(self, timeout_sec: float | None = None) -> bool:
         if not self._is_shutdown:
             self._is_shutdown = True
+            if self._bus is not None and self._bus.waker == self._end_wait:
+                self._bus.waker = None
             self._release()
             for node in list(self._nodes):
                 self.remove_node(node)
@@ -247,14 +370,25 @@ class SampleLoop:
         timeout_s = SPIN_TIMEOUT_S * 10 if timeout_sec is None else timeout_sec
         if self._timers:
             timeout_s = max(0.0, min(timeout_s, self._timers_due - time.monotonic()))
+        bus = self._bus
+        if bus is not None:
+            # set before the check: a publish from another thread after it ends the wait
+            bus.sleeping = True
+            if bus.pending:
+                timeout_s = 0.0
         wait_set = self._wait_set
         wait_set.clear_entities()
         for handle in self._subscription_handles:
             wait_set.add_subscription(handle)
         wait_set.add_guard_condition(self._guard)
         wait_set.wait(int(timeout_s * 1e9))
+        if bus is not None:
+            bus.sleeping = False
         if self._subscriptions:
             self._take(self._subscriptions)
+        if bus is not None and bus.pending:
+            bus.drain(self.max_take)
+            self._behind = self._behind or bus.pending > 0
         now = time.monotonic()
         if now >= self._timers_due:
             self._run_timers(now)
@@ -347,6 +481,9 @@ class SampleLoop:
         self._release()
         self._stale = False
         self._held = held = ExitStack()
+        self._bus = local_bus_of(self._context)
+        if self._bus is not None:
+            self._bus.waker = self._end_wait
 
         def usable(entities):
             kept = []
