@@ -10,7 +10,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from sil_common import cdr, contract
-from sil_common.ros import SAMPLE_QOS
+from sil_common.ros import create_sample_subscription
 
 # DiagnosticStatus levels are one byte (b'\x02') in rclpy; compare them as ints
 OK, WARN, ERROR, STALE = (ord(level) for level in (DiagnosticStatus.OK, DiagnosticStatus.WARN,
@@ -41,11 +41,11 @@ class DiagnosisWatcher(Node):
         self.measured_at: dict[int, float] = {}
         self.first_measurement_at: float | None = None   # wall (monotonic) of the run's start
         self.latency_s: list[float] = []
-        self.create_subscription(DiagnosticArray, contract.DIAGNOSIS, self.on_diagnosis,
-                                 SAMPLE_QOS)
+        # through the local bus in the one-process graph (sil_common.ros)
+        create_sample_subscription(self, DiagnosticArray, contract.DIAGNOSIS, self.on_diagnosis)
         if measure_latency:   # raw: the probe should cost the graph as little as it can
-            self.create_subscription(JointState, contract.MEASUREMENT, self.on_measurement,
-                                     SAMPLE_QOS, raw=True)
+            create_sample_subscription(self, JointState, contract.MEASUREMENT,
+                                       self.on_measurement, raw=True)
 
     def on_measurement(self, data: bytes) -> None:
         try:

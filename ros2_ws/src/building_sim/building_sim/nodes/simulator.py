@@ -48,7 +48,12 @@ from sil_common import cdr, contract
 from sil_common import diagnostics as health
 from sil_common.arrays import all_finite
 from sil_common.parameters import get_str
-from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
+from sil_common.ros import (
+    create_sample_publisher,
+    create_sample_subscription,
+    node_parameters,
+    run_node,
+)
 from sil_common.ros_diagnostics import node_updater
 
 LINGER_S = 0.5
@@ -81,28 +86,30 @@ class SimulatorNode(Node):
         self.state_bytes = contract.state_encoder(n, m)
         self.ground_bytes = cdr.AccelStampedEncoder()
 
-        self.clock_pub = self.create_publisher(Clock, contract.CLOCK, SAMPLE_QOS)
-        self.measurement_pub = self.create_publisher(JointState, contract.MEASUREMENT, SAMPLE_QOS)
-        self.ground_pub = self.create_publisher(AccelStamped, contract.GROUND_ACCELERATION,
-                                                SAMPLE_QOS)
-        self.state_pub = self.create_publisher(JointState, contract.STATE, SAMPLE_QOS)
-        self.truth_pub = self.create_publisher(DiagnosticArray, contract.FAULT_TRUTH, SAMPLE_QOS)
-        self.create_subscription(JointState, contract.COMMAND, self.on_command, SAMPLE_QOS,
-                                 raw=True)
+        # per-sample entities by sil_common.ros's helpers: in the one-process graph (a local
+        # bus on the context) the in-process subscribers get the bytes without DDS
+        self.clock_pub = create_sample_publisher(self, Clock, contract.CLOCK)
+        self.measurement_pub = create_sample_publisher(self, JointState, contract.MEASUREMENT)
+        self.ground_pub = create_sample_publisher(self, AccelStamped,
+                                                  contract.GROUND_ACCELERATION)
+        self.state_pub = create_sample_publisher(self, JointState, contract.STATE)
+        self.truth_pub = create_sample_publisher(self, DiagnosticArray, contract.FAULT_TRUTH)
+        create_sample_subscription(self, JointState, contract.COMMAND, self.on_command,
+                                   raw=True)
         # lockstep pacing and lag topics, only their stamps read; realtime never waits for
         # them, so it does not subscribe (no deliveries to pay for)
         if self.gate is not None:
             for topic in pacing.lockstep_topics:
                 if topic != contract.COMMAND:
-                    self.create_subscription(
-                        JointState, topic, lambda data, t=topic: self.on_lockstep(t, data),
-                        SAMPLE_QOS, raw=True)
+                    create_sample_subscription(
+                        self, JointState, topic, lambda data, t=topic: self.on_lockstep(t, data),
+                        raw=True)
             for topic in pacing.lockstep_max_lag:
                 msg_type = DiagnosticArray if topic in (contract.DIAGNOSIS,
                                                         contract.FAULT_TRUTH) else JointState
-                self.create_subscription(msg_type, topic,
-                                         lambda data, t=topic: self.on_lagging(t, data),
-                                         SAMPLE_QOS, raw=True)
+                create_sample_subscription(self, msg_type, topic,
+                                           lambda data, t=topic: self.on_lagging(t, data),
+                                           raw=True)
         # wall clock: must fire while no data (and no /clock) moves
         self.create_timer(0.05, self.on_watchdog,
                           clock=WallClock(clock_type=ClockType.STEADY_TIME))

@@ -53,7 +53,13 @@ from sil_common.contract import (
 from sil_common.mr_damper import ACTUATORS
 from sil_common.pairing import StampPairer
 from sil_common.parameters import ParameterError, get_float, get_str
-from sil_common.ros import SAMPLE_QOS, Throttle, node_parameters, run_node
+from sil_common.ros import (
+    Throttle,
+    create_sample_publisher,
+    create_sample_subscription,
+    node_parameters,
+    run_node,
+)
 from sil_common.ros_diagnostics import node_updater
 from uio_bank.bank import bank_from_parameters
 from uio_bank.extended import extended_from_parameters
@@ -103,13 +109,13 @@ class SupervisorNode(Node):
         # values unchecked: the supervisor answers a bad one with a STALE diagnosis
         self.pairer = StampPairer(self.topics,
                                   sample_time_ns=self.supervisor.config.sample_time_ns)
-        self.publisher = self.create_publisher(DiagnosticArray, DIAGNOSIS, SAMPLE_QOS)
+        self.publisher = create_sample_publisher(self, DiagnosticArray, DIAGNOSIS)
         for topic in self.topics:
             fields = (('velocity', 'effort') if self.mr and topic == MEASUREMENT
                       else ('effort',) if topic == COMMAND else ('velocity',))
-            self.create_subscription(JointState, topic,
-                                     lambda data, t=topic, f=fields: self.on_message(t, f, data),
-                                     SAMPLE_QOS, raw=True)
+            create_sample_subscription(
+                self, JointState, topic,
+                lambda data, t=topic, f=fields: self.on_message(t, f, data), raw=True)
         self.samples = 0
         self.undecodable = 0
         self.undecodable_warnings, self.skip_warnings = Throttle(1.0), Throttle(1.0)

@@ -21,7 +21,13 @@ from sil_common import diagnostics as health
 from sil_common.arrays import all_finite
 from sil_common.model import load_model
 from sil_common.parameters import get_float
-from sil_common.ros import SAMPLE_QOS, Throttle, node_parameters, run_node
+from sil_common.ros import (
+    Throttle,
+    create_sample_publisher,
+    create_sample_subscription,
+    node_parameters,
+    run_node,
+)
 from sil_common.ros_diagnostics import node_updater
 from sil_common.stamps import ACCEPT, RESET, StampGuard
 
@@ -44,9 +50,9 @@ class ControllerNode(Node):
         self.stamps = StampGuard(contract.sample_time_ns(get_float(params, 'sample_time_s')))
         self.rejected = 0
         self.rejection_warnings = Throttle(1.0)
-        self.publisher = self.create_publisher(JointState, contract.COMMAND, SAMPLE_QOS)
-        self.create_subscription(JointState, contract.MEASUREMENT, self.on_measurement,
-                                 SAMPLE_QOS, raw=True)
+        self.publisher = create_sample_publisher(self, JointState, contract.COMMAND)
+        create_sample_subscription(self, JointState, contract.MEASUREMENT, self.on_measurement,
+                                   raw=True)
         self.received = self.nan_dropped = 0
         self.health = node_updater(
             self, health.input_task('measurement input', lambda: self.received,

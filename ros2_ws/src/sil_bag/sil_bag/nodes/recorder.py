@@ -36,7 +36,13 @@ from sil_common import diagnostics as health
 from sil_common.contract import SAMPLE_QOS_DEPTH, sample_time_ns
 from sil_common.model import load_model
 from sil_common.parameters import get_float
-from sil_common.ros import SAMPLE_QOS, node_parameters, run_node
+from sil_common.ros import (
+    SAMPLE_QOS,
+    create_sample_publisher,
+    create_sample_subscription,
+    node_parameters,
+    run_node,
+)
 from sil_common.ros_diagnostics import DIAGNOSTICS_READER_QOS, node_updater
 
 DRAIN_IDLE_S = 0.3   # stop this long after the last message once asked to stop
@@ -60,13 +66,12 @@ class Recorder(Node):
                                 qos_depth=SAMPLE_QOS.depth)
         for topic, msgtype in topics.items():
             qos = DIAGNOSTICS_READER_QOS if topic == health.DIAGNOSTICS_TOPIC else SAMPLE_QOS
-            self.create_subscription(message_class(msgtype), topic,
-                                     partial(self.on_message, topic), qos, raw=True)
+            create_sample_subscription(self, message_class(msgtype), topic,
+                                       partial(self.on_message, topic), qos, raw=True)
         self.batch: list[tuple[str, int, bytes]] = []   # received, not yet handed to the writer
         # how far the bag has got, for a lockstep plant to wait on (never recorded itself):
         # the measurement's latest stamp, else the latest of any per-sample stream
-        self.progress = self.create_publisher(JointState, contract.RECORDER_PROGRESS,
-                                              SAMPLE_QOS)
+        self.progress = create_sample_publisher(self, JointState, contract.RECORDER_PROGRESS)
         self.progress_ns: int | None = None
         self.create_timer(BATCH_PERIOD_S, self.write_batch,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))

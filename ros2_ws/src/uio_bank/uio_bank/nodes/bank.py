@@ -29,7 +29,13 @@ from sil_common import diagnostics as health
 from sil_common.mr_damper import ACTUATORS
 from sil_common.pairing import StampPairer
 from sil_common.parameters import ParameterError, get_str
-from sil_common.ros import SAMPLE_QOS, Throttle, node_parameters, run_node
+from sil_common.ros import (
+    Throttle,
+    create_sample_publisher,
+    create_sample_subscription,
+    node_parameters,
+    run_node,
+)
 from sil_common.ros_diagnostics import node_updater
 from uio_bank.bank import bank_from_parameters
 from uio_bank.extended import ExtendedResiduals, extended_from_parameters
@@ -60,12 +66,12 @@ class UioBankNode(Node):
         if observers is None and self.selected_observers(params) is None:
             # the one-node bank: every residual of a sample in one message
             names = contract.residual_names(n_residuals, p)
-            self.publishers_ = [self.create_publisher(JointState, contract.RESIDUALS,
-                                                      SAMPLE_QOS)]
+            self.publishers_ = [create_sample_publisher(self, JointState, contract.RESIDUALS)]
         else:
             names = contract.story_names(p)
-            self.publishers_ = [self.create_publisher(JointState, contract.residual_topic(i),
-                                                      SAMPLE_QOS) for i in self.bank.observers]
+            self.publishers_ = [create_sample_publisher(self, JointState,
+                                                        contract.residual_topic(i))
+                                for i in self.bank.observers]
         self.residual_bytes = cdr.JointStateEncoder(names, n_velocity=len(names))
         # MR: the measurement is [y_k, f_k] (p + m), the command the voltages v_k (m)
         self.pairer = StampPairer({contract.MEASUREMENT: p + m if self.mr else p,
@@ -74,18 +80,18 @@ class UioBankNode(Node):
         self.rejected = 0
         self.skip_warnings = Throttle(1.0)
         if self.mr:
-            self.create_subscription(JointState, contract.MEASUREMENT, self.on_mr_measurement,
-                                     SAMPLE_QOS, raw=True)
-            self.create_subscription(JointState, contract.COMMAND,
-                                     lambda data: self.on_bytes(data, 'position', False),
-                                     SAMPLE_QOS, raw=True)
+            create_sample_subscription(self, JointState, contract.MEASUREMENT,
+                                       self.on_mr_measurement, raw=True)
+            create_sample_subscription(self, JointState, contract.COMMAND,
+                                       lambda data: self.on_bytes(data, 'position', False),
+                                       raw=True)
         else:
-            self.create_subscription(JointState, contract.MEASUREMENT,
-                                     lambda data: self.on_bytes(data, 'velocity', True),
-                                     SAMPLE_QOS, raw=True)
-            self.create_subscription(JointState, contract.COMMAND,
-                                     lambda data: self.on_bytes(data, 'effort', False),
-                                     SAMPLE_QOS, raw=True)
+            create_sample_subscription(self, JointState, contract.MEASUREMENT,
+                                       lambda data: self.on_bytes(data, 'velocity', True),
+                                       raw=True)
+            create_sample_subscription(self, JointState, contract.COMMAND,
+                                       lambda data: self.on_bytes(data, 'effort', False),
+                                       raw=True)
         counters = self.pairer.counters
         self.sample_time_ns = contract.sample_time_ns(model.sample_time)
         self.health = node_updater(
