@@ -187,6 +187,11 @@ def main() -> int:
     parser.add_argument('--recorder-in-process', action='store_true',
                         help='--single-process: the recorder too (slower: it shares the GIL; '
                              'for the benchmark)')
+    parser.add_argument('--no-local-bus', action='store_true',
+                        help='--single-process: every message between the in-process nodes '
+                             'through DDS, as between processes (by default they hand each '
+                             'other the bytes directly, sil_common.local_bus; DDS still '
+                             'carries every topic to other processes)')
     parser.add_argument('--foxglove', nargs='?', type=int, const=8765, default=None,
                         metavar='PORT', help='also serve the live view on ws://127.0.0.1:PORT '
                         '(default 8765; Foxglove WebSocket: open docs/foxglove_layout.json)')
@@ -263,10 +268,11 @@ def main() -> int:
     n_observers = bank_size(params_file)
     bank_nodes = 1 if args.bank == 'one' or args.single_process else n_observers
     sim_overrides = simulator_overrides(scenario_name, args.mode, n_observers, bank_nodes,
-                                        record)
+                                        record, measurement_probe=bool(args.stats))
     recorded = recorded_topics(n_observers, bank_nodes)
 
     from summary import DiagnosisWatcher, print_summary
+    # --stats: the watcher listens to the measurement too (simulator_overrides counts it)
     watcher_factory = functools.partial(DiagnosisWatcher, measure_latency=bool(args.stats))
     ros_args = ['--ros-args', '--params-file', str(params_file)]
     if args.single_process:
@@ -276,7 +282,10 @@ def main() -> int:
         return run_single_process(params_file, sim_overrides, record, recorded, bag, scenario,
                                   watcher_factory, print_summary, args.stats,
                                   recorder_in_process=args.recorder_in_process,
-                                  graph=graph, ros_args=ros_args)
+                                  graph=graph, ros_args=ros_args,
+                                  local_topics=None if args.no_local_bus else in_process_topics(
+                                      n_observers, bank_nodes,
+                                      record and args.recorder_in_process))
 
     graph = Graph(log_dir, monitor_nice)
     print(f'[run] scenario {scenario.name}: {scenario.description}')
@@ -443,13 +452,28 @@ def recorded_topics(n_observers: int, bank_nodes: int) -> list[str]:
 LOCKSTEP_MAX_LAG_SAMPLES = 500     # half the per-sample topics' QoS depth (1000)
 
 
+def in_process_topics(n_observers: int, bank_nodes: int, recorder_in_process: bool) -> list[str]:
+    """The per-sample topics every publisher of which is a node of the one-process graph:
+    the topics of its local bus (sil_common.ros.attach_local_bus)."""
+    from sil_common import contract
+    topics = [contract.CLOCK, contract.MEASUREMENT, contract.GROUND_ACCELERATION,
+              contract.STATE, contract.FAULT_TRUTH, contract.COMMAND,
+              *residual_streams(n_observers, bank_nodes), contract.DIAGNOSIS]
+    return topics + ([contract.RECORDER_PROGRESS] if recorder_in_process else [])
+
+
 def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: int,
-                        record: bool) -> list[str]:
-    """``-p`` values that make the simulator wait for the whole graph, then pace it."""
+                        record: bool, measurement_probe: bool = False) -> list[str]:
+    """``-p`` values that make the simulator wait for the whole graph, then pace it.
+
+    ``measurement_probe``: the run script's watcher listens to the measurement too (its
+    latency probe, ``--stats``). The counts are subscribers wherever they are: over DDS,
+    or in the one-process graph's local bus (the simulator adds both)."""
     from sil_common import contract
     residuals = residual_streams(n_observers, bank_nodes)
-    # who listens to the measurement: controller, bank node(s), supervisor, recorder
-    listeners = 1 + bank_nodes + 1 + (1 if record else 0)
+    # who listens to the measurement: controller, bank node(s), supervisor, recorder, and
+    # the watcher's probe: all of them, else the start might not wait for the recorder
+    listeners = 1 + bank_nodes + 1 + (1 if record else 0) + (1 if measurement_probe else 0)
     # topics the simulator does not publish count publishers: the node behind them is up
     required = [f'{contract.MEASUREMENT}={listeners}', f'{contract.COMMAND}=1',
                 f'{contract.DIAGNOSIS}=1'] + [f'{topic}=1' for topic in residuals]
@@ -490,23 +514,35 @@ def start_foxglove(graph: Graph, ros_args: list[str], port: int) -> None:
 
 def run_single_process(params_file, sim_overrides, record, recorded, bag, scenario,
                        watcher_factory, print_summary, stats_path, *,
-                       recorder_in_process: bool, graph: Graph, ros_args: list[str]) -> int:
-    """Simulator, controller, bank and supervisor in this process on one EventsExecutor:
+                       recorder_in_process: bool, graph: Graph, ros_args: list[str],
+                       local_topics: list[str] | None) -> int:
+    """Simulator, controller, bank and supervisor in this process on one SampleLoop:
     same topics, same results. The recorder runs as its own process unless
     ``recorder_in_process``: its bag writing (MCAP, zstd, in Python) would share this
-    interpreter's GIL - measured 0.70-0.84x real time with it inside, 1.7x without."""
+    interpreter's GIL - measured 0.70-0.84x real time with it inside, 1.7x without.
+
+    ``local_topics`` (None: off, ``--no-local-bus``): the local bus's topics. The nodes'
+    messages on them reach the other nodes of this process by the bus, without DDS, and
+    every other process by DDS as before (sil_common.local_bus, sil_common.ros). Not with
+    SIL_EXECUTOR=events, which does not drain it: off then, with a note."""
     import rclpy
 
     from building_sim.nodes.simulator import SimulatorNode
     from fdi_supervisor.nodes.supervisor import SupervisorNode
     from lqr_controller.nodes.controller import ControllerNode
-    from sil_common.ros import flush_publishers, make_executor
+    from sil_common.ros import SampleLoop, attach_local_bus, flush_publishers, make_executor
     from uio_bank.nodes.bank import UioBankNode
     ros_args = ['--ros-args', '--params-file', str(params_file)]
     for item in sim_overrides:
         ros_args += ['-p', item]
     rclpy.init(args=ros_args)
     executor = make_executor()
+    bus = None
+    if local_topics is not None and not isinstance(executor, SampleLoop):
+        print('[run] note: the local bus needs SampleLoop (SIL_EXECUTOR); every delivery '
+              'goes through DDS')
+    elif local_topics is not None:
+        bus = attach_local_bus(local_topics)      # before the nodes: they look it up
     watcher = watcher_factory()
     nodes = [watcher, ControllerNode(), UioBankNode(), SupervisorNode()]
     recorder = None
@@ -522,7 +558,8 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
         executor.add_node(node)
     where = 'one process' + (' + recorder process' if record and not recorder_in_process else '')
     print(f'[run] scenario {scenario.name} in {where}, ROS_DOMAIN_ID '
-          f'{os.environ.get("ROS_DOMAIN_ID", "0")}')
+          f'{os.environ.get("ROS_DOMAIN_ID", "0")}, in-process deliveries by '
+          + ('the local bus' if bus is not None else 'DDS'))
     wall_s = 0.0
     exit_code = None
 
@@ -567,6 +604,9 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
         graph.stop()
     if graph.report_exit_statuses() and not exit_code:
         exit_code = 1
+    if bus is not None and bus.dropped:     # realtime only: lockstep bounds every lag
+        print(f'[run] warning: the local bus dropped {bus.dropped} deliveries (a node more '
+              f'than {bus.depth} messages per subscription behind)', file=sys.stderr)
     print_summary(scenario, watcher, bag if record else None)
     if stats_path:
         write_stats(stats_path, {'samples': simulator.sim.index,
