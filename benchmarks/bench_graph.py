@@ -12,7 +12,9 @@ processes). Targets (docs/performance.md): realtime, every node its own process,
 recorder on: RTF >= 0.99, 0 samples missing, late commands <= 0.5 %, latency p99 <=
 20 ms; lockstep separate processes >= 1.5x, one process + recorder process >= 2.5x, one
 process without a bag >= 5x; eight-process bank lockstep >= 0.5x; node CPU <= 1.0 ms per
-sample. The eight-process bank (eight residual topics, the old contract's deliveries per
+sample. Each one-process configuration (in-process deliveries by the local bus) is
+followed by itself with ``--no-local-bus`` (``DDS only``: every delivery through DDS, as
+before the bus). The eight-process bank (eight residual topics, the old contract's deliveries per
 sample for the bank's output) runs in the same run as the reference, and so do the main
 configurations with every node on rclpy's EventsExecutor (``[events]``: the loop before
 sil_common.ros.SampleLoop). Each row has the 1-minute load average of the shared machine
@@ -36,6 +38,7 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 EVENTS = '[events]'          # marks a configuration run with SIL_EXECUTOR=events
 # rerun with the previous executor, side by side
 BEFORE = ('realtime, 1-node bank', 'lockstep, 1-node bank', 'lockstep, 1 proc, no bag')
+DDS_ONLY = 'DDS only'        # marks a one-process configuration run with --no-local-bus
 
 
 
@@ -130,6 +133,11 @@ def main() -> None:
                                                          '--recorder-in-process']),
                       ('lockstep, 1 proc, no bag', ['--mode', 'lockstep', '--single-process',
                                                     '--no-record'])]
+    # each one-process configuration again right after itself with every in-process
+    # delivery through DDS (--no-local-bus, the graph before the local bus): side by side
+    configurations = [row for label, options in configurations for row in
+                      [(label, options)] + ([(f'{label}, {DDS_ONLY}', options + ['--no-local-bus'])]
+                                            if '--single-process' in options else [])]
     # the previous loop (rclpy's EventsExecutor in every node) in the same run, each right
     # after its counterpart (the shared machine's load drifts over a run)
     configurations = [row for label, options in configurations for row in
