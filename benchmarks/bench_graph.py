@@ -185,9 +185,9 @@ def main() -> None:
             ('cpu_s', 'main_thread_cpu_s', 'whole process life, start-up included'),
             ('running_cpu_s', 'running_main_thread_cpu_s',
              'from the first sample to the end of the run: "running"')):
-        print(f'\nCPU per node process (user + system, us per sample; {what}) in the '
-              'multi-process runs; in brackets its main (Python) thread, the rest is Fast '
-              'DDS\'s threads:')
+        print(f'\nCPU per node process (user + system, us per sample; {what}; "one '
+              'process": the whole one-process graph, its "running" from sample 0 to the '
+              'last); in brackets its main (Python) thread, the rest is Fast DDS\'s threads:')
         for row in rows:
             if row.get(key):
                 main = row.get(main_key) or {}

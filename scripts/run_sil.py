@@ -575,16 +575,32 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
             exit_code = 1
             return True
         return False
+    def cpu_now() -> tuple[dict[str, float], dict[str, float]]:
+        """CPU seconds so far of this process and of the recorder process (if any): all
+        threads, and the main (Python) thread alone (the rest is Fast DDS's threads)."""
+        usage = resource.getrusage(resource.RUSAGE_SELF)
+        return ({'one process': usage.ru_utime + usage.ru_stime, **graph.cpu_seconds()},
+                {'one process': time.thread_time(), **graph.cpu_seconds(main_thread=True)})
+    cpu: dict[str, float] = {}
+    main_thread_cpu: dict[str, float] = {}
+    running_cpu: dict[str, float] = {}
+    running_main_cpu: dict[str, float] = {}
     try:
         while not simulator.started and not recorder_died():
             executor.spin_once(timeout_sec=0.1)
         start = next_check = time.monotonic()
+        cpu_at_start, main_cpu_at_start = cpu_now()
         while not simulator.finished and exit_code is None:
             executor.spin_once(timeout_sec=0.1)
             if time.monotonic() > next_check:      # the recorder process: alive?
                 next_check += 0.5
                 recorder_died()
         wall_s = time.monotonic() - start
+        # --stats: CPU per sample of the run itself (bench_graph's "running"; start-up out)
+        cpu, main_thread_cpu = cpu_now()
+        running_cpu = {n: c - cpu_at_start[n] for n, c in cpu.items() if n in cpu_at_start}
+        running_main_cpu = {n: c - main_cpu_at_start[n] for n, c in main_thread_cpu.items()
+                            if n in main_cpu_at_start}
         deadline = time.monotonic() + 1.0
         while time.monotonic() < deadline and exit_code is None:
             executor.spin_once(timeout_sec=0.05)
@@ -612,7 +628,10 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
         write_stats(stats_path, {'samples': simulator.sim.index,
                                  'simulated_s': simulator.sim.time_s(), 'wall_s': wall_s,
                                  'late_commands': simulator.late_commands,
-                                 'overruns': simulator.overruns},
+                                 'overruns': simulator.overruns,
+                                 'cpu_s': cpu, 'main_thread_cpu_s': main_thread_cpu,
+                                 'running_cpu_s': running_cpu,
+                                 'running_main_thread_cpu_s': running_main_cpu},
                     watcher, exit_code if exit_code is not None else simulator.exit_code)
     return exit_code if exit_code is not None else simulator.exit_code
 
