@@ -2,8 +2,8 @@
 """Run the SIL graph end to end: every node its own process, the run recorded.
 
     python scripts/run_sil.py [--scenario NAME|FILE] [--mode lockstep|realtime]
-                              [--bank one|eight] [--single-process] [--no-record]
-                              [--foxglove [PORT]]
+                              [--bank one|eight] [--single-process [--no-local-bus]]
+                              [--no-record] [--foxglove [PORT]]
 
 Starts controller, UIO bank (one node, or eight ``uio_observer`` processes), supervisor
 and recorder with ``ros2 run`` where the ``ros2`` command exists, else the installed
@@ -183,7 +183,8 @@ def main() -> int:
     parser.add_argument('--no-record', action='store_true', help='do not run the recorder')
     parser.add_argument('--single-process', action='store_true',
                         help='simulator, controller, bank and supervisor in this process on '
-                             'one executor (fastest); the recorder stays a process of its own')
+                             'one executor, their messages to each other by the local bus '
+                             '(fastest); the recorder stays a process of its own')
     parser.add_argument('--recorder-in-process', action='store_true',
                         help='--single-process: the recorder too (slower: it shares the GIL; '
                              'for the benchmark)')
@@ -221,6 +222,9 @@ def main() -> int:
                   f'{", ".join(unknown)}', file=sys.stderr)
         if args.scenario is not None and not args.scenario.strip():
             raise ValueError('--scenario: empty name')
+        if args.no_local_bus and not args.single_process:
+            raise ValueError('--no-local-bus: only with --single-process (separate processes '
+                             'have no local bus)')
         scenario_name = args.scenario or params['simulator.scenario']
         scenario = load_scenario(scenario_name)
         # the simulator's own checks (a run shorter than one sample, a fault on a damper

@@ -381,3 +381,12 @@ def test_one_process_with_the_bus_equals_the_run_without_and_the_recorder_gets_i
     assert 'sensor_2' in first_error
     assert figures['bus']['isolated'] == figures['dds']['isolated'] == first_error
     assert figures['bus']['samples'] == figures['dds']['samples'] == samples
+
+
+def test_no_local_bus_without_single_process_is_a_one_line_error():
+    result = subprocess.run([sys.executable, str(RUN), '--no-local-bus', '--no-record'],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        'error: --no-local-bus: only with --single-process (separate processes have no '
+        'local bus)']

@@ -1,4 +1,6 @@
-"""What every node shell of the graph shares: QoS, parameters, and a clean main()."""
+"""What every node shell of the graph shares: QoS, parameters, a clean main(), the spin
+loop, and the per-sample publishers and subscriptions that take the local bus
+(``sil_common.local_bus``) in the one-process graph."""
 
 from __future__ import annotations
 
@@ -171,8 +173,10 @@ def attach_local_bus(topics: Iterable[str], context=None) -> LocalBus:
 
     Attach it after ``rclpy.init`` and before creating the nodes: only entities created
     afterwards by :func:`create_sample_publisher` / :func:`create_sample_subscription` use
-    it. The context's :class:`SampleLoop` drains it. It is closed and detached when the
-    context shuts down (rclpy's default context is reused by the next ``rclpy.init``).
+    it. The context's :class:`SampleLoop` drains it (one SampleLoop per context: the last
+    to collect its entities is the one woken by other threads' publishes). It is closed
+    and detached when the context shuts down (rclpy's default context is reused by the
+    next ``rclpy.init``).
     """
     context = context or rclpy.get_default_context()
     if context in _LOCAL_BUSES:

@@ -18,7 +18,9 @@ publishes in the measurement's ``effort``). Parameters (``simulator.*`` in the p
 - ``lockstep_final_topics``: ``topic`` or ``topic=samples`` entries, lag streams the last
   sample also waits for: their latest stamp at most ``samples`` (default 0) behind it, so
   the run does not end while they are still up to their lag behind.
-- ``required_subscribers``: ``topic=count`` entries to wait for before sample 0.
+- ``required_subscribers``: ``topic=count`` entries to wait for before sample 0: for a
+  topic it publishes, subscribers over DDS plus, in the one-process graph, those of the
+  local bus (``sil_common.local_bus``, no DDS readers); for another, DDS publishers.
 - ``lockstep_timeout_s``: a lockstep run that makes no progress this long stops with an error.
 
 When to compute the next sample is decided by ``building_sim.pacing`` (pure, tested without
