@@ -243,12 +243,13 @@ def create_sample_subscription(node: Node, msg_type, topic: str, callback: Calla
     """``node.create_subscription``, or, when the node's context has a local bus that
     carries ``topic``, a subscription of that bus and no DDS reader at all.
 
-    No DDS reader, rather than one that is created and never waited on: Fast DDS's
-    reception threads would still receive (and rmw queue) every message for it, the
-    ~25-30 us per delivery the bus is there to save; and one that is waited on too would
-    deliver each message twice. What this costs: ``ros2 topic info`` does not list the
-    in-process subscribers of the bus's topics. ``raw`` False: the callback gets the
-    message deserialised, as rclpy would hand it (the run script's watcher; not per sample).
+    No DDS reader, rather than one that is created and never waited on: Fast DDS would
+    still deliver (and rmw queue) every message to it, the per-delivery cost the bus is
+    there to save (~10 us of the main thread each in one process, measured); and one that
+    is waited on too would deliver each message twice. What this costs: ``ros2 topic
+    info`` does not list the in-process subscribers of the bus's topics. ``raw`` False:
+    the callback gets the message deserialised, as rclpy would hand it (the run script's
+    watcher; not per sample).
     """
     bus = local_bus_of(node.context)
     if bus is not None:
