@@ -12,11 +12,13 @@ processes). Targets (docs/performance.md): realtime, every node its own process,
 recorder on: RTF >= 0.99, 0 samples missing, late commands <= 0.5 %, latency p99 <=
 20 ms; lockstep separate processes >= 1.5x, one process + recorder process >= 2.5x, one
 process without a bag >= 5x; eight-process bank lockstep >= 0.5x; node CPU <= 1.0 ms per
-sample. The eight-process bank (eight residual topics, the old contract's deliveries per
-sample for the bank's output) runs in the same run as the reference, and so do the main
-configurations with every node on rclpy's EventsExecutor (``[events]``: the loop before
-sil_common.ros.SampleLoop). Each row has the 1-minute load average of the shared machine
-(mean of start and end).
+sample. Each one-process configuration (in-process deliveries through DDS, the default)
+is followed by itself with ``--local-bus`` (``local bus``: the nodes of the process hand
+each other the bytes). The eight-process bank (eight residual topics, the old contract's
+deliveries per sample for the bank's output) runs in the same run as the reference, and
+so do the main configurations with every node on rclpy's EventsExecutor (``[events]``:
+the loop before sil_common.ros.SampleLoop). Each row has the 1-minute load average of the
+shared machine (mean of start and end).
 ``--foxglove``: realtime (twice) and lockstep without and with the live bridge (run_sil
 --foxglove), alternated, so its cost is read side by side.
 """
@@ -37,6 +39,7 @@ EVENTS = '[events]'          # marks a configuration run with SIL_EXECUTOR=event
 ENV = 'env:'                 # 'env:NAME=VALUE' in a configuration's options: its environment
 # rerun with the previous executor, side by side
 BEFORE = ('realtime, 1-node bank', 'lockstep, 1-node bank', 'lockstep, 1 proc, no bag')
+LOCAL_BUS = 'local bus'      # marks a one-process configuration run with --local-bus
 
 
 
@@ -139,6 +142,11 @@ def main() -> None:
                                                          '--recorder-in-process']),
                       ('lockstep, 1 proc, no bag', ['--mode', 'lockstep', '--single-process',
                                                     '--no-record'])]
+    # each one-process configuration again right after itself with the local bus
+    # (--local-bus): side by side
+    configurations = [row for label, options in configurations for row in
+                      [(label, options)] + ([(f'{label}, {LOCAL_BUS}', options + ['--local-bus'])]
+                                            if '--single-process' in options else [])]
     # the previous loop (rclpy's EventsExecutor in every node) in the same run, each right
     # after its counterpart (the shared machine's load drifts over a run)
     configurations = [row for label, options in configurations for row in
@@ -188,9 +196,9 @@ def main() -> None:
             ('cpu_s', 'main_thread_cpu_s', 'whole process life, start-up included'),
             ('running_cpu_s', 'running_main_thread_cpu_s',
              'from the first sample to the end of the run: "running"')):
-        print(f'\nCPU per node process (user + system, us per sample; {what}) in the '
-              'multi-process runs; in brackets its main (Python) thread, the rest is Fast '
-              'DDS\'s threads:')
+        print(f'\nCPU per node process (user + system, us per sample; {what}; "one '
+              'process": the whole one-process graph, its "running" from sample 0 to the '
+              'last); in brackets its main (Python) thread, the rest is Fast DDS\'s threads:')
         for row in rows:
             if row.get(key):
                 main = row.get(main_key) or {}

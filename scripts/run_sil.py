@@ -2,8 +2,8 @@
 """Run the SIL graph end to end: every node its own process, the run recorded.
 
     python scripts/run_sil.py [--scenario NAME|FILE] [--mode lockstep|realtime]
-                              [--bank one|eight] [--single-process] [--no-record]
-                              [--foxglove [PORT]]
+                              [--bank one|eight] [--single-process [--local-bus]]
+                              [--no-record] [--foxglove [PORT]]
 
 Starts controller, UIO bank (one node, or eight ``uio_observer`` processes), supervisor
 and recorder with ``ros2 run`` where the ``ros2`` command exists, else the installed
@@ -183,8 +183,9 @@ def main() -> int:
     parser.add_argument('--monitor-nice', type=int, default=None, metavar='N',
                         help='niceness of every node off the command path (bank, supervisor, '
                              'recorder, bridge), so that the plant and the controller get '
-                             f'the CPU first (default: {MONITOR_NICE} in realtime mode where '
-                             'SCHED_FIFO is not in effect, else 0)')
+                             f'the CPU first (default: {MONITOR_NICE} where SCHED_FIFO is not '
+                             'in effect, i.e. in lockstep and where it is not allowed; 0 with '
+                             '--single-process)')
     parser.add_argument('--params', type=Path, default=None, help='parameter file')
     parser.add_argument('--bag', type=Path, default=None,
                         help='bag directory to write (default bags/<scenario>_<time>)')
@@ -195,6 +196,11 @@ def main() -> int:
     parser.add_argument('--recorder-in-process', action='store_true',
                         help='--single-process: the recorder too (slower: it shares the GIL; '
                              'for the benchmark)')
+    parser.add_argument('--local-bus', action='store_true',
+                        help='--single-process: the in-process nodes hand each other the bytes '
+                             'directly (sil_common.local_bus), DDS still carries every topic '
+                             'to other processes. Off by default: faster without a bag, slower '
+                             'with the recorder process under load (docs/performance.md)')
     parser.add_argument('--foxglove', nargs='?', type=int, const=8765, default=None,
                         metavar='PORT', help='also serve the live view on ws://127.0.0.1:PORT '
                         '(default 8765; Foxglove WebSocket: open docs/foxglove_layout.json)')
@@ -224,6 +230,9 @@ def main() -> int:
                   f'{", ".join(unknown)}', file=sys.stderr)
         if args.scenario is not None and not args.scenario.strip():
             raise ValueError('--scenario: empty name')
+        if args.local_bus and not args.single_process:
+            raise ValueError('--local-bus: only with --single-process (separate processes '
+                             'have no local bus)')
         scenario_name = args.scenario or params['simulator.scenario']
         scenario = load_scenario(scenario_name)
         # the simulator's own checks (a run shorter than one sample, a fault on a damper
@@ -257,7 +266,7 @@ def main() -> int:
     # allowed, else the monitors niced
     priority = realtime_prefix(args.rt_priority) if not args.single_process else []
     monitor_nice = (args.monitor_nice if args.monitor_nice is not None
-                    else MONITOR_NICE if args.mode == 'realtime' and not priority else 0)
+                    else MONITOR_NICE if not priority and not args.single_process else 0)
     stamp = datetime.datetime.now().strftime('%Y%m%d_%H%M%S')
     bag = args.bag or ROOT / 'bags' / f'{scenario.name}_{stamp}'
     record = not args.no_record
@@ -279,10 +288,11 @@ def main() -> int:
     n_observers = bank_size(params_file)
     bank_nodes = 1 if args.bank == 'one' or args.single_process else n_observers
     sim_overrides = simulator_overrides(scenario_name, args.mode, n_observers, bank_nodes,
-                                        record)
+                                        record, measurement_probe=bool(args.stats))
     recorded = recorded_topics(n_observers, bank_nodes)
 
     from summary import DiagnosisWatcher, print_summary
+    # --stats: the watcher listens to the measurement too (simulator_overrides counts it)
     watcher_factory = functools.partial(DiagnosisWatcher, measure_latency=bool(args.stats))
     ros_args = ['--ros-args', '--params-file', str(params_file)]
     if args.single_process:
@@ -292,7 +302,10 @@ def main() -> int:
         return run_single_process(params_file, sim_overrides, record, recorded, bag, scenario,
                                   watcher_factory, print_summary, args.stats,
                                   recorder_in_process=args.recorder_in_process,
-                                  graph=graph, ros_args=ros_args)
+                                  graph=graph, ros_args=ros_args,
+                                  local_topics=None if not args.local_bus else in_process_topics(
+                                      n_observers, bank_nodes,
+                                      record and args.recorder_in_process))
 
     graph = Graph(log_dir, monitor_nice)
     print(f'[run] scenario {scenario.name}: {scenario.description}')
@@ -397,8 +410,10 @@ def main() -> int:
 
 # realtime mode: the plant and the controller at SCHED_FIFO 10 (above every ordinary
 # process; the value matters only against other real-time tasks); where that is not
-# allowed, the monitors at nice 10. Measured on 40 s of El Centro (docs/performance.md):
-# late commands 27-30 % -> 0.5-0.7 % with FIFO, 8-18 % with the niceness alone
+# allowed, and in lockstep, the monitors at nice 10 instead. Measured on 40 s of El Centro
+# (docs/performance.md): realtime late commands 27-61 % -> 0.5-2.3 % with FIFO, 8-30 %
+# with the niceness alone; lockstep 1.29x -> 1.61x with the niceness (the lag gate keeps
+# niced monitors within 500 samples, so nothing is lost)
 RT_PRIORITY = 10
 MONITOR_NICE = 10
 
@@ -463,13 +478,28 @@ def recorded_topics(n_observers: int, bank_nodes: int) -> list[str]:
 LOCKSTEP_MAX_LAG_SAMPLES = 500     # half the per-sample topics' QoS depth (1000)
 
 
+def in_process_topics(n_observers: int, bank_nodes: int, recorder_in_process: bool) -> list[str]:
+    """The per-sample topics every publisher of which is a node of the one-process graph:
+    the topics of its local bus (sil_common.ros.attach_local_bus)."""
+    from sil_common import contract
+    topics = [contract.CLOCK, contract.MEASUREMENT, contract.GROUND_ACCELERATION,
+              contract.STATE, contract.FAULT_TRUTH, contract.COMMAND,
+              *residual_streams(n_observers, bank_nodes), contract.DIAGNOSIS]
+    return topics + ([contract.RECORDER_PROGRESS] if recorder_in_process else [])
+
+
 def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: int,
-                        record: bool) -> list[str]:
-    """``-p`` values that make the simulator wait for the whole graph, then pace it."""
+                        record: bool, measurement_probe: bool = False) -> list[str]:
+    """``-p`` values that make the simulator wait for the whole graph, then pace it.
+
+    ``measurement_probe``: the run script's watcher listens to the measurement too (its
+    latency probe, ``--stats``). The counts are subscribers wherever they are: over DDS,
+    or in the one-process graph's local bus (the simulator adds both)."""
     from sil_common import contract
     residuals = residual_streams(n_observers, bank_nodes)
-    # who listens to the measurement: controller, bank node(s), supervisor, recorder
-    listeners = 1 + bank_nodes + 1 + (1 if record else 0)
+    # who listens to the measurement: controller, bank node(s), supervisor, recorder, and
+    # the watcher's probe: all of them, else the start might not wait for the recorder
+    listeners = 1 + bank_nodes + 1 + (1 if record else 0) + (1 if measurement_probe else 0)
     # topics the simulator does not publish count publishers: the node behind them is up
     required = [f'{contract.MEASUREMENT}={listeners}', f'{contract.COMMAND}=1',
                 f'{contract.DIAGNOSIS}=1'] + [f'{topic}=1' for topic in residuals]
@@ -510,23 +540,41 @@ def start_foxglove(graph: Graph, ros_args: list[str], port: int) -> None:
 
 def run_single_process(params_file, sim_overrides, record, recorded, bag, scenario,
                        watcher_factory, print_summary, stats_path, *,
-                       recorder_in_process: bool, graph: Graph, ros_args: list[str]) -> int:
-    """Simulator, controller, bank and supervisor in this process on one EventsExecutor:
+                       recorder_in_process: bool, graph: Graph, ros_args: list[str],
+                       local_topics: list[str] | None) -> int:
+    """Simulator, controller, bank and supervisor in this process on one SampleLoop:
     same topics, same results. The recorder runs as its own process unless
     ``recorder_in_process``: its bag writing (MCAP, zstd, in Python) would share this
-    interpreter's GIL - measured 0.70-0.84x real time with it inside, 1.7x without."""
+    interpreter's GIL - measured 0.70-0.84x real time with it inside, 1.7x without.
+
+    ``local_topics`` (None: off, the default; ``--local-bus``): the local bus's topics. The nodes'
+    messages on them reach the other nodes of this process by the bus, without DDS, and
+    every other process by DDS as before (sil_common.local_bus, sil_common.ros). Not with
+    SIL_EXECUTOR=events, which does not drain it: off then, with a note."""
     import rclpy
 
     from building_sim.nodes.simulator import SimulatorNode
     from fdi_supervisor.nodes.supervisor import SupervisorNode
     from lqr_controller.nodes.controller import ControllerNode
-    from sil_common.ros import flush_publishers, freeze_start_up_objects, make_executor
+    from sil_common.ros import (
+        SampleLoop,
+        attach_local_bus,
+        flush_publishers,
+        freeze_start_up_objects,
+        make_executor,
+    )
     from uio_bank.nodes.bank import UioBankNode
     ros_args = ['--ros-args', '--params-file', str(params_file)]
     for item in sim_overrides:
         ros_args += ['-p', item]
     rclpy.init(args=ros_args)
     executor = make_executor()
+    bus = None
+    if local_topics is not None and not isinstance(executor, SampleLoop):
+        print('[run] note: the local bus needs SampleLoop (SIL_EXECUTOR); every delivery '
+              'goes through DDS')
+    elif local_topics is not None:
+        bus = attach_local_bus(local_topics)      # before the nodes: they look it up
     watcher = watcher_factory()
     nodes = [watcher, ControllerNode(), UioBankNode(), SupervisorNode()]
     recorder = None
@@ -543,7 +591,8 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
     freeze_start_up_objects()
     where = 'one process' + (' + recorder process' if record and not recorder_in_process else '')
     print(f'[run] scenario {scenario.name} in {where}, ROS_DOMAIN_ID '
-          f'{os.environ.get("ROS_DOMAIN_ID", "0")}')
+          f'{os.environ.get("ROS_DOMAIN_ID", "0")}, in-process deliveries by '
+          + ('the local bus' if bus is not None else 'DDS'))
     wall_s = 0.0
     exit_code = None
 
@@ -559,16 +608,32 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
             exit_code = 1
             return True
         return False
+    def cpu_now() -> tuple[dict[str, float], dict[str, float]]:
+        """CPU seconds so far of this process and of the recorder process (if any): all
+        threads, and the main (Python) thread alone (the rest is Fast DDS's threads)."""
+        usage = resource.getrusage(resource.RUSAGE_SELF)
+        return ({'one process': usage.ru_utime + usage.ru_stime, **graph.cpu_seconds()},
+                {'one process': time.thread_time(), **graph.cpu_seconds(main_thread=True)})
+    cpu: dict[str, float] = {}
+    main_thread_cpu: dict[str, float] = {}
+    running_cpu: dict[str, float] = {}
+    running_main_cpu: dict[str, float] = {}
     try:
         while not simulator.started and not recorder_died():
             executor.spin_once(timeout_sec=0.1)
         start = next_check = time.monotonic()
+        cpu_at_start, main_cpu_at_start = cpu_now()
         while not simulator.finished and exit_code is None:
             executor.spin_once(timeout_sec=0.1)
             if time.monotonic() > next_check:      # the recorder process: alive?
                 next_check += 0.5
                 recorder_died()
         wall_s = time.monotonic() - start
+        # --stats: CPU per sample of the run itself (bench_graph's "running"; start-up out)
+        cpu, main_thread_cpu = cpu_now()
+        running_cpu = {n: c - cpu_at_start[n] for n, c in cpu.items() if n in cpu_at_start}
+        running_main_cpu = {n: c - main_cpu_at_start[n] for n, c in main_thread_cpu.items()
+                            if n in main_cpu_at_start}
         deadline = time.monotonic() + 1.0
         while time.monotonic() < deadline and exit_code is None:
             executor.spin_once(timeout_sec=0.05)
@@ -588,12 +653,18 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
         graph.stop()
     if graph.report_exit_statuses() and not exit_code:
         exit_code = 1
+    if bus is not None and bus.dropped:     # realtime only: lockstep bounds every lag
+        print(f'[run] warning: the local bus dropped {bus.dropped} deliveries (a node more '
+              f'than {bus.depth} messages per subscription behind)', file=sys.stderr)
     print_summary(scenario, watcher, bag if record else None)
     if stats_path:
         write_stats(stats_path, {'samples': simulator.sim.index,
                                  'simulated_s': simulator.sim.time_s(), 'wall_s': wall_s,
                                  'late_commands': simulator.late_commands,
-                                 'overruns': simulator.overruns},
+                                 'overruns': simulator.overruns,
+                                 'cpu_s': cpu, 'main_thread_cpu_s': main_thread_cpu,
+                                 'running_cpu_s': running_cpu,
+                                 'running_main_thread_cpu_s': running_main_cpu},
                     watcher, exit_code if exit_code is not None else simulator.exit_code)
     return exit_code if exit_code is not None else simulator.exit_code
 
