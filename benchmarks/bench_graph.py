@@ -124,8 +124,8 @@ def main() -> None:
     scenario.write_text(f'duration_s: {args.seconds}\n'
                         'ground_motion: {kind: elcentro, peak_m_s2: 1.0}\n'
                         'sensor_noise: {std_m_s: 1.0e-4, seed: 1}\n')
-    # the defaults first (realtime: the command path at SCHED_FIFO where allowed), then the
-    # scheduling and collector levers each without the others, side by side
+    # the defaults first (realtime: the command path at SCHED_FIFO where allowed; lockstep:
+    # the monitors niced), then each scheduling and collector lever off, side by side
     configurations = [('realtime, 1-node bank', ['--mode', 'realtime']),
                       ('realtime, no priority', ['--mode', 'realtime', '--rt-priority', '0',
                                                  '--monitor-nice', '0']),
@@ -135,8 +135,7 @@ def main() -> None:
                       ('realtime, no GC freeze', ['--mode', 'realtime', 'env:SIL_GC_FREEZE=0']),
                       ('lockstep, 1-node bank', ['--mode', 'lockstep']),
                       ('lockstep, FIFO loop', ['--mode', 'lockstep', '--rt-priority', '10']),
-                      ('lockstep, monitors nice 10', ['--mode', 'lockstep',
-                                                     '--monitor-nice', '10']),
+                      ('lockstep, no nice', ['--mode', 'lockstep', '--monitor-nice', '0']),
                       ('lockstep, one process', ['--mode', 'lockstep', '--single-process']),
                       ('lockstep, 1 proc + rec. in it', ['--mode', 'lockstep', '--single-process',
                                                          '--recorder-in-process']),
