@@ -38,3 +38,16 @@ def _no_node_outlives_its_test():
                 obj.destroy_node()
             except Exception:  # noqa: BLE001, S110 - already destroyed or context gone
                 pass
+
+
+@pytest.fixture
+def context():
+    """rclpy initialised for one test; yields a list to put the test's nodes in, destroyed
+    after it."""
+    import rclpy
+    rclpy.init()
+    nodes = []
+    yield nodes
+    for node in nodes:
+        node.destroy_node()
+    rclpy.try_shutdown()

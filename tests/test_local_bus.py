@@ -196,6 +196,7 @@ rclpy = pytest.importorskip('rclpy')
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.subscription import Subscription  # noqa: E402
+from ros_harness import spin_until  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from sil_common import cdr, contract  # noqa: E402
@@ -212,23 +213,6 @@ from sil_common.ros import (  # noqa: E402
 
 TOPIC = '/test_local_bus/measurement'
 DIAGNOSIS_TOPIC = '/test_local_bus/diagnosis'
-
-
-@pytest.fixture
-def context():
-    rclpy.init()
-    nodes = []
-    yield nodes
-    for node in nodes:
-        node.destroy_node()
-    rclpy.try_shutdown()
-
-
-def spin_until(loop, condition, timeout_s=30.0):
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        assert time.monotonic() < deadline, 'condition not reached'
-        loop.spin_once(timeout_sec=0.05)
 
 
 def test_without_a_bus_the_helpers_make_plain_rclpy_entities(context):

@@ -11,29 +11,13 @@ rclpy = pytest.importorskip('rclpy')
 
 from rcl_interfaces.srv import GetParameters  # noqa: E402
 from rclpy.executors import ExternalShutdownException  # noqa: E402
+from ros_harness import spin_until  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from sil_common import cdr  # noqa: E402
 from sil_common.ros import SAMPLE_QOS, SampleLoop, make_executor  # noqa: E402
 
 TOPIC = '/test_sample_loop/measurement'
-
-
-@pytest.fixture
-def context():
-    rclpy.init()
-    nodes = []
-    yield nodes
-    for node in nodes:
-        node.destroy_node()
-    rclpy.try_shutdown()
-
-
-def spin_until(loop, condition, timeout_s=30.0):
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        assert time.monotonic() < deadline, 'condition not reached'
-        loop.spin_once(timeout_sec=0.05)
 
 
 def make_pair(nodes, received):
