@@ -333,13 +333,17 @@ def main() -> int:
     try:
         graph.start('controller', priority + executable('lqr_controller', 'controller')
                     + ros_args)
+        # the bank's first residuals wait for their readers: the supervisor, the recorder,
+        # the lockstep simulator (its lag gate) - uio_bank.nodes.bank.HOLD_PARAMETER
+        readers = 1 + (1 if record else 0) + (1 if args.mode == 'lockstep' else 0)
+        hold = ['-p', f'hold_until_subscribers:={readers}']
         if bank_nodes == 1:
-            graph.start('uio_bank', executable('uio_bank', 'uio_bank') + ros_args)
+            graph.start('uio_bank', executable('uio_bank', 'uio_bank') + ros_args + hold)
         else:
             for i in range(1, bank_nodes + 1):
                 graph.start(f'uio_observer_{i}', executable('uio_bank', 'uio_observer')
-                            + ros_args + ['-p', f'observer:={i}', '-r',
-                                          f'__node:=uio_observer_{i}'])
+                            + ros_args + hold + ['-p', f'observer:={i}', '-r',
+                                                 f'__node:=uio_observer_{i}'])
         split = [] if bank_nodes == 1 else ['-p', 'supervisor.residual_input:=split']
         graph.start('supervisor', executable('fdi_supervisor', 'supervisor') + ros_args + split)
         if record:

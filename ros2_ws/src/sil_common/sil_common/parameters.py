@@ -53,7 +53,8 @@ def load_parameters(path: str | Path | None = None,
 
 # parameters a node takes that the shared file does not hold (or holds commented out)
 NODE_ONLY_PARAMETERS = frozenset({'observer', 'use_sim_time', 'start_type_description_service',
-                                  'simulator.lockstep_max_lag', 'simulator.lockstep_final_topics'})
+                                  'simulator.lockstep_max_lag', 'simulator.lockstep_final_topics',
+                                  'hold_until_subscribers'})
 
 
 def unknown_parameters(keys) -> list[str]:

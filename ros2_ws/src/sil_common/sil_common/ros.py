@@ -239,6 +239,58 @@ def create_sample_publisher(node: Node, msg_type, topic: str, qos: QoSProfile = 
     return publisher
 
 
+class HeldPublisher:
+    """A publisher that keeps its first messages until ``expected`` subscribers are matched
+    (or ``timeout_s`` after the first one, or ``limit`` messages), then publishes them in
+    order and every later one at once.
+
+    Why: a writer that publishes before it has matched a reader relies on transient-local
+    history to reach it, and that did not happen: the recorder's bag missed the first
+    277 / 501 residual samples of two lockstep runs (the bank's writer matched the
+    recorder's reader after them; every other topic complete). The bounds keep a missing
+    subscriber from stalling the graph (lockstep lets the residuals lag 500 samples, so
+    the hold must end by itself); ending by a bound is reported by ``released_by``.
+    ``publish`` takes what the wrapped publisher takes (CDR bytes).
+    """
+
+    def __init__(self, publisher, expected: int, *, limit: int = SAMPLE_QOS_DEPTH,
+                 timeout_s: float = 2.0, now: Callable[[], float] = time.monotonic,
+                 on_release: Callable[[str, int], None] | None = None):
+        self.publisher = publisher
+        self.on_release = on_release            # (why, messages held) once, at the release
+        self.expected = expected
+        self.limit = limit
+        self.timeout_s = timeout_s
+        self.now = now
+        self.held: list | None = [] if expected > 0 else None
+        self.first_held_s: float | None = None
+        self.released_by: str | None = None     # 'subscribers', 'timeout' or 'limit'
+
+    def publish(self, message) -> None:
+        if self.held is None:
+            self.publisher.publish(message)
+            return
+        if self.first_held_s is None:
+            self.first_held_s = self.now()
+        self.held.append(message)
+        if self.publisher.get_subscription_count() >= self.expected:
+            self._release('subscribers')
+        elif self.now() - self.first_held_s > self.timeout_s:
+            self._release('timeout')
+        elif len(self.held) >= self.limit:
+            self._release('limit')
+
+    def _release(self, why: str) -> None:
+        held, self.held, self.released_by = self.held, None, why
+        for message in held:
+            self.publisher.publish(message)
+        if self.on_release is not None:
+            self.on_release(why, len(held))
+
+    def __getattr__(self, name):
+        return getattr(self.publisher, name)
+
+
 def create_sample_subscription(node: Node, msg_type, topic: str, callback: Callable,
                                qos: QoSProfile = SAMPLE_QOS, raw: bool = False):
     """``node.create_subscription``, or, when the node's context has a local bus that

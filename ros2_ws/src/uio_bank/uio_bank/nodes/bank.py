@@ -30,6 +30,7 @@ from sil_common.mr_damper import ACTUATORS
 from sil_common.pairing import StampPairer
 from sil_common.parameters import ParameterError, get_str
 from sil_common.ros import (
+    HeldPublisher,
     Throttle,
     create_sample_publisher,
     create_sample_subscription,
@@ -40,6 +41,9 @@ from sil_common.ros_diagnostics import node_updater
 from uio_bank.bank import bank_from_parameters
 from uio_bank.extended import ExtendedResiduals, extended_from_parameters
 from uio_bank.runtime import ResidualBank
+
+# node-only parameter (run_sil sets it): subscribers to wait for before the first residual
+HOLD_PARAMETER = 'hold_until_subscribers'
 
 
 class UioBankNode(Node):
@@ -72,6 +76,15 @@ class UioBankNode(Node):
             self.publishers_ = [create_sample_publisher(self, JointState,
                                                         contract.residual_topic(i))
                                 for i in self.bank.observers]
+        # the first residuals wait until the expected readers are matched (run_sil passes
+        # hold_until_subscribers: supervisor, recorder, a lockstep simulator): a writer
+        # that published before matching lost them to the bag (sil_common.ros.HeldPublisher)
+        expected = int(params.get(HOLD_PARAMETER, 0))
+        if expected < 0:
+            raise ParameterError(f'{HOLD_PARAMETER} must be >= 0, got {expected}')
+        if expected:
+            self.publishers_ = [HeldPublisher(publisher, expected, on_release=self.on_release)
+                                for publisher in self.publishers_]
         self.residual_bytes = cdr.JointStateEncoder(names, n_velocity=len(names))
         # MR: the measurement is [y_k, f_k] (p + m), the command the voltages v_k (m)
         self.pairer = StampPairer({contract.MEASUREMENT: p + m if self.mr else p,
@@ -175,6 +188,11 @@ class UioBankNode(Node):
                                                                  velocity=residual.tolist()))
         if self.pairer.counters.skipped > before:
             self.warn_skipped()
+
+    def on_release(self, why: str, held: int) -> None:
+        if why != 'subscribers':      # a reader the run expected is missing or late
+            self.get_logger().warning(f'published the first {held} residual samples with '
+                                      f'fewer subscribers matched than expected ({why})')
 
     def warn_skipped(self) -> None:
         # throttled: a persistent loss shows as a warning every second with the totals
