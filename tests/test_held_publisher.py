@@ -88,3 +88,22 @@ def test_the_bank_refuses_a_negative_hold_in_one_line():
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [
         'error: hold_until_subscribers must be >= 0, got -1']
+
+
+def test_poll_releases_when_the_readers_match_with_nothing_published_meanwhile():
+    inner, clock = StandIn(), Clock()
+    held = HeldPublisher(inner, 2, timeout_s=2.0, now=clock)
+    assert held.poll() is False              # nothing held yet, nobody matched
+    held.publish('a')
+    assert held.poll() is False and inner.sent == []
+    inner.matched = 2
+    assert held.poll() is True and inner.sent == ['a']
+    assert held.released_by == 'subscribers'
+
+
+def test_poll_ends_the_hold_at_the_timeout():
+    inner, clock = StandIn(), Clock()
+    held = HeldPublisher(inner, 2, timeout_s=2.0, now=clock)
+    held.publish('a')
+    clock.s += 2.5
+    assert held.poll() is True and inner.sent == ['a'] and held.released_by == 'timeout'

@@ -273,12 +273,23 @@ class HeldPublisher:
         if self.first_held_s is None:
             self.first_held_s = self.now()
         self.held.append(message)
+        if len(self.held) >= self.limit:
+            self._release('limit')
+        else:
+            self.poll()
+
+    def poll(self) -> bool:
+        """Release the held messages if the subscribers are matched or the timeout is
+        over; True once released. Call it from a timer too: the readers match, and the
+        timeout runs out, while nothing is published (a lockstep plant waits for these
+        very messages)."""
+        if self.held is None:
+            return True
         if self.publisher.get_subscription_count() >= self.expected:
             self._release('subscribers')
-        elif self.now() - self.first_held_s > self.timeout_s:
+        elif self.first_held_s is not None and self.now() - self.first_held_s > self.timeout_s:
             self._release('timeout')
-        elif len(self.held) >= self.limit:
-            self._release('limit')
+        return self.held is None
 
     def _release(self, why: str) -> None:
         held, self.held, self.released_by = self.held, None, why

@@ -76,7 +76,10 @@ def local_cluster(n_workers: int, **settings: Any):
         return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                             host=LOOPBACK, dashboard_address=None,
                             scheduler_kwargs={'dashboard_address': f'{LOOPBACK}:0'},
-                            silence_logs=settings.pop('silence_logs', logging.ERROR),
+                            # CRITICAL: at Ctrl-C the workers log the closed scheduler as
+                            # ERRORs with tracebacks (seen in CI); a run's own failure
+                            # reaches the campaign as its future's exception, not a log
+                            silence_logs=settings.pop('silence_logs', logging.CRITICAL),
                             **settings)
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)

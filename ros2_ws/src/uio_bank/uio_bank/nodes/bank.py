@@ -44,6 +44,7 @@ from uio_bank.runtime import ResidualBank
 
 # node-only parameter (run_sil sets it): subscribers to wait for before the first residual
 HOLD_PARAMETER = 'hold_until_subscribers'
+HOLD_POLL_S = 0.05          # how often a hold checks its readers while nothing is published
 
 
 class UioBankNode(Node):
@@ -85,6 +86,7 @@ class UioBankNode(Node):
         if expected:
             self.publishers_ = [HeldPublisher(publisher, expected, on_release=self.on_release)
                                 for publisher in self.publishers_]
+            self.hold_timer = self.create_timer(HOLD_POLL_S, self.poll_held)
         self.residual_bytes = cdr.JointStateEncoder(names, n_velocity=len(names))
         # MR: the measurement is [y_k, f_k] (p + m), the command the voltages v_k (m)
         self.pairer = StampPairer({contract.MEASUREMENT: p + m if self.mr else p,
@@ -188,6 +190,11 @@ class UioBankNode(Node):
                                                                  velocity=residual.tolist()))
         if self.pairer.counters.skipped > before:
             self.warn_skipped()
+
+    def poll_held(self) -> None:
+        """The hold ends when the readers match even if no sample comes meanwhile."""
+        if all([publisher.poll() for publisher in self.publishers_]):
+            self.hold_timer.cancel()
 
     def on_release(self, why: str, held: int) -> None:
         if why != 'subscribers':      # a reader the run expected is missing or late
