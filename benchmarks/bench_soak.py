@@ -59,6 +59,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seconds', type=float, default=600.0)
     parser.add_argument('--sample-every', type=float, default=30.0)
+    parser.add_argument('run_options', nargs='*', metavar='RUN_SIL_OPTION',
+                        help='after --: options for run_sil.py (e.g. -- --rt-priority 0 to '
+                             'soak without the FIFO loop)')
     args = parser.parse_args()
     workdir = Path(tempfile.mkdtemp(prefix='bench_soak_'))
     scenario = workdir / 'soak.yaml'
@@ -69,7 +72,8 @@ def main() -> int:
     bag, stats = workdir / 'bag', workdir / 'stats.json'
     run = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'run_sil.py'), '--scenario',
                             str(scenario), '--mode', 'realtime', '--bag', str(bag), '--stats',
-                            str(stats)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            str(stats), *args.run_options],
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                            text=True, env=dict(os.environ, ROS_DOMAIN_ID=os.environ.get(
                                'ROS_DOMAIN_ID') or '177'))   # the caller's domain if it has one
     samples: list[tuple[float, dict[str, float]]] = []
