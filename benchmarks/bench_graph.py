@@ -124,13 +124,11 @@ def main() -> None:
     scenario.write_text(f'duration_s: {args.seconds}\n'
                         'ground_motion: {kind: elcentro, peak_m_s2: 1.0}\n'
                         'sensor_noise: {std_m_s: 1.0e-4, seed: 1}\n')
-    # the defaults first (realtime: the command path at SCHED_FIFO where allowed; lockstep:
-    # the monitors niced), then each scheduling and collector lever off, side by side
+    # the defaults first (lockstep: the monitors niced), then each scheduling and collector
+    # lever beside them, side by side
     configurations = [('realtime, 1-node bank', ['--mode', 'realtime']),
-                      ('realtime, no priority', ['--mode', 'realtime', '--rt-priority', '0',
-                                                 '--monitor-nice', '0']),
+                      ('realtime, FIFO loop', ['--mode', 'realtime', '--rt-priority', '10']),
                       ('realtime, monitors nice 10 only', ['--mode', 'realtime',
-                                                          '--rt-priority', '0',
                                                           '--monitor-nice', '10']),
                       ('realtime, no GC freeze', ['--mode', 'realtime', 'env:SIL_GC_FREEZE=0']),
                       ('lockstep, 1-node bank', ['--mode', 'lockstep']),

@@ -174,18 +174,19 @@ def main() -> int:
                         help="default: the parameter file's simulator.mode (lockstep)")
     parser.add_argument('--bank', choices=('one', 'eight'), default='one',
                         help='one uio_bank node, or eight uio_observer processes')
-    parser.add_argument('--rt-priority', type=int, default=None, metavar='P',
+    parser.add_argument('--rt-priority', type=int, default=0, metavar='P',
                         help='run simulator and controller, the command path, at SCHED_FIFO '
-                             f'priority P (chrt; default {RT_PRIORITY} in realtime mode, 0 in '
-                             'lockstep; 0: off). Where the system does not allow it (no root, '
-                             'CAP_SYS_NICE or rtprio limit) a note says so and --monitor-nice '
-                             'applies instead')
+                             f'priority P (chrt; e.g. {RT_PRIORITY}; default 0: off). Realtime: '
+                             'late commands 27-70 %% -> 0.5-2.3 %%, but the monitors lag '
+                             '(p99 31-244 ms) and lose samples when the CPU is short '
+                             '(docs/performance.md). Where the system does not allow it (no '
+                             'root, CAP_SYS_NICE or rtprio limit) a note says so and the '
+                             'monitors are niced instead')
     parser.add_argument('--monitor-nice', type=int, default=None, metavar='N',
                         help='niceness of every node off the command path (bank, supervisor, '
                              'recorder, bridge), so that the plant and the controller get '
-                             f'the CPU first (default: {MONITOR_NICE} where SCHED_FIFO is not '
-                             'in effect, i.e. in lockstep and where it is not allowed; 0 with '
-                             '--single-process)')
+                             f'the CPU first (default: {MONITOR_NICE} in lockstep with separate '
+                             'processes and where --rt-priority is refused, else 0)')
     parser.add_argument('--params', type=Path, default=None, help='parameter file')
     parser.add_argument('--bag', type=Path, default=None,
                         help='bag directory to write (default bags/<scenario>_<time>)')
@@ -254,8 +255,6 @@ def main() -> int:
         print(f'error: {error}', file=sys.stderr)
         return 2
 
-    if args.rt_priority is None:
-        args.rt_priority = RT_PRIORITY if args.mode == 'realtime' else 0
     if not 0 <= args.rt_priority <= 99:
         print(f'error: --rt-priority {args.rt_priority}: need 0..99', file=sys.stderr)
         return 2
@@ -265,8 +264,10 @@ def main() -> int:
     # the command path first (docs/performance.md, "Scheduling"): SCHED_FIFO for it where
     # allowed, else the monitors niced
     priority = realtime_prefix(args.rt_priority) if not args.single_process else []
+    refused = args.rt_priority > 0 and not priority and not args.single_process
     monitor_nice = (args.monitor_nice if args.monitor_nice is not None
-                    else MONITOR_NICE if not priority and not args.single_process else 0)
+                    else MONITOR_NICE if refused or (args.mode == 'lockstep'
+                                                     and not args.single_process) else 0)
     stamp = datetime.datetime.now().strftime('%Y%m%d_%H%M%S')
     bag = args.bag or ROOT / 'bags' / f'{scenario.name}_{stamp}'
     record = not args.no_record
@@ -412,13 +413,16 @@ def main() -> int:
     return exit_code
 
 
-# realtime mode: the plant and the controller at SCHED_FIFO 10 (above every ordinary
-# process; the value matters only against other real-time tasks); where that is not
-# allowed, and in lockstep, the monitors at nice 10 instead. Measured on 40 s of El Centro
-# (docs/performance.md): realtime late commands 27-61 % -> 0.5-2.3 % with FIFO, 8-30 %
-# with the niceness alone; lockstep 1.29x -> 1.61x with the niceness (the lag gate keeps
-# niced monitors within 500 samples, so nothing is lost)
+# --rt-priority's suggested value: above every ordinary process (the value matters only
+# against other real-time tasks). Off by default: measured on El Centro
+# (docs/performance.md, "The command path first"), the FIFO loop cut late commands from
+# 27-70 % to 0.5-2.3 %, but the monitors then lagged (p99 31-244 ms against 9-14 ms) and a
+# 10-minute soak lost 7 052 residual samples, where without it nothing was lost: a
+# monitor that falls behind the building loses more than a command held for a period.
 RT_PRIORITY = 10
+# lockstep with separate processes (and where FIFO is refused): the monitors at nice 10,
+# so the plant-controller round trip runs first; lockstep 0.96-1.29x -> 1.24-1.61x, and
+# the lag gate keeps niced monitors within 500 samples, so nothing is lost
 MONITOR_NICE = 10
 
 DONE = re.compile(r'done: (\d+) samples, ([\d.]+) s simulated in ([\d.]+) s wall .*'
