@@ -193,8 +193,12 @@ class UioBankNode(Node):
 
     def poll_held(self) -> None:
         """The hold ends when the readers match even if no sample comes meanwhile."""
+        if self.hold_timer.is_canceled():       # released already: plain publishers
+            return
         if all([publisher.poll() for publisher in self.publishers_]):
             self.hold_timer.cancel()
+            # released: the plain publishers again, no wrapper call per sample at 1 kHz
+            self.publishers_ = [publisher.publisher for publisher in self.publishers_]
 
     def on_release(self, why: str, held: int) -> None:
         if why != 'subscribers':      # a reader the run expected is missing or late
