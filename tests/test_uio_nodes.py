@@ -14,7 +14,7 @@ from fdi_evaluation.closed_loop import simulate
 from sil_common import contract
 from sil_common.parameters import ParameterError, load_parameters
 from sil_common.ros import SAMPLE_QOS
-from uio_bank.runtime import run_bank
+from uio_bank.runtime import fill_gaps, run_bank
 
 N_SAMPLES = 400
 NAN_SAMPLE, MISSING_COMMAND, REPEATED = 100, 200, 50
@@ -72,8 +72,17 @@ def run_graph(node_factory, topics, record, *parameter_args):
     return design, counters, valid, received
 
 
+def batch_residuals(design, record, valid):
+    """The batch bank over the samples that can pair, the lost ones (the NaN sample, the
+    one without a command) bridged as the node bridges them (uio_bank.runtime.fill_gaps)."""
+    rows, (measurement, command) = fill_gaps(np.asarray(valid) * 1_000_000, 1_000_000,
+                                             record.measurement[valid],
+                                             record.command[valid])
+    return [r[rows] for r in run_bank(design, measurement, command)]
+
+
 def check_equal_to_batch(design, observers, valid, received, record):
-    expected = run_bank(design, record.measurement[valid], record.command[valid])
+    expected = batch_residuals(design, record, valid)
     for number in observers:
         msgs = received[contract.residual_topic(number)]
         assert [contract.stamp_to_ns(m.header.stamp) for m in msgs] == \
@@ -93,7 +102,7 @@ def test_bank_node_equals_batch(record):
     assert [contract.stamp_to_ns(m.header.stamp) for m in msgs] == [k * 1_000_000 for k in valid]
     assert all(list(m.name) == contract.residual_names(n_obs, 3) for m in msgs)
     got = np.array([m.velocity for m in msgs]).reshape(len(msgs), n_obs, 3)
-    expected = run_bank(design, record.measurement[valid], record.command[valid])
+    expected = batch_residuals(design, record, valid)
     for o in range(n_obs):
         scale = max(np.abs(expected[o]).max(), 1e-300)
         assert np.max(np.abs(got[:, o] - expected[o])) <= 1e-10 * scale, o + 1

@@ -26,6 +26,7 @@ from sil_bag.reader import (
 )
 from sil_bag.topics import ACCEL_STAMPED, JOINT_STATE, TopicSelection, observer_of_topic
 from sil_common import contract
+from sil_common.parameters import get_float
 
 NS = 1_000_000_000
 ERROR_LEVEL = 2       # diagnostic_msgs/DiagnosticStatus.ERROR
@@ -271,7 +272,8 @@ def analyze(record: BagRecord, params: Mapping[str, Any], bank=None) -> Analysis
                          'has no load-cell forces (give the parameter file it was recorded '
                          'with)')
     residuals = monitor_residuals(bank, record.measurement, known_input,
-                                  record.measured_force, record.voltage)
+                                  record.measured_force, record.voltage, record.time_ns,
+                                  contract.sample_time_ns(get_float(params, 'sample_time_s')))
     diagnosis = supervise(supervisor_config(params, bank), record.time_ns, residuals,
                           record.measurement, known_input)
     recorded = record.residuals
@@ -321,8 +323,8 @@ def summary_lines(analysis: Analysis) -> list[str]:
         gaps = np.flatnonzero(steps > steps.min())
         missing = int(np.sum(steps[gaps] // steps.min() - 1))
         lines.append(f'note: {missing} samples missing in {len(gaps)} gap(s), the first after '
-                     f'{record.time_s[gaps[0]]:.3f} s: recomputed and recorded values may differ '
-                     'after a gap')
+                     f'{record.time_s[gaps[0]]:.3f} s: bridged in the recomputation as the '
+                     'bank node bridges them')
     has_truth = bool(record.fault_truth)
     if not has_truth:
         lines.append('note: the bag has no /building/fault_truth: what was injected is unknown')

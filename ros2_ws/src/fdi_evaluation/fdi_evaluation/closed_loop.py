@@ -35,7 +35,7 @@ from sil_common.parameters import get_float, get_str
 from uio_bank.bank import BANK_KINDS, bank_from_parameters
 from uio_bank.damper_residual import run_damper_residual
 from uio_bank.extended import ExtendedDesign, extended_from_parameters, stack_residuals
-from uio_bank.runtime import known_input, run_bank
+from uio_bank.runtime import fill_gaps, known_input, run_bank
 
 
 def simulate(params: Mapping[str, Any], scenario: Scenario,
@@ -97,10 +97,22 @@ def residuals_of(bank, simulation: SimulationRecord) -> np.ndarray:
 
 
 def monitor_residuals(bank, measurement: np.ndarray, known_input: np.ndarray,
-                      measured_force: np.ndarray, voltage: np.ndarray) -> np.ndarray:
+                      measured_force: np.ndarray, voltage: np.ndarray,
+                      time_ns: np.ndarray | None = None,
+                      sample_time_ns: int | None = None) -> np.ndarray:
     """:func:`residuals_of` on arrays (a simulated record's or a bag's): y (N, p) m/s, the
     bank's known input u (N, m) N, and for an ExtendedDesign the load cells (N, m) N and
-    the voltage commands (N, m) V of the damper models."""
+    the voltage commands (N, m) V of the damper models.
+
+    With the stamps ``time_ns`` (N,) of a record with lost samples (a bag), the gaps are
+    bridged as the bank node bridges them (uio_bank.runtime.fill_gaps): the residuals of
+    the given samples only.
+    """
+    if time_ns is not None and len(time_ns) > 1 \
+            and np.any(np.diff(time_ns) > 1.5 * sample_time_ns):
+        rows, filled = fill_gaps(time_ns, sample_time_ns, measurement, known_input,
+                                 measured_force, voltage)
+        return monitor_residuals(bank, *filled)[rows]
     if not isinstance(bank, ExtendedDesign):
         return residual_array(bank, measurement, known_input)
     damper = run_damper_residual(bank.damper, measurement, measured_force, voltage)

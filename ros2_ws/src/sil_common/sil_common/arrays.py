@@ -1,4 +1,5 @@
-"""Checks on the few values of one sample (a measurement, a command, a residual row)."""
+"""Checks on the few values of one sample (a measurement, a command, a residual row), and
+the values a node puts in for lost samples."""
 
 from __future__ import annotations
 
@@ -17,3 +18,13 @@ def all_finite(values: np.ndarray) -> bool:
     if values.size <= _SMALL:
         return all(map(math.isfinite, values.ravel().tolist()))
     return bool(np.isfinite(values).all())
+
+
+def gap_inputs(before, after, missing: int) -> np.ndarray:
+    """The values of ``missing`` lost samples between two received ones: (missing, n),
+    row j (1..missing) = before + (after - before) j / (missing + 1), the straight line
+    between the sample before the gap and the one after it. The bank's observers and the
+    supervisor's uncertainty filter are both run over a gap on it, so they stay in step."""
+    before = np.asarray(before, dtype=float)
+    fraction = np.arange(1, missing + 1)[:, None] / (missing + 1)
+    return before + fraction * (np.asarray(after, dtype=float) - before)

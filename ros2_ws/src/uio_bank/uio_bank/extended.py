@@ -53,6 +53,7 @@ from typing import Any
 
 import numpy as np
 
+from sil_common.arrays import gap_inputs
 from sil_common.contract import component_names
 from sil_common.parameters import ParameterError, get_float, get_float_list
 from uio_bank.analysis import band_peak_gain, series, structure_matrix
@@ -244,6 +245,14 @@ class ExtendedResiduals:
     def reset(self) -> None:
         self.bank.reset()
         self.damper.reset()
+
+    def bridge(self, before, after, missing: int) -> None:
+        """The bank and the damper models over ``missing`` lost samples between the
+        samples whose :meth:`step` arguments were ``before`` (y, f, v) and are ``after``
+        (uio_bank.runtime.ResidualBank.bridge; the damper models step on the same line)."""
+        lines = [gap_inputs(b, a, missing) for b, a in zip(before, after, strict=True)]
+        for y, measured_force, voltage in zip(*lines, strict=True):
+            self.step(y, measured_force, voltage)
 
     def step(self, y, measured_force, voltage) -> np.ndarray:
         """Raises ValueError (no state changed) on wrong lengths or non-finite input."""

@@ -4,6 +4,14 @@ Both run the observable-part residual generators of :mod:`uio_bank.design`, stac
 block-diagonally, from zero initial state. Timing (contract): the residual at k uses y_k,
 u_k's feedthrough (none: D_u = 0) and the state built from samples < k; the update to k+1
 uses (y_k, u_k) with u_k the commanded force.
+
+Lost samples (a gap in the stamps) are bridged, not stepped across: the observers run
+over the missing samples on the straight line between the inputs before and after the
+gap (sil_common.arrays.gap_inputs), and no residual is made for them. Stepping across a gap (the
+state of k-1 updated with the inputs of k+g) leaves the observer in a state the building
+never had: in a 40 s El Centro run with gaps of 1-3 samples every ~0.2 s it made
+residual errors of 5e-3 m/s and the supervisor named sensor_3 in a fault-free building;
+bridged, the error stays at 1e-4 m/s, the sensor noise (docs/supervisor.md "Lost samples").
 """
 
 from __future__ import annotations
@@ -14,7 +22,7 @@ import numpy as np
 from scipy.linalg import block_diag, schur
 from scipy.signal import lfilter
 
-from sil_common.arrays import all_finite
+from sil_common.arrays import all_finite, gap_inputs
 from uio_bank.bank import BankDesign
 
 
@@ -49,6 +57,13 @@ class ResidualBank:
         """Back to the zero initial state of every observer."""
         self._state[:] = 0.0
 
+    def bridge(self, before, after, missing: int) -> None:
+        """Run the observers over ``missing`` lost samples between the samples whose
+        :meth:`step` arguments were ``before`` (y, u) and are ``after``, on the straight
+        line between them (sil_common.arrays.gap_inputs); lost samples have no residuals."""
+        for w in gap_inputs(np.concatenate(before), np.concatenate(after), missing):
+            self._state = self._A @ self._state + self._B @ w
+
     def step(self, y, u) -> list[np.ndarray]:
         """Residuals r_k (one length-p array per observer, m/s) from y_k and u_k.
 
@@ -72,6 +87,30 @@ class ResidualBank:
         residual = self._C @ self._state + self._D @ w
         self._state = self._A @ self._state + self._B @ w
         return residual
+
+
+def fill_gaps(time_ns, sample_time_ns: int, *records):
+    """Records with lost samples on the full sample grid: (rows, filled records).
+
+    ``time_ns`` (N,) increasing stamps on the grid of ``sample_time_ns``; each record
+    (N, n) gets the rows of every gap from sil_common.arrays.gap_inputs; ``rows`` (N,) are where
+    the given samples sit in the filled records. Running the bank over the filled record
+    and keeping ``rows`` is what the node's per-sample bridging computes.
+    """
+    time_ns = np.asarray(time_ns, dtype=np.int64)
+    step = np.round(np.diff(time_ns) / sample_time_ns).astype(np.int64)
+    if np.any(step < 1):
+        raise ValueError('fill_gaps needs increasing stamps')
+    rows = np.concatenate([[0], np.cumsum(step)])
+    filled = []
+    for record in records:
+        record = np.asarray(record, dtype=float)
+        out = np.empty((int(rows[-1]) + 1,) + record.shape[1:])
+        out[rows] = record
+        for k in np.flatnonzero(step > 1):
+            out[rows[k] + 1:rows[k + 1]] = gap_inputs(record[k], record[k + 1], step[k] - 1)
+        filled.append(out)
+    return rows, filled
 
 
 def _check_record(measurement, command, p: int, m: int):

@@ -16,6 +16,11 @@ one Bouc-Wen damper-model residual per damper is fed the command's ``position``
 (voltages); /uio/residuals then has n_obs + m observers, the damper rows
 observer_<n_obs+i> with their value (N) in column story_1 and zeros after it. The
 one-node bank only: the eight-node form is refused with a one-line error.
+
+Lost samples (a gap in the paired stamps, e.g. under overload) are bridged: the observers
+run over them on the straight line between the samples around the gap
+(uio_bank.runtime.ResidualBank.bridge); no residual is published for them, so the bag and
+the supervisor see the gap. A new timeline (sil_common.stamps) resets the observers.
 """
 
 from __future__ import annotations
@@ -94,6 +99,9 @@ class UioBankNode(Node):
                                   sample_time_ns=contract.sample_time_ns(model.sample_time))
         self.rejected = 0
         self.skip_warnings = Throttle(1.0)
+        self.last_step: tuple[int, tuple] | None = None   # (t_k ns, step arguments of k)
+        self.bridged = {'gaps': 0, 'samples': 0}
+        self.bridge_warnings = Throttle(1.0)
         if self.mr:
             create_sample_subscription(self, JointState, contract.MEASUREMENT,
                                        self.on_mr_measurement, raw=True)
@@ -114,7 +122,8 @@ class UioBankNode(Node):
             health.CounterTask('pairing', lambda: {
                 'unpaired (half-samples)': counters.unpaired,
                 'out of order (messages)': counters.out_of_order,
-                'invalid: NaN or wrong size (messages)': counters.invalid}),
+                'invalid: NaN or wrong size (messages)': counters.invalid,
+                'lost, bridged (samples)': self.bridged['samples']}),
             health.LagTask('lag', self.pairing_lag_samples, model.sample_time))
         blind = [o.number for o in self.design.observers if not self.design.usable[o.number - 1]]
         observed = (f'{self.extended.kind}: bank on the load cells, observers 1..'
@@ -169,18 +178,26 @@ class UioBankNode(Node):
         released = self.pairer.add(stream, stamp, values)
         if self.pairer.resets > resets:      # a new timeline: the observers start afresh
             self.bank.reset()
+            self.last_step = None
             self.get_logger().warning(f'{self.pairer.last_problem}; observers reset')
         for time_ns, parts in released:
             if self.mr:
                 measured, p = parts[contract.MEASUREMENT], self.design.n_outputs
-                residuals = self.bank.step(measured[:p], measured[p:], parts[contract.COMMAND])
+                arguments = (measured[:p], measured[p:], parts[contract.COMMAND])
+            else:
+                arguments = (parts[contract.MEASUREMENT], parts[contract.COMMAND])
+            if self.last_step is not None \
+                    and time_ns - self.last_step[0] > self.sample_time_ns:
+                self.bridge(time_ns, arguments)
+            self.last_step = (time_ns, arguments)
+            if self.mr:
+                residuals = self.bank.step(*arguments)
             elif len(self.publishers_) == 1:     # the one-node bank: one row, not split
                 self.publishers_[0].publish(self.residual_bytes.encode(
-                    time_ns, velocity=self.bank.step_flat(parts[contract.MEASUREMENT],
-                                                          parts[contract.COMMAND]).tolist()))
+                    time_ns, velocity=self.bank.step_flat(*arguments).tolist()))
                 continue
             else:
-                residuals = self.bank.step(parts[contract.MEASUREMENT], parts[contract.COMMAND])
+                residuals = self.bank.step(*arguments)
             if len(self.publishers_) == 1:
                 self.publishers_[0].publish(self.residual_bytes.encode(
                     time_ns, velocity=np.concatenate(residuals).tolist()))
@@ -190,6 +207,20 @@ class UioBankNode(Node):
                                                                  velocity=residual.tolist()))
         if self.pairer.counters.skipped > before:
             self.warn_skipped()
+
+    def bridge(self, time_ns: int, arguments: tuple) -> None:
+        """Run the observers over the samples lost before ``time_ns`` (ResidualBank.bridge)."""
+        last_ns, before = self.last_step
+        missing = round((time_ns - last_ns) / self.sample_time_ns) - 1
+        if missing < 1:
+            return
+        self.bank.bridge(before, arguments, missing)
+        self.bridged['gaps'] += 1
+        self.bridged['samples'] += missing
+        if self.bridge_warnings.due():      # throttled, with the totals
+            self.get_logger().warning(
+                f'{missing} samples lost before {time_ns / 1e9:.3f} s, bridged; so far '
+                f'{self.bridged["samples"]} samples in {self.bridged["gaps"]} gaps')
 
     def poll_held(self) -> None:
         """The hold ends when the readers match even if no sample comes meanwhile."""
