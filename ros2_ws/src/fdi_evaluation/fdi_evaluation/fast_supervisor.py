@@ -119,15 +119,15 @@ def evaluate(config: SupervisorConfig, residuals: np.ndarray, measurement: np.nd
 
 def _all_accepted(config: SupervisorConfig, times: np.ndarray, residuals, measurement,
                   command) -> bool:
-    """Every sample passes the supervisor's data checks (no reset after the first)."""
+    """Every sample passes the supervisor's data checks and none is missing."""
     n_obs = config.evaluation.n_observers
     p = config.evaluation.whitening[0].shape[1] if n_obs else 0
     return (times.size > 0 and residuals.ndim == 3 and residuals.shape[1:] == (n_obs, p)
             and measurement.shape == (times.size, p) and command.ndim == 2
             and command.shape[0] == times.size
             and bool(np.all(np.diff(times) > 0))
-            and bool(np.all(np.diff(times) <= (config.max_gap_samples + 1)
-                            * config.sample_time_ns))
+            # no lost sample: across one the Python supervisor bridges its filters
+            and bool(np.all(np.diff(times) < 1.5 * config.sample_time_ns))
             and bool(np.isfinite(residuals).all() and np.isfinite(measurement).all()
                      and np.isfinite(command).all()))
 

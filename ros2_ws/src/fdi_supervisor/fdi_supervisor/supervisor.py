@@ -10,10 +10,13 @@ Data rules (a sample k is the residuals of all observers, y_k and u_k stamped t_
 
 * out of order (t_k not after the last accepted stamp): ignored, STALE for that sample;
 * not finite or of the wrong shape: evaluation reset, STALE, warm-up restarts;
-* a gap of more than ``max_gap_samples`` missing samples: evaluation reset, warm-up;
-* warm-up: the first ``warmup_s`` of accepted samples after a reset are STALE (window
-  and excitation filters still filling, observers converging). A latched fault is kept
-  across resets; new isolations are made only on warmed-up samples.
+* a gap of more than ``max_gap_samples`` missing samples: evaluation reset, warm-up of
+  ``gap_warmup_s``: the bank bridged the gap (uio_bank.runtime.ResidualBank.bridge), but
+  over a long gap its observers drift from the building's state and need several of
+  their time constants to come back (docs/supervisor.md "Lost samples");
+* warm-up: the first ``warmup_s`` of accepted samples after the start or invalid data are
+  STALE (window and excitation filters still filling, observers converging). A latched
+  fault is kept across resets; new isolations are made only on warmed-up samples.
 
 Episodes: an isolated fault is ERROR while its episode lasts; a fault whose signature
 persists (``ending_faults``) ends its episode after ``episode_hold_ns`` without alarm and
@@ -133,6 +136,7 @@ class SupervisorConfig:
     leakage_ratio: float = 0.0      # an alarm counts if J_i/Th_i >= this x the largest (0: all)
     isolation_window_ns: int = 0    # an episode names a component only this long (0: always)
     episode_hold_ns: int = 0         # no alarm this long ends an isolated episode; 0: never
+    gap_warmup_samples: int | None = None   # warm-up after a gap; None: warmup_samples
     ending_faults: tuple[str, ...] | None = None   # faults whose episodes end; None: all
     uncertainty: UncertaintyThreshold | None = None   # Th_i part matched to the model error
 
@@ -201,6 +205,7 @@ class SupervisorConfig:
 
 # supervisor.* settings that make_supervisor_config takes (the adapter reads each once)
 SETTINGS = ('window_s', 'excitation_time_constant_s', 'warmup_s', 'max_gap_samples',
+            'gap_warmup_s',
             'confirm_time_s', 'episode_timeout_s', 'release_time_s', 'required_gain_ratio',
             'ground_motion_level_m_s', 'mismatch_level_m_s', 'mismatch_bound',
             'sensitivity_ratio', 'leakage_ratio', 'isolation_window_s', 'episode_hold_s',
@@ -231,6 +236,7 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
                            sensitivity_ratio: float = 0.0,
                            leakage_ratio: float = 0.0, isolation_window_s: float = 0.0,
                            episode_hold_s: float = 0.0,
+                           gap_warmup_s: float | None = None,
                            dc_gain=None, quiet_only=None,
                            quiet_rows_level_m_s: float | None = None,
                            sequential_reference: float | None = None,
@@ -370,6 +376,8 @@ def make_supervisor_config(*, residual_covariance_m2_s2, noise_threshold, output
         evaluation=evaluation, structure=structure, required=required, fault_names=names,
         sample_time_ns=ts_ns, warmup_samples=samples('warmup_s', warmup_s),
         max_gap_samples=int(max_gap_samples),
+        gap_warmup_samples=(None if gap_warmup_s is None
+                            else samples('gap_warmup_s', gap_warmup_s)),
         confirm_time_ns=samples('confirm_time_s', confirm_time_s) * ts_ns,
         episode_timeout_ns=samples('episode_timeout_s', episode_timeout_s) * ts_ns,
         release_time_ns=samples('release_time_s', release_time_s) * ts_ns,
@@ -423,6 +431,9 @@ def required_observers(structure: np.ndarray, peak_gain: np.ndarray, ratio: floa
 
 # Kinds of sample after the data checks.
 ACCEPT, RESTART, INVALID, OUT_OF_ORDER = 'accept', 'restart', 'invalid', 'out_of_order'
+# longest gap bridged (the stamp guard's jump, sil_common.stamps.MAX_JUMP_S, at 1 kHz):
+# beyond, the node's pairer starts a new timeline and the filters restart from rest
+MAX_BRIDGED_SAMPLES = 1000
 
 
 @dataclass
@@ -431,31 +442,42 @@ class SampleIntake:
 
     :meth:`check` classifies a sample as ``ACCEPT``, ``RESTART`` (accepted, but the
     evaluation starts afresh: first sample or after a gap or invalid data), ``INVALID`` or
-    ``OUT_OF_ORDER``; ``accepted`` counts the accepted samples since the last restart.
+    ``OUT_OF_ORDER``; ``accepted`` counts the accepted samples since the last restart,
+    ``warmup_samples`` is the warm-up that restart needs (``gap_warmup_samples`` after a
+    gap, ``start_warmup_samples`` otherwise).
     """
 
     n_observers: int
     n_outputs: int
     sample_time_ns: int
     max_gap_samples: int
+    start_warmup_samples: int = 0
+    gap_warmup_samples: int = 0
+    warmup_samples: int = 0
+    missing: int = 0        # samples lost just before the last checked one (its gap)
     last_time_ns: int | None = None
     accepted: int = 0
     problem: str = 'no data yet'     # why the supervisor is (or was last) not evaluating
     counts: dict[str, int] = field(default_factory=lambda: {
         INVALID: 0, OUT_OF_ORDER: 0, 'gaps': 0})
 
+    def __post_init__(self):
+        self.warmup_samples = self.start_warmup_samples
+
     def check(self, time_ns: int, residuals, measurement, command):
         """(kind, reason, (r (n_obs, p) array, y list, u list) or None) of one sample."""
         if self.last_time_ns is not None and time_ns <= self.last_time_ns:
             self.counts[OUT_OF_ORDER] += 1
             return OUT_OF_ORDER, f'out-of-order sample at {time_ns / NS:.3f} s ignored', None
-        gap = (self.last_time_ns is not None and time_ns - self.last_time_ns
-               > (self.max_gap_samples + 1) * self.sample_time_ns)
+        self.missing = (0 if self.last_time_ns is None else
+                        max(0, round((time_ns - self.last_time_ns) / self.sample_time_ns) - 1))
+        gap = self.missing > self.max_gap_samples
         self.last_time_ns = time_ns
         problem, sample = self._validate(residuals, measurement, command)
         if problem is not None:
             self.counts[INVALID] += 1
             self.accepted = 0
+            self.warmup_samples = self.start_warmup_samples
             self.problem = f'{problem} at {time_ns / NS:.3f} s'
             return INVALID, self.problem, None
         kind = ACCEPT
@@ -463,6 +485,7 @@ class SampleIntake:
             if gap:
                 self.counts['gaps'] += 1
                 self.problem = f'data gap before {time_ns / NS:.3f} s'
+                self.warmup_samples = self.gap_warmup_samples
             kind = RESTART
             self.accepted = 0
         self.accepted += 1
@@ -509,10 +532,14 @@ class Supervisor:
                                  ending_faults=c.ending_faults,
                                  isolation_window_ns=c.isolation_window_ns)
         n_outputs = c.evaluation.whitening[0].shape[1] if c.evaluation.whitening else 0
-        self.intake = SampleIntake(c.evaluation.n_observers, n_outputs, c.sample_time_ns,
-                                   c.max_gap_samples)
+        self.intake = SampleIntake(
+            c.evaluation.n_observers, n_outputs, c.sample_time_ns, c.max_gap_samples,
+            start_warmup_samples=c.warmup_samples,
+            gap_warmup_samples=(c.warmup_samples if c.gap_warmup_samples is None
+                                else c.gap_warmup_samples))
         self._previous_excitation = (0.0, 0.0)
         self._held = (0.0, 0.0)
+        self._last_measurement = None     # y of the last accepted sample (for a gap)
         self._previous: tuple[ComponentStatus, ...] | None = None
         self._not_evaluated = np.full(c.evaluation.n_observers, np.nan)
         self._not_evaluated.flags.writeable = False
@@ -536,12 +563,24 @@ class Supervisor:
                 self.evaluator.reset()
                 if self.uncertainty is not None:
                     self.uncertainty.reset()
+                self._last_measurement = None
             return self._emit(time_ns, self._stale(reason), self._not_evaluated,
                               self._not_evaluated)
+        # lost samples just before this one: the uncertainty filter is bridged over them,
+        # as the bank bridged its observers (a gap longer than MAX_BRIDGED_SAMPLES, or
+        # after invalid data: from rest)
+        missing = self.intake.missing
+        bridged = self._last_measurement is not None and 0 < missing <= MAX_BRIDGED_SAMPLES
         if kind == RESTART:
             self.evaluator.reset()
             if self.uncertainty is not None:
-                self.uncertainty.reset()
+                if bridged:
+                    self.uncertainty.restart_window()
+                else:
+                    self.uncertainty.reset()
+        if self.uncertainty is not None and bridged:
+            self.uncertainty.bridge(self._last_measurement, sample[1], missing)
+        self._last_measurement = sample[1]
         if self.uncertainty is not None:    # tracking: minus delta_hat x r_delta
             sample = (self.uncertainty.correct(sample[0]),) + sample[1:]
         evaluation, e_y, e_u = self.evaluator.step(*sample)
@@ -558,7 +597,7 @@ class Supervisor:
         the sample before above the uncertainty's ``tracking_level_m_s``: at rest the
         regressor is the sensor noise the residual is made of, and what it would learn
         is that noise) and :meth:`learning_allowed`."""
-        return (self.intake.accepted > self.config.warmup_samples and self._moving
+        return (self.intake.accepted > self.intake.warmup_samples and self._moving
                 and self.learning_allowed())
 
     def learning_allowed(self) -> bool:
@@ -621,7 +660,7 @@ class Supervisor:
         sequential = c.evaluation.sequential
         if sequential is not None:    # every accepted sample, warm-up included
             self._statistic = self.evaluator.sequential(threshold)
-        if self.intake.accepted <= c.warmup_samples:
+        if self.intake.accepted <= self.intake.warmup_samples:
             detail = self.intake.problem
             return self._stale(f'warming up ({detail})' if detail else 'warming up'), threshold
         self.intake.problem = ''

@@ -65,6 +65,7 @@ import numpy as np
 from scipy.linalg import block_diag, expm
 from scipy.signal import lfilter
 
+from sil_common.arrays import gap_inputs
 from sil_common.model import BuildingModel, load_model
 from sil_common.parameters import ParameterError, get_float
 
@@ -281,6 +282,25 @@ class UncertaintyEvaluator:
         self._window = np.zeros((c.window_samples, self._n_par * c.n_observers))
         self._slot = 0
         self._regressor = self._target = self._whitened = None
+
+    def restart_window(self) -> None:
+        """An empty window, the filter state kept (after a gap the filter was bridged
+        over: :meth:`bridge`; the building did not come to rest meanwhile)."""
+        self._window[:] = 0.0
+        self._slot = 0
+        self._regressor = self._target = self._whitened = None
+
+    def bridge(self, before, after, missing: int) -> None:
+        """The filter over ``missing`` lost samples between the measurements ``before``
+        (y of the last accepted sample, already stepped) and ``after``, on the straight
+        line between them, as the bank bridges its observers (sil_common.arrays.gap_inputs).
+        Restarting it at rest instead left the tracked correction wrong for seconds: with
+        the exact residuals and a 20-sample gap at 0.7 s of El Centro, J up to 14 x
+        noise at 2.8 s and a fault isolated in a fault-free run."""
+        c = self.constants
+        for y in gap_inputs(before, after, missing):
+            self._state = c.system.A @ self._state + c.system.B @ y
+        self._whitened = None
 
     def correct(self, residuals: np.ndarray) -> np.ndarray:
         """(n_obs, p) residuals minus delta_hat x r_delta(k) where the part applies (call

@@ -69,6 +69,12 @@
       excitation_safety_factor: 1.2  # a_i, b_i = this * the least gains of the calibration
       warmup_s: 0.5                  # STALE this long after start or a reset
       max_gap_samples: 10            # more missing samples than this reset the evaluation
+      # warm-up after such a gap: the bank and the uncertainty filter bridge lost samples,
+      # but over a long gap the observers drift (slowest pole 0.9966/sample, tau 0.29 s)
+      # and the tracked model error is not learnt while warming up; with 0.5 s or 2 s a
+      # fault-free El Centro run with 11-500 sample gaps raised alarms, 3 s: none in 20
+      # runs (docs/supervisor.md "Lost samples")
+      gap_warmup_s: 3.0
       confirm_time_s: 0.05           # a stable pattern this long isolates a nested signature
       # isolation uses the observers that see a fault at >= this x its best observer's gain:
       # the robust bank's actuator-1 observer sees sensor_1 at 2.8e-4 and the sensor-1 one
