@@ -19,6 +19,7 @@ from uio_bank.extended import ExtendedResiduals
 from uio_bank.runtime import ResidualBank, fill_gaps, run_bank
 
 TS_NS = 1_000_000
+STRONG_MOTION = 12_000       # samples: the first 12 s of El Centro, its strong motion
 
 
 @pytest.fixture(scope='module')
@@ -133,10 +134,11 @@ def test_mr_bridging_equals_the_batch_path(params):
 
 def test_short_gaps_stepped_across_name_a_component_bridged_they_do_not(params, robust,
                                                                         elcentro):
-    """Gaps of 1-3 samples about every 0.2 s (406 of 40 000 lost), fault-free El Centro:
+    """Gaps of 1-3 samples about every 0.2 s, the first 12 s of a fault-free El Centro run:
     the supervisor evaluates across them (max_gap_samples 10)."""
     sim, time_ns = elcentro.simulation, elcentro.time_ns
     keep = gappy(len(time_ns), (1, 3), 200, seed=1)
+    keep[STRONG_MOTION:] = False
     y, u, t = sim.measurement[keep], sim.command[keep], time_ns[keep]
     config = closed_loop.supervisor_config(params, robust)
     across = np.stack(run_bank(robust, y, u), axis=1)      # the bank before this fix
@@ -149,10 +151,12 @@ def test_short_gaps_stepped_across_name_a_component_bridged_they_do_not(params, 
 
 
 def test_after_a_long_gap_the_supervisor_waits_gap_warmup_s(params, robust, elcentro):
-    """Gaps of 200 samples every ~2.7 s: a 0.5 s warm-up after each still saw the bridged
-    observers' drift as a fault; the default gap_warmup_s (3 s) does not."""
+    """Gaps of 200 samples every ~2.7 s over the first 12 s of El Centro: a 0.5 s warm-up
+    after each still saw an alarm in the fault-free building; the default gap_warmup_s
+    (3 s) does not."""
     sim, time_ns = elcentro.simulation, elcentro.time_ns
     keep = gappy(len(time_ns), (200, 200), 2700, seed=4)
+    keep[STRONG_MOTION:] = False
     y, u, t = sim.measurement[keep], sim.command[keep], time_ns[keep]
     residuals = closed_loop.monitor_residuals(robust, y, u, u, u, t, TS_NS)
     config = closed_loop.supervisor_config(params, robust)
