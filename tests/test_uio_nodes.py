@@ -50,6 +50,16 @@ class Feeder(Node):
                     REPEATED * ts_ns, stories, velocity=record.measurement[REPEATED]))
         return [k for k in range(N_SAMPLES) if k not in (NAN_SAMPLE, MISSING_COMMAND)]
 
+    def feed_only(self, record, samples) -> list[int]:
+        """Publish only ``samples`` (both halves); the others are lost on the way."""
+        stories, dampers = contract.story_names(3), contract.damper_names(3)
+        for k in samples:
+            self.measurement.publish(contract.joint_state(k * 1_000_000, stories,
+                                                          velocity=record.measurement[k]))
+            self.command.publish(contract.joint_state(k * 1_000_000, dampers,
+                                                      effort=record.command[k]))
+        return list(samples)
+
 
 def run_graph(node_factory, topics, record, *parameter_args):
     with ros_graph(*parameter_args) as executor:
@@ -125,3 +135,35 @@ def test_observer_parameter_is_checked(value):
     with ros_graph(f'observer:={value}'):
         with pytest.raises(ParameterError, match='parameter observer: need an integer in 1..8'):
             UioObserverNode()
+
+
+def test_bank_node_bridges_lost_samples(record):
+    """Samples lost on the way (30 and 3 in a row): the node publishes the others, its
+    observers bridged over the gaps as the batch path fills them (fill_gaps), and counts
+    what it bridged."""
+    from uio_bank.nodes.bank import UioBankNode
+    sent = [k for k in range(N_SAMPLES) if not (150 <= k < 180 or 300 <= k < 303)]
+    with ros_graph() as executor:
+        node, feeder = UioBankNode(), Feeder()
+        collector = Collector({contract.RESIDUALS: JointState}, 'uio_test_collector')
+        for n in (node, feeder, collector):
+            executor.add_node(n)
+        spin_until(executor, lambda: feeder.measurement.get_subscription_count() >= 1
+                   and feeder.command.get_subscription_count() >= 1
+                   and collector.count_publishers(contract.RESIDUALS) >= 1)
+        feeder.feed_only(record, sent)
+        spin_until(executor, lambda: len(collector.messages[contract.RESIDUALS]) >= len(sent))
+        msgs = list(collector.messages[contract.RESIDUALS])
+        bridged, design = dict(node.bridged), node.design
+        for n in (collector, feeder, node):
+            n.destroy_node()
+    assert [contract.stamp_to_ns(m.header.stamp) for m in msgs] == [k * 1_000_000 for k in sent]
+    assert bridged == {'gaps': 2, 'samples': 33}
+    got = np.array([m.velocity for m in msgs]).reshape(len(msgs), design.n_observers, 3)
+    expected = batch_residuals(design, record, sent)
+    for o in range(design.n_observers):
+        scale = max(np.abs(expected[o]).max(), 1e-300)
+        assert np.max(np.abs(got[:, o] - expected[o])) <= 1e-10 * scale, o + 1
+    # stepped across instead (the bank before bridging), the residuals after a gap differ
+    across = run_bank(design, record.measurement[sent], record.command[sent])
+    assert np.max(np.abs(across[0] - expected[0])) > 1e3 * 1e-10 * np.abs(expected[0]).max()
