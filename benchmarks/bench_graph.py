@@ -107,6 +107,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seconds', type=float, default=40.0)
     parser.add_argument('--skip-eight', action='store_true', help='skip the 8-process bank')
+    parser.add_argument('--repeat', type=int, default=1,
+                        help='run the chosen configurations this many times, interleaved')
     parser.add_argument('--only', nargs='+', default=None,
                         help='run only the configurations whose label contains one of these')
     parser.add_argument('--skip-events', action='store_true',
@@ -161,6 +163,9 @@ def main() -> None:
                            ('lockstep, 8-process bank', ['--mode', 'lockstep', '--bank', 'eight'])]
     if args.only:
         configurations = [c for c in configurations if any(o in c[0] for o in args.only)]
+    if args.repeat > 1:      # A B A B ...: the machine's speed drifts over a run
+        configurations = [(f'{label} #{i}', options) for i in range(1, args.repeat + 1)
+                          for label, options in configurations]
     checkouts = [('', ROOT)] + ([(' [baseline]', args.baseline.resolve())] if args.baseline
                                 else [])
     rows = [run(f'run{i}{"b" if suffix else ""}', scenario, workdir,
