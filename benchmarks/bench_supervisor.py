@@ -157,8 +157,9 @@ def main() -> int:
         old_batch_s = cpu_seconds(lambda: module.supervise(old_config, times, residuals, y, u),
                                   args.repeats)
         old_node_s = cpu_seconds(lambda: node_steps(module, old_config), args.repeats)
-        rows[2:2] = [(f'supervise at {args.before}', old_batch_s),
-                     (f'Supervisor.step one by one at {args.before}', old_node_s)]
+        # REV's own parameter file: its default supervisor, beside this one's default
+        rows[6:6] = [(f'supervise at {args.before} (its default)', old_batch_s),
+                     (f'Supervisor.step one by one at {args.before} (its default)', old_node_s)]
     print(f'{args.seconds:g} s El Centro record, robust bank, {n} samples; CPU time, least '
           f'of {args.repeats}')
     print(f'{"":50s} {"s":>7} {"us/sample":>10} {"x real time":>12}')
@@ -170,8 +171,8 @@ def main() -> int:
           f'with tracking: supervise {tracking_s / batch_s:.2f}, node step '
           f'{tracking_node_s / node_s:.2f}, supervise_fast {fast_tracking_s / fast_s:.2f}')
     if args.before:
-        print(f'ratio now / {args.before}: supervise {batch_s / old_batch_s:.2f}, '
-              f'node step {node_s / old_node_s:.2f}')
+        print(f'ratio now / {args.before}, each with its default parameters: supervise '
+              f'{tracking_s / old_batch_s:.2f}, node step {tracking_node_s / old_node_s:.2f}')
     print(f'supervise equals the node steps sample by sample (J, Th, levels): {same}')
     return 0 if same else 1
 

@@ -323,8 +323,15 @@ class UncertaintyEvaluator:
         phi, pole = self._regressor, c.tracking_pole
         self._information = pole * self._information + phi @ phi.T
         self._moment = pole * self._moment + phi @ self._target
-        self.estimate = _solve(self._information + c.tracking_prior * np.eye(self._n_par),
-                               self._moment)
+        if self._n_par == 2:      # in floats: numpy's per-call cost was a third of a step
+            (a, b), (_, d) = self._information.tolist()
+            a, d = a + c.tracking_prior, d + c.tracking_prior
+            m0, m1 = self._moment.tolist()
+            det = a * d - b * b       # the closed form of _solve, the same operations
+            self.estimate = np.array([(d * m0 - b * m1) / det, (a * m1 - b * m0) / det])
+        else:
+            self.estimate = _solve(self._information
+                                   + c.tracking_prior * np.eye(self._n_par), self._moment)
         self._regressor = None
 
     def response(self) -> np.ndarray:
