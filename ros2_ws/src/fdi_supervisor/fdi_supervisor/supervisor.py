@@ -70,6 +70,7 @@ from fdi_supervisor.uncertainty import (
 )
 from sil_common.contract import MODEL_MISMATCH
 from sil_common.parameters import ParameterError, get_float, get_str
+from sil_common.stamps import MAX_JUMP_S
 
 # diagnostic_msgs/DiagnosticStatus levels (bytes in the message), without importing ROS.
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -431,9 +432,6 @@ def required_observers(structure: np.ndarray, peak_gain: np.ndarray, ratio: floa
 
 # Kinds of sample after the data checks.
 ACCEPT, RESTART, INVALID, OUT_OF_ORDER = 'accept', 'restart', 'invalid', 'out_of_order'
-# longest gap bridged (the stamp guard's jump, sil_common.stamps.MAX_JUMP_S, at 1 kHz):
-# beyond, the node's pairer starts a new timeline and the filters restart from rest
-MAX_BRIDGED_SAMPLES = 1000
 
 
 @dataclass
@@ -540,6 +538,9 @@ class Supervisor:
         self._previous_excitation = (0.0, 0.0)
         self._held = (0.0, 0.0)
         self._last_measurement = None     # y of the last accepted sample (for a gap)
+        # the longest gap bridged: the stamp guard's jump (sil_common.stamps); beyond it the
+        # node's pairer starts a new timeline, and the filters restart from rest
+        self._max_bridged = round(MAX_JUMP_S * NS / c.sample_time_ns)
         self._previous: tuple[ComponentStatus, ...] | None = None
         self._not_evaluated = np.full(c.evaluation.n_observers, np.nan)
         self._not_evaluated.flags.writeable = False
@@ -567,10 +568,9 @@ class Supervisor:
             return self._emit(time_ns, self._stale(reason), self._not_evaluated,
                               self._not_evaluated)
         # lost samples just before this one: the uncertainty filter is bridged over them,
-        # as the bank bridged its observers (a gap longer than MAX_BRIDGED_SAMPLES, or
-        # after invalid data: from rest)
+        # as the bank bridged its observers (after a longer gap or invalid data: from rest)
         missing = self.intake.missing
-        bridged = self._last_measurement is not None and 0 < missing <= MAX_BRIDGED_SAMPLES
+        bridged = self._last_measurement is not None and 0 < missing <= self._max_bridged
         if kind == RESTART:
             self.evaluator.reset()
             if self.uncertainty is not None:
