@@ -232,3 +232,20 @@ def test_the_uncertainty_filter_is_bridged_over_a_gap(params, robust, elcentro):
 
     assert error(bridged) < 0.02
     assert error(restarted) == 1.0
+
+
+def test_a_jump_beyond_the_stamp_guard_starts_a_new_timeline(robust, elcentro):
+    """A record whose second part comes an hour later (two runs in one bag): the batch
+    path bridges nothing across it (no hour of filled samples); after the jump the
+    residuals are those of the second part run from the zero state, as the node's pairer
+    resets its observers on a new timeline."""
+    sim = elcentro.simulation
+    first, second = np.arange(0, 1500), np.arange(3000, 4500)
+    time_ns = np.concatenate([first * TS_NS, 3600_000_000_000 + second * TS_NS])
+    y = np.concatenate([sim.measurement[first], sim.measurement[second]])
+    u = np.concatenate([sim.command[first], sim.command[second]])
+    residuals = closed_loop.monitor_residuals(robust, y, u, u, u, time_ns, TS_NS)
+    assert residuals.shape == (3000, robust.n_observers, 3)
+    fresh = np.stack(run_bank(robust, y[1500:], u[1500:]), axis=1)
+    np.testing.assert_array_equal(residuals[1500:], fresh)
+    np.testing.assert_array_equal(residuals[:1500], elcentro.residuals[:1500])

@@ -32,6 +32,7 @@ from lqr_controller.command_law import CommandLaw
 from sil_common.model import load_model
 from sil_common.mr_damper import ACTUATORS
 from sil_common.parameters import get_float, get_str
+from sil_common.stamps import MAX_JUMP_S
 from uio_bank.bank import BANK_KINDS, bank_from_parameters
 from uio_bank.damper_residual import run_damper_residual
 from uio_bank.extended import ExtendedDesign, extended_from_parameters, stack_residuals
@@ -106,13 +107,20 @@ def monitor_residuals(bank, measurement: np.ndarray, known_input: np.ndarray,
 
     With the stamps ``time_ns`` (N,) of a record with lost samples (a bag), the gaps are
     bridged as the bank node bridges them (uio_bank.runtime.fill_gaps): the residuals of
-    the given samples only.
+    the given samples only. A jump longer than the stamp guard's (sil_common.stamps, 1 s)
+    starts a new timeline from the zero state, as the node's pairer does.
     """
     if time_ns is not None and len(time_ns) > 1 \
             and np.any(np.diff(time_ns) > 1.5 * sample_time_ns):
-        rows, filled = fill_gaps(time_ns, sample_time_ns, measurement, known_input,
-                                 measured_force, voltage)
-        return monitor_residuals(bank, *filled)[rows]
+        longest = round(MAX_JUMP_S * 1e9 / sample_time_ns)      # samples bridged at most
+        timelines = np.flatnonzero(np.diff(time_ns) > (longest + 1) * sample_time_ns) + 1
+        pieces = []
+        for index in np.split(np.arange(len(time_ns)), timelines):
+            rows, filled = fill_gaps(time_ns[index], sample_time_ns, measurement[index],
+                                     known_input[index], measured_force[index],
+                                     voltage[index])
+            pieces.append(monitor_residuals(bank, *filled)[rows])
+        return np.concatenate(pieces)
     if not isinstance(bank, ExtendedDesign):
         return residual_array(bank, measurement, known_input)
     damper = run_damper_residual(bank.damper, measurement, measured_force, voltage)
