@@ -32,7 +32,7 @@ from lqr_controller.command_law import CommandLaw
 from sil_common.model import load_model
 from sil_common.mr_damper import ACTUATORS
 from sil_common.parameters import get_float, get_str
-from sil_common.stamps import MAX_JUMP_S
+from sil_common.stamps import max_bridged_samples
 from uio_bank.bank import BANK_KINDS, bank_from_parameters
 from uio_bank.damper_residual import run_damper_residual
 from uio_bank.extended import ExtendedDesign, extended_from_parameters, stack_residuals
@@ -112,7 +112,7 @@ def monitor_residuals(bank, measurement: np.ndarray, known_input: np.ndarray,
     """
     if time_ns is not None and len(time_ns) > 1 \
             and np.any(np.diff(time_ns) > 1.5 * sample_time_ns):
-        longest = round(MAX_JUMP_S * 1e9 / sample_time_ns)      # samples bridged at most
+        longest = max_bridged_samples(sample_time_ns)
         timelines = np.flatnonzero(np.diff(time_ns) > (longest + 1) * sample_time_ns) + 1
         pieces = []
         for index in np.split(np.arange(len(time_ns)), timelines):

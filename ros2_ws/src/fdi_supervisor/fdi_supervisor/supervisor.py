@@ -70,7 +70,7 @@ from fdi_supervisor.uncertainty import (
 )
 from sil_common.contract import MODEL_MISMATCH
 from sil_common.parameters import ParameterError, get_float, get_str
-from sil_common.stamps import MAX_JUMP_S
+from sil_common.stamps import max_bridged_samples
 
 # diagnostic_msgs/DiagnosticStatus levels (bytes in the message), without importing ROS.
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -538,9 +538,7 @@ class Supervisor:
         self._previous_excitation = (0.0, 0.0)
         self._held = (0.0, 0.0)
         self._last_measurement = None     # y of the last accepted sample (for a gap)
-        # the longest gap bridged: the stamp guard's jump (sil_common.stamps); beyond it the
-        # node's pairer starts a new timeline, and the filters restart from rest
-        self._max_bridged = round(MAX_JUMP_S * NS / c.sample_time_ns)
+        self._max_bridged = max_bridged_samples(c.sample_time_ns)
         self._previous: tuple[ComponentStatus, ...] | None = None
         self._not_evaluated = np.full(c.evaluation.n_observers, np.nan)
         self._not_evaluated.flags.writeable = False

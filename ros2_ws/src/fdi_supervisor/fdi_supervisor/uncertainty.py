@@ -323,15 +323,7 @@ class UncertaintyEvaluator:
         phi, pole = self._regressor, c.tracking_pole
         self._information = pole * self._information + phi @ phi.T
         self._moment = pole * self._moment + phi @ self._target
-        if self._n_par == 2:      # in floats: numpy's per-call cost was a third of a step
-            (a, b), (_, d) = self._information.tolist()
-            a, d = a + c.tracking_prior, d + c.tracking_prior
-            m0, m1 = self._moment.tolist()
-            det = a * d - b * b       # the closed form of _solve, the same operations
-            self.estimate = np.array([(d * m0 - b * m1) / det, (a * m1 - b * m0) / det])
-        else:
-            self.estimate = _solve(self._information
-                                   + c.tracking_prior * np.eye(self._n_par), self._moment)
+        self.estimate = _solve(self._information, self._moment, c.tracking_prior)
         self._regressor = None
 
     def response(self) -> np.ndarray:
@@ -371,10 +363,20 @@ def stacked_output(constants: UncertaintyThreshold) -> np.ndarray:
     return np.vstack([constants.whitened_output, masked.reshape(-1, system.order)])
 
 
-def _solve(information: np.ndarray, moment: np.ndarray) -> np.ndarray:
-    """information^-1 moment for one (n_par, n_par) or a stack (N, n_par, n_par): closed
-    form for two parameters (numpy's solve costs more than the rest of a step)."""
-    if information.shape[-1] == 2:
+def _solve(information: np.ndarray, moment: np.ndarray, ridge: float) -> np.ndarray:
+    """(information + ridge I)^-1 moment for one (n_par, n_par) or a stack (N, n_par,
+    n_par): closed form for two parameters (numpy's solve costs more than the rest of a
+    step), on Python floats for one (numpy's per-call cost was a third of a supervisor
+    step); the same operations in both, so the node and the batch path agree to the bit."""
+    n_par = information.shape[-1]
+    if n_par == 2 and information.ndim == 2:
+        (a, b), (_, d) = information.tolist()
+        a, d = a + ridge, d + ridge
+        m0, m1 = moment.tolist()
+        det = a * d - b * b
+        return np.array([(d * m0 - b * m1) / det, (a * m1 - b * m0) / det])
+    information = information + ridge * np.eye(n_par)
+    if n_par == 2:
         a, b, d = information[..., 0, 0], information[..., 0, 1], information[..., 1, 1]
         m0, m1 = moment[..., 0], moment[..., 1]
         det = a * d - b * b
@@ -424,7 +426,7 @@ def tracked_estimates(constants: UncertaintyThreshold, output: np.ndarray,
         # information(k) = lambda information(k-1) + phi phi', a first-order recursion
         info = _recursion(gain[start:end], c.tracking_pole, information)
         mom = _recursion(drive[start:end], c.tracking_pole, moment)
-        estimates[start:end] = _solve(info + c.tracking_prior * np.eye(n_par), mom)
+        estimates[start:end] = _solve(info, mom, c.tracking_prior)
         information, moment, estimate = info[-1], mom[-1], estimates[end - 1]
     return estimates
 

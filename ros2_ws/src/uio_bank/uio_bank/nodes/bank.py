@@ -186,8 +186,7 @@ class UioBankNode(Node):
                 arguments = (measured[:p], measured[p:], parts[contract.COMMAND])
             else:
                 arguments = (parts[contract.MEASUREMENT], parts[contract.COMMAND])
-            if self.last_step is not None \
-                    and time_ns - self.last_step[0] > self.sample_time_ns:
+            if self.last_step is not None and time_ns - self.last_step[0] > self.sample_time_ns:
                 self.bridge(time_ns, arguments)
             self.last_step = (time_ns, arguments)
             if self.mr:
@@ -211,9 +210,7 @@ class UioBankNode(Node):
     def bridge(self, time_ns: int, arguments: tuple) -> None:
         """Run the observers over the samples lost before ``time_ns`` (ResidualBank.bridge)."""
         last_ns, before = self.last_step
-        missing = round((time_ns - last_ns) / self.sample_time_ns) - 1
-        if missing < 1:
-            return
+        missing = (time_ns - last_ns) // self.sample_time_ns - 1     # stamps are k Ts
         self.bank.bridge(before, arguments, missing)
         self.bridged['gaps'] += 1
         self.bridged['samples'] += missing
