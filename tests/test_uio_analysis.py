@@ -90,6 +90,21 @@ FREQUENCIES_HZ = np.geomspace(0.01, 499.0, 61)   # ascending: python-control sor
 
 
 @pytest.mark.parametrize('seed', SEEDS)
+def test_frequency_response_is_the_per_frequency_solve_bit_for_bit(seed):
+    """The stacked solve gives exactly the bytes of one solve per frequency (the loop it
+    replaced): the bank's design, and so every golden stream, cannot move."""
+    _, (A, B, C, D) = random_case(seed)
+    z_values = np.exp(2j * np.pi * FREQUENCIES_HZ * SAMPLE_TIME)
+    loop = np.array([D + C @ np.linalg.solve(z * np.eye(A.shape[0]) - A, B)
+                     for z in z_values])
+    assert np.array_equal(frequency_response((A, B, C, D), FREQUENCIES_HZ, SAMPLE_TIME), loop)
+    p, m = D.shape
+    static = frequency_response((np.zeros((0, 0)), np.zeros((0, m)), np.zeros((p, 0)), D),
+                                FREQUENCIES_HZ, SAMPLE_TIME)     # order 0: G = D everywhere
+    assert static.dtype == complex and np.array_equal(static, np.broadcast_to(D, static.shape))
+
+
+@pytest.mark.parametrize('seed', SEEDS)
 def test_frequency_response_equals_python_control(seed):
     _, system = random_case(seed)
     ours = frequency_response(system, FREQUENCIES_HZ, SAMPLE_TIME)

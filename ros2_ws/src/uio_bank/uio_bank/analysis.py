@@ -214,10 +214,13 @@ def frequency_response(system, frequencies_hz: np.ndarray, sample_time: float) -
     A, B, C, D = system
     z_values = np.exp(2j * np.pi * np.asarray(frequencies_hz, float) * sample_time)
     n = A.shape[0]
-    out = np.empty((z_values.size,) + D.shape, complex)
-    for index, z in enumerate(z_values):
-        out[index] = D if n == 0 else D + C @ np.linalg.solve(z * np.eye(n) - A, B)
-    return out
+    if n == 0:
+        return np.broadcast_to(D, (z_values.size,) + D.shape).astype(complex)
+    # one stacked solve for every frequency: the same LAPACK solve per matrix as a loop
+    # (bit-identical, tests/test_uio_analysis.py) at a tenth of the time; the bank's
+    # design makes ~120 of these (0.67 s of its 0.72 s with the loop)
+    pencil = z_values[:, None, None] * np.eye(n) - A
+    return D + C @ np.linalg.solve(pencil, np.broadcast_to(B, (z_values.size,) + B.shape))
 
 
 def dc_gain(system) -> np.ndarray:
