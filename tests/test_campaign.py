@@ -343,12 +343,14 @@ def test_campaign_on_the_cluster_equals_the_runs_one_by_one(cluster, tmp_path, c
 
 # -- interrupted campaigns (the command in a subprocess) --------------------------------
 
+# 96 runs: at the 20-25 runs/s two workers reach here, 48 runs were once all done before
+# the test's Ctrl-C arrived (a fresh-clone CI run under load)
 INTERRUPT_SPEC = """\
 name: interrupt
 scenario: elcentro
 duration_s: 2.0
 bank: robust
-sensor_noise: {seed: {first: 1, count: 12}}
+sensor_noise: {seed: {first: 1, count: 24}}
 faults:
   - {component: [sensor_2, actuator_2], kind: [bias, additive], magnitude: [0.01, 50.0],
      start_s: 1.0}
