@@ -374,9 +374,10 @@ def main() -> int:
             graph.report_death('simulator', simulator.returncode)
             exit_code = 1
         else:
-            # let the last diagnoses arrive before the supervisor is stopped
+            # let the last diagnoses arrive before the supervisor is stopped: until none
+            # of a later sample has come for FINAL_DIAGNOSIS_IDLE_S (at most 1 s)
             deadline = time.monotonic() + 1.0
-            while time.monotonic() < deadline:
+            while time.monotonic() < deadline and not watcher_idle(watcher):
                 executor.spin_once(timeout_sec=0.05)
         cpu = graph.cpu_seconds()
         main_thread_cpu = graph.cpu_seconds(main_thread=True)
@@ -496,6 +497,17 @@ def in_process_topics(n_observers: int, bank_nodes: int, recorder_in_process: bo
     return topics + ([contract.RECORDER_PROGRESS] if recorder_in_process else [])
 
 
+# the supervisor's last diagnoses of a run come within this of each other (it takes its
+# residuals every 5 ms; lockstep ends with it within 100 samples of the plant)
+FINAL_DIAGNOSIS_IDLE_S = 0.3
+
+
+def watcher_idle(watcher) -> bool:
+    """No diagnosis of a later sample for FINAL_DIAGNOSIS_IDLE_S."""
+    return (watcher.reached_at is not None
+            and time.monotonic() - watcher.reached_at > FINAL_DIAGNOSIS_IDLE_S)
+
+
 def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: int,
                         record: bool, measurement_probe: bool = False) -> list[str]:
     """``-p`` values that make the simulator wait for the whole graph, then pace it.
@@ -512,8 +524,10 @@ def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: 
     required = [f'{contract.MEASUREMENT}={listeners}', f'{contract.COMMAND}=1',
                 f'{contract.DIAGNOSIS}=1'] + [f'{topic}=1' for topic in residuals]
     if record:
+        # the recorder announces its progress once each of its readers has matched a
+        # publisher: the readers' side of the match, which the counts above do not see
         required += [f'{contract.STATE}=1', f'{contract.GROUND_ACCELERATION}=1',
-                     f'{contract.FAULT_TRUTH}=1']
+                     f'{contract.FAULT_TRUTH}=1', f'{contract.RECORDER_PROGRESS}=1']
     # lockstep waits for the command of each sample (the plant needs it), and keeps the
     # bank and the supervisor within 500 samples, half their queue depth: no observer falls
     # behind the plant by more, and neither holds up the loop (they are off the command
@@ -536,8 +550,8 @@ def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: 
 
 
 def start_recorder(graph: Graph, bag: Path, ros_args: list[str], topics: list[str]) -> None:
-    graph.start('recorder', executable('sil_bag', 'recorder') + ['-o', str(bag), '--topics',
-                                                                 *topics] + ros_args)
+    graph.start('recorder', executable('sil_bag', 'recorder') + [
+        '-o', str(bag), '--await-publishers', '--topics', *topics] + ros_args)
 
 
 def start_foxglove(graph: Graph, ros_args: list[str], port: int) -> None:
@@ -588,7 +602,7 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
     recorder = None
     if record and recorder_in_process:
         from sil_bag.nodes.recorder import Recorder
-        recorder = Recorder(bag, recorded, overwrite=False)
+        recorder = Recorder(bag, recorded, overwrite=False, await_publishers=True)
         nodes.append(recorder)
     elif record:
         start_recorder(graph, bag, ros_args, recorded)
@@ -642,8 +656,8 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
         running_cpu = {n: c - cpu_at_start[n] for n, c in cpu.items() if n in cpu_at_start}
         running_main_cpu = {n: c - main_cpu_at_start[n] for n, c in main_thread_cpu.items()
                             if n in main_cpu_at_start}
-        deadline = time.monotonic() + 1.0
-        while time.monotonic() < deadline and exit_code is None:
+        deadline = time.monotonic() + 1.0       # the last diagnoses (watcher_idle)
+        while time.monotonic() < deadline and exit_code is None and not watcher_idle(watcher):
             executor.spin_once(timeout_sec=0.05)
     except KeyboardInterrupt:
         print('[run] interrupted')

@@ -37,6 +37,7 @@ class DiagnosisWatcher(Node):
         # the supervisor's last decision on data (not its watchdog's STALE after the end)
         self.last_decision: tuple[float, int, str] | None = None
         self.last_time_s: float | None = None   # latest sample time diagnosed (the run's reach)
+        self.reached_at: float | None = None    # wall (monotonic) when last_time_s last grew
         self.count = 0
         self.measured_at: dict[int, float] = {}
         self.first_measurement_at: float | None = None   # wall (monotonic) of the run's start
@@ -73,7 +74,8 @@ class DiagnosisWatcher(Node):
                 break
             del self.measured_at[oldest]
         time_s = stamp / 1e9
-        self.last_time_s = max(time_s, self.last_time_s or 0.0)
+        if self.last_time_s is None or time_s > self.last_time_s:
+            self.last_time_s, self.reached_at = time_s, time.monotonic()
         for status in msg.status:
             level = level_of(status)
             self.last[status.name] = (level, status.message)

@@ -304,6 +304,41 @@ def test_recorder_exits_1_naming_what_it_dropped(tmp_path, capfd):
     assert 'dropped 20 messages' in err and f'{MEASUREMENT} 20' in err, err
 
 
+def test_recorder_announces_its_progress_only_once_every_topic_has_a_publisher(tmp_path):
+    """--await-publishers (run_sil.py's recorder): /recorder/progress, which the plant waits
+    for before its first sample, appears only when each recorded topic's reader has matched
+    a publisher - the readers' side of the match, which the plant's counts do not see."""
+    from ros_harness import ros_graph, spin_until
+
+    from sil_bag.nodes.recorder import Recorder
+    joint_state = message_class('sensor_msgs/msg/JointState')
+    topics = {MEASUREMENT: 'sensor_msgs/msg/JointState',
+              contract.STATE: 'sensor_msgs/msg/JointState'}
+
+    def spin_for(executor, seconds):
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+
+    with ros_graph() as executor:
+        recorder = Recorder(tmp_path / 'bag', topics, overwrite=False, await_publishers=True)
+        node = rclpy.create_node('await_test_publisher')
+        executor.add_node(recorder)
+        executor.add_node(node)
+        spin_for(executor, 0.5)
+        assert sorted(recorder.unmatched_topics()) == sorted(topics)
+        assert node.count_publishers(contract.RECORDER_PROGRESS) == 0
+        node.create_publisher(joint_state, MEASUREMENT, SAMPLE_QOS)
+        spin_until(executor, lambda: recorder.unmatched_topics() == [contract.STATE], 30)
+        spin_for(executor, 0.5)
+        assert recorder.progress is None
+        assert node.count_publishers(contract.RECORDER_PROGRESS) == 0
+        node.create_publisher(joint_state, contract.STATE, SAMPLE_QOS)
+        spin_until(executor, lambda: node.count_publishers(contract.RECORDER_PROGRESS) == 1, 30)
+        assert recorder.unmatched_topics() == []
+        assert recorder.close() == 0
+
+
 @pytest.mark.parametrize('content', [['notes.txt'], ['metadata.yaml', 'sub/']])
 def test_overwrite_removes_only_a_bag(tmp_path, content):
     target = tmp_path / 'home'

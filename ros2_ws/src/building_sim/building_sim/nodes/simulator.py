@@ -58,7 +58,6 @@ from sil_common.ros import (
 )
 from sil_common.ros_diagnostics import node_updater
 
-LINGER_S = 0.5
 WAIT_REPORT_S = 5.0                 # say what is missing while waiting this long
 PROGRESS_EVERY_SAMPLES = 5000      # a progress line every 5 s of simulated time
 
@@ -328,8 +327,8 @@ def main(args=None):
         state['node'] = SimulatorNode()
         return state['node']
 
-    # linger after the last sample so reliable delivery of the last messages completes
-    code = run_node(factory, args, done=lambda node: node.finished
-                    and time.monotonic() - node.finished_at > LINGER_S)
+    # no linger after the last sample: run_node's flush_publishers waits until every
+    # reader has acknowledged the last messages (a fixed 0.5 s did it before)
+    code = run_node(factory, args, done=lambda node: node.finished)
     node = state.get('node')
     return code or (node.exit_code if node is not None else 0)

@@ -47,6 +47,7 @@ from sil_common.ros_diagnostics import DIAGNOSTICS_READER_QOS, node_updater
 
 DRAIN_IDLE_S = 0.3   # stop this long after the last message once asked to stop
 DRAIN_MAX_S = 5.0    # ...but never later than this
+WAIT_REPORT_S = 5.0  # --await-publishers: say which topics still lack one this often
 # At most one wait for messages per BATCH_PERIOD_S (sil_common.ros.SampleLoop): the ~12
 # messages of each sample arriving meanwhile are taken in one go, and a timer of that
 # period hands them to the writing thread as one batch (one wake-up of that thread, not
@@ -55,8 +56,17 @@ BATCH_PERIOD_S = 0.01
 
 
 class Recorder(Node):
-    def __init__(self, output: Path, topics: list[str] | None, overwrite: bool):
-        """``topics``: contract topic names to record, None for every one but /clock."""
+    def __init__(self, output: Path, topics: list[str] | None, overwrite: bool,
+                 await_publishers: bool = False):
+        """``topics``: contract topic names to record, None for every one but /clock.
+
+        ``await_publishers``: announce progress (create the /recorder/progress publisher,
+        which a lockstep or realtime plant of run_sil.py waits for before its first sample)
+        only once every recorded topic has a publisher matched to this recorder's reader.
+        The plant's own count of its readers is not enough: it is the writer's side of the
+        match, and a reader that has not yet matched the writer drops what it is sent
+        (seen: the first 51 ground accelerations of a lockstep test run lost, its reader
+        matched 1 000 samples late under load, after the writer's history had moved on)."""
         super().__init__('recorder', automatically_declare_parameters_from_overrides=True)
         params = node_parameters(self)
         topics = chosen_topics(topics, bank_size(params))
@@ -64,19 +74,27 @@ class Recorder(Node):
                                per_sample_topics(bank_size(params)) & set(topics))
         self.writer = BagWriter(output, topics, overwrite=overwrite,
                                 qos_depth=SAMPLE_QOS.depth)
+        self.readers = {}
         for topic, msgtype in topics.items():
             qos = DIAGNOSTICS_READER_QOS if topic == health.DIAGNOSTICS_TOPIC else SAMPLE_QOS
-            create_sample_subscription(self, message_class(msgtype), topic,
-                                       partial(self.on_message, topic), qos, raw=True)
+            self.readers[topic] = create_sample_subscription(
+                self, message_class(msgtype), topic, partial(self.on_message, topic), qos,
+                raw=True)
         self.batch: list[tuple[str, int, bytes]] = []   # received, not yet handed to the writer
-        # how far the bag has got, for a lockstep plant to wait on (never recorded itself):
-        # the measurement's latest stamp, else the latest of any per-sample stream
-        self.progress = create_sample_publisher(self, JointState, contract.RECORDER_PROGRESS)
+        # how far the bag has got, for a plant to wait on (never recorded itself): the
+        # measurement's latest stamp, else the latest of any per-sample stream; the
+        # publisher exists once the readers are matched (await_publishers)
+        self.progress = None
         self.progress_ns: int | None = None
+        self.awaiting_since = time.monotonic() if await_publishers else None
+        self.last_wait_report = self.awaiting_since
+        if not await_publishers:
+            self.announce()
         self.create_timer(BATCH_PERIOD_S, self.write_batch,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.stop_requested_at: float | None = None
         self.last_message_at = time.monotonic()
+        self.latest_stamp_ns: dict[str, int] = {}
         self.undecodable = 0
         streams = self.gaps.topics.values()
         self.health = node_updater(
@@ -126,13 +144,40 @@ class Recorder(Node):
                                       f'recorded ({self.undecodable} so far)',
                                       throttle_duration_sec=1.0)
             return
-        self.last_message_at = time.monotonic()
+        # traffic a stop waits to drain: a message of a new sample; not the supervisor's
+        # watchdog repeating its last diagnosis (STALE, the same stamp, every 0.1 s once
+        # data stops: it held every stop to DRAIN_MAX_S)
+        if stamp_ns > self.latest_stamp_ns.get(topic, -1):
+            self.latest_stamp_ns[topic] = stamp_ns
+            self.last_message_at = time.monotonic()
         self.gaps.add(topic, stamp_ns)
         self.batch.append((topic, stamp_ns, data))
+
+    def unmatched_topics(self) -> list[str]:
+        """Recorded topics whose reader has no publisher matched yet (a local-bus
+        subscription, in-process and synchronous, counts as matched)."""
+        return [topic for topic, reader in self.readers.items()
+                if getattr(reader, 'get_publisher_count', lambda: 1)() < 1]
+
+    def announce(self) -> None:
+        self.awaiting_since = None
+        self.progress = create_sample_publisher(self, JointState, contract.RECORDER_PROGRESS)
+
+    def check_publishers(self) -> None:
+        unmatched = self.unmatched_topics()
+        if not unmatched:
+            self.get_logger().info(f'every one of the {len(self.readers)} topics has a '
+                                   f'publisher: announcing {contract.RECORDER_PROGRESS}')
+            self.announce()
+        elif time.monotonic() - self.last_wait_report > WAIT_REPORT_S:
+            self.last_wait_report = time.monotonic()
+            self.get_logger().info(f'still waiting for a publisher on {", ".join(unmatched)}')
 
     def write_batch(self) -> None:
         """Hand the messages received since the last call to the writer, in one go (every
         BATCH_PERIOD_S, and at close)."""
+        if self.awaiting_since is not None:
+            self.check_publishers()
         if not self.batch:
             return
         batch, self.batch = self.batch, []
@@ -150,7 +195,7 @@ class Recorder(Node):
         if latest is None:
             latest = max((g.last_ns for g in streams.values() if g.last_ns is not None),
                          default=None)
-        if latest is not None and latest != self.progress_ns:
+        if latest is not None and latest != self.progress_ns and self.progress is not None:
             self.progress_ns = latest
             self.progress.publish(contract.joint_state(latest, []))
 
@@ -196,6 +241,10 @@ def parse_arguments(argv: list[str]) -> argparse.Namespace:
     parser.add_argument('--overwrite', action='store_true', help='replace an existing bag')
     parser.add_argument('--topics', nargs='+', default=None,
                         help='record only these contract topics (default: all)')
+    parser.add_argument('--await-publishers', action='store_true',
+                        help=f'publish {contract.RECORDER_PROGRESS} (what run_sil.py\'s plant '
+                             'waits for before its first sample) only once every recorded '
+                             'topic has a publisher matched to its reader')
     return parser.parse_args(argv)
 
 
@@ -226,7 +275,8 @@ def main(args=None):
         return 2
 
     def make_recorder() -> Recorder:
-        recorder = Recorder(output, options.topics, options.overwrite)
+        recorder = Recorder(output, options.topics, options.overwrite,
+                            await_publishers=options.await_publishers)
         # On SIGINT/SIGTERM keep spinning until the DDS queues are drained (no message
         # for DRAIN_IDLE_S), so samples already acknowledged to publishers are not lost;
         # these replace run_node's handlers, which would stop the executor at once.

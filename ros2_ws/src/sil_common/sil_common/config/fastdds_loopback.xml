@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS profile of the SIL graph: every socket on the loopback interface.
+  Fast DDS profile of the SIL graph: every socket on the loopback interface, and two
+  timing settings for a quick start and stop (commented where they are set).
 
   Loaded by scripts/env.sh (FASTRTPS_DEFAULT_PROFILES_FILE, the name Fast DDS 2.14 of the
   Jazzy wheels reads; FASTDDS_DEFAULT_PROFILES_FILE for Fast DDS 3). Opt out for a real
@@ -36,6 +37,16 @@
     <participant profile_name="sil_loopback" is_default_profile="true">
       <rtps>
         <builtin>
+          <!-- at start-up, announce this participant every 250 ms for 10 s (Fast DDS: 5
+               times every 100 ms, then every 3 s): the graph's processes start over 1-2 s,
+               and those that missed each other's first announcements waited for the next
+               3 s one (the simulator waited 3.4-3.8 s for its readers, now 1.5-2.3 s) -->
+          <discovery_config>
+            <initialAnnouncements>
+              <count>40</count>
+              <period><sec>0</sec><nanosec>250000000</nanosec></period>
+            </initialAnnouncements>
+          </discovery_config>
           <metatrafficUnicastLocatorList>
             <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
           </metatrafficUnicastLocatorList>
@@ -53,5 +64,15 @@
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
     </participant>
+    <!-- Reliable writers announce what they hold (a heartbeat) every 100 ms instead of
+         Fast DDS's 3 s, so that a node's last samples are acknowledged within that time:
+         the flush at exit (sil_common.ros.flush_publishers) waited 2.0 s for the last
+         /building/fault_truth and 2.6 s for the last /fdi/diagnosis, topics of 10 Hz and
+         less, in a 1 s run (docs/performance.md, "Start and stop") -->
+    <data_writer profile_name="sil_writer" is_default_profile="true">
+      <times>
+        <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
+      </times>
+    </data_writer>
   </profiles>
 </dds>
