@@ -25,8 +25,8 @@ INSTALL = ROOT / 'ros2_ws' / 'install'
 CONTROLLER = INSTALL / 'lqr_controller' / 'lib' / 'lqr_controller' / 'controller'
 # Publishes measurements until 20 commands came back, prints 'ready', then keeps spinning.
 PROBE = '''
-import sys, time
-import rclpy                                   # noqa: E401
+import signal, sys, time                       # noqa: E401
+import rclpy
 from sensor_msgs.msg import JointState
 from sil_common import cdr, contract
 from sil_common.ros import SAMPLE_QOS, make_executor
@@ -46,6 +46,8 @@ while len(got) < 20 and time.monotonic() < deadline:
         publisher.publish(encoder.encode(k * 1_000_000, velocity=[0.0, 0.0, 0.0]))
     executor.spin_once(timeout_sec=0.01)
 print('ready' if len(got) >= 20 else 'no commands', flush=True)
+# exit on the test's SIGTERM (it ignored it: each test waited 10 s for the kill after it)
+signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
 while True:
     executor.spin_once(timeout_sec=0.1)
 '''
@@ -100,6 +102,7 @@ def _graph_sockets(env: dict) -> list[tuple[str, str, int]]:
         time.sleep(0.5)       # discovery traffic has opened every sender by now
         return bound_addresses(controller.pid) + bound_addresses(probe.pid)
     finally:
+        ignored = []
         for process in (controller, probe):
             process.terminate()
             try:
@@ -107,6 +110,8 @@ def _graph_sockets(env: dict) -> list[tuple[str, str, int]]:
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
+                ignored.append(process.args[0])
+        assert not ignored, f'ignored SIGTERM for 10 s: {ignored}'
 
 
 def test_every_socket_of_the_graph_is_on_loopback():
