@@ -12,20 +12,30 @@ load them).
 import dataclasses
 
 import numpy as np
+import pytest
 
 from building_sim.faults import Fault
 from building_sim.scenario import load_scenario
 from fdi_evaluation import closed_loop, fast_chain
+from sil_common.parameters import load_parameters
 
 RTOL = 1e-9     # of each stream's largest absolute value over the record
 
 
 def compiled_chain(params: dict, bank: str | None = None) -> fast_chain.FastChain:
-    """The compiled chain of ``params`` (its own ``uio.bank`` unless ``bank`` is given);
-    each test file holds its chains as module fixtures."""
+    """The compiled chain of ``params`` (its own ``uio.bank`` unless ``bank`` is given)."""
     if bank is not None:
         params = dict(params, **{'uio.bank': bank})
     return fast_chain.FastChain(params, closed_loop.design(params))
+
+
+def chain_fixture(bank: str | None = None):
+    """A module fixture of the shipped parameters' compiled chain (``bank``: as above);
+    each test file holds its own: ``robust = chain_fixture()``."""
+    return pytest.fixture(scope='module')(lambda: compiled_chain(load_parameters(), bank))
+
+
+parameters_fixture = pytest.fixture(scope='module')(load_parameters)
 
 
 def assert_close(fast, reference, what):

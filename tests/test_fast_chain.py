@@ -11,35 +11,20 @@ import numpy as np
 import pytest
 from fast_chain_support import (
     assert_close,
+    chain_fixture,
     compare_runs,
-    compiled_chain,
+    parameters_fixture,
 )
 
 from building_sim.faults import Fault
 from building_sim.scenario import load_scenario, parse_scenario, shipped_scenarios
 from building_sim.simulation import PlantDivergedError
 from fdi_evaluation import closed_loop, fast_chain
-from sil_common.parameters import load_parameters
 
-
-@pytest.fixture(scope='module')
-def params():
-    return load_parameters()
-
-
-@pytest.fixture(scope='module')
-def robust(params):
-    return compiled_chain(params)
-
-
-@pytest.fixture(scope='module')
-def paper(params):
-    return compiled_chain(params, 'paper')
-
-
-@pytest.fixture(scope='module')
-def both(params):
-    return compiled_chain(params, 'both')
+params = parameters_fixture
+robust = chain_fixture()
+paper = chain_fixture('paper')
+both = chain_fixture('both')
 
 
 @pytest.mark.parametrize('name', [name for name in shipped_scenarios()    # the ideal building's

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 from fast_chain_support import (
     assert_same_diagnosis,
+    chain_fixture,
     compare_runs,
-    compiled_chain,
+    parameters_fixture,
     synthetic_record,
     weak_elcentro,
 )
@@ -22,22 +23,10 @@ from fdi_evaluation import closed_loop, fast_chain
 from fdi_evaluation.fast_supervisor import evaluate, supervise_fast
 from fdi_supervisor.evaluation import threshold
 from fdi_supervisor.supervisor import supervise
-from sil_common.parameters import load_parameters
 
-
-@pytest.fixture(scope='module')
-def params():
-    return load_parameters()
-
-
-@pytest.fixture(scope='module')
-def robust(params):
-    return compiled_chain(params)
-
-
-@pytest.fixture(scope='module')
-def both(params):
-    return compiled_chain(params, 'both')
+params = parameters_fixture
+robust = chain_fixture()
+both = chain_fixture('both')
 
 
 @pytest.mark.parametrize(('stiffness_scale', 'damping_scale', 'fault'), [
