@@ -377,7 +377,7 @@ def main() -> int:
             # let the last diagnoses arrive before the supervisor is stopped: until none
             # of a later sample has come for FINAL_DIAGNOSIS_IDLE_S (at most 1 s)
             deadline = time.monotonic() + 1.0
-            while time.monotonic() < deadline and not watcher_idle(watcher):
+            while time.monotonic() < deadline and not watcher.quiet_for(FINAL_DIAGNOSIS_IDLE_S):
                 executor.spin_once(timeout_sec=0.05)
         cpu = graph.cpu_seconds()
         main_thread_cpu = graph.cpu_seconds(main_thread=True)
@@ -500,12 +500,6 @@ def in_process_topics(n_observers: int, bank_nodes: int, recorder_in_process: bo
 # the supervisor's last diagnoses of a run come within this of each other (it takes its
 # residuals every 5 ms; lockstep ends with it within 100 samples of the plant)
 FINAL_DIAGNOSIS_IDLE_S = 0.3
-
-
-def watcher_idle(watcher) -> bool:
-    """No diagnosis of a later sample for FINAL_DIAGNOSIS_IDLE_S."""
-    return (watcher.reached_at is not None
-            and time.monotonic() - watcher.reached_at > FINAL_DIAGNOSIS_IDLE_S)
 
 
 def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: int,
@@ -656,8 +650,9 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
         running_cpu = {n: c - cpu_at_start[n] for n, c in cpu.items() if n in cpu_at_start}
         running_main_cpu = {n: c - main_cpu_at_start[n] for n, c in main_thread_cpu.items()
                             if n in main_cpu_at_start}
-        deadline = time.monotonic() + 1.0       # the last diagnoses (watcher_idle)
-        while time.monotonic() < deadline and exit_code is None and not watcher_idle(watcher):
+        deadline = time.monotonic() + 1.0       # the last diagnoses, as above
+        while (time.monotonic() < deadline and exit_code is None
+               and not watcher.quiet_for(FINAL_DIAGNOSIS_IDLE_S)):
             executor.spin_once(timeout_sec=0.05)
     except KeyboardInterrupt:
         print('[run] interrupted')

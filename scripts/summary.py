@@ -56,6 +56,10 @@ class DiagnosisWatcher(Node):
         except ValueError:
             pass
 
+    def quiet_for(self, seconds: float) -> bool:
+        """No diagnosis of a later sample for ``seconds`` (False before the first)."""
+        return self.reached_at is not None and time.monotonic() - self.reached_at > seconds
+
     def latency_percentiles_ms(self) -> tuple[float, float] | None:
         if not self.latency_s:
             return None

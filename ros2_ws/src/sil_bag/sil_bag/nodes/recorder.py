@@ -45,7 +45,7 @@ from sil_common.ros import (
 )
 from sil_common.ros_diagnostics import DIAGNOSTICS_READER_QOS, node_updater
 
-DRAIN_IDLE_S = 0.3   # stop this long after the last message once asked to stop
+DRAIN_IDLE_S = 0.3   # stop this long after the last message of a new sample once asked to
 DRAIN_MAX_S = 5.0    # ...but never later than this
 WAIT_REPORT_S = 5.0  # --await-publishers: say which topics still lack one this often
 # At most one wait for messages per BATCH_PERIOD_S (sil_common.ros.SampleLoop): the ~12
@@ -86,8 +86,7 @@ class Recorder(Node):
         # publisher exists once the readers are matched (await_publishers)
         self.progress = None
         self.progress_ns: int | None = None
-        self.awaiting_since = time.monotonic() if await_publishers else None
-        self.last_wait_report = self.awaiting_since
+        self.last_wait_report = time.monotonic()
         if not await_publishers:
             self.announce()
         self.create_timer(BATCH_PERIOD_S, self.write_batch,
@@ -160,7 +159,6 @@ class Recorder(Node):
                 if getattr(reader, 'get_publisher_count', lambda: 1)() < 1]
 
     def announce(self) -> None:
-        self.awaiting_since = None
         self.progress = create_sample_publisher(self, JointState, contract.RECORDER_PROGRESS)
 
     def check_publishers(self) -> None:
@@ -176,7 +174,7 @@ class Recorder(Node):
     def write_batch(self) -> None:
         """Hand the messages received since the last call to the writer, in one go (every
         BATCH_PERIOD_S, and at close)."""
-        if self.awaiting_since is not None:
+        if self.progress is None:        # await_publishers, not announced yet
             self.check_publishers()
         if not self.batch:
             return
