@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -47,7 +48,13 @@ def main() -> int:
     from sil_common import contract
     from sil_common.ros import SAMPLE_QOS, make_executor
 
-    rclpy.init()
+    # Ctrl-C ends the loop from here, in the main thread between two spins: with rclpy's
+    # own handler the context was shut down while a take was under way, and one test run
+    # ended in a traceback from take_message instead of a clean exit
+    rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    stop: list[bool] = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
     node = Node('echo_diagnosis')
     last: list = [None]
 
@@ -64,7 +71,7 @@ def main() -> int:
     print(f'listening on {contract.DIAGNOSIS} (domain {os.environ.get("ROS_DOMAIN_ID", "0")}),'
           ' Ctrl-C to stop', file=sys.stderr)
     try:
-        while rclpy.ok():
+        while rclpy.ok() and not stop:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):   # Ctrl-C, either way rclpy takes it
         pass

@@ -583,7 +583,13 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
     ros_args = ['--ros-args', '--params-file', str(params_file)]
     for item in sim_overrides:
         ros_args += ['-p', item]
-    rclpy.init(args=ros_args)
+    # Ctrl-C is taken here, between two spins of the main thread: rclpy's own handler shut
+    # the context down from its signal thread while a node published, a traceback
+    # ("publisher's context is invalid") instead of a closed bag and exit status 130
+    rclpy.init(args=ros_args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    interrupted: list[bool] = []
+    signal.signal(signal.SIGINT, lambda *_: interrupted.append(True))
+    signal.signal(signal.SIGTERM, lambda *_: interrupted.append(True))
     executor = make_executor()
     bus = None
     if local_topics is not None and not isinstance(executor, SampleLoop):
@@ -635,11 +641,11 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
     running_cpu: dict[str, float] = {}
     running_main_cpu: dict[str, float] = {}
     try:
-        while not simulator.started and not recorder_died():
+        while not simulator.started and not recorder_died() and not interrupted:
             executor.spin_once(timeout_sec=0.1)
         start = next_check = time.monotonic()
         cpu_at_start, main_cpu_at_start = cpu_now()
-        while not simulator.finished and exit_code is None:
+        while not simulator.finished and exit_code is None and not interrupted:
             executor.spin_once(timeout_sec=0.1)
             if time.monotonic() > next_check:      # the recorder process: alive?
                 next_check += 0.5
@@ -651,9 +657,11 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
         running_main_cpu = {n: c - main_cpu_at_start[n] for n, c in main_thread_cpu.items()
                             if n in main_cpu_at_start}
         deadline = time.monotonic() + 1.0       # the last diagnoses, as above
-        while (time.monotonic() < deadline and exit_code is None
+        while (time.monotonic() < deadline and exit_code is None and not interrupted
                and not watcher.quiet_for(FINAL_DIAGNOSIS_IDLE_S)):
             executor.spin_once(timeout_sec=0.05)
+        if interrupted:
+            raise KeyboardInterrupt
     except KeyboardInterrupt:
         print('[run] interrupted')
         exit_code = 130

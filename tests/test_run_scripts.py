@@ -76,11 +76,11 @@ def test_run_script_diagnoses_records_and_leaves_nothing_behind(run_files):
     assert 2 in levels                                     # ERROR on sensor_2 is in the bag
 
 
-def start_long_run(run_files) -> tuple[subprocess.Popen, Path, Path]:
+def start_long_run(run_files, *options: str) -> tuple[subprocess.Popen, Path, Path]:
     """A 60 s run script, returned once its simulator is running: (process, params, bag)."""
     params, scenario, bag = run_files(60.0)
     run = subprocess.Popen([sys.executable, str(RUN), '--scenario', str(scenario), '--params',
-                            str(params), '--bag', str(bag)], stdout=subprocess.PIPE,
+                            str(params), '--bag', str(bag), *options], stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
     for line in run.stdout:
         if 'all subscribers up' in line:
@@ -189,8 +189,11 @@ def test_echo_diagnosis_prints_changes_and_stops_cleanly():
     assert echo.returncode == 0 and 'Traceback' not in stderr, stderr
 
 
-def test_ctrl_c_stops_every_node_and_closes_the_bag(run_files):
-    run, params, bag = start_long_run(run_files)
+@pytest.mark.parametrize('options', [[], ['--single-process']], ids=['processes', 'one'])
+def test_ctrl_c_stops_every_node_and_closes_the_bag(run_files, options):
+    """One process too: rclpy's own signal handler used to shut its context down from
+    another thread while a node published (a traceback, no exit status 130)."""
+    run, params, bag = start_long_run(run_files, *options)
     try:
         run.send_signal(signal.SIGINT)
         output, _ = run.communicate(timeout=60)
@@ -198,7 +201,9 @@ def test_ctrl_c_stops_every_node_and_closes_the_bag(run_files):
         if run.poll() is None:
             run.kill()
     assert run.returncode == 130, output
-    assert 'interrupted: stopping every node' in output
+    assert 'Traceback' not in output, output
+    said = '[run] interrupted' if options else '[run] interrupted: stopping every node'
+    assert said in output, output
     assert f'bag: {bag}' in output
     assert_no_process_left(params)
     from sil_bag.reader import read_bag
