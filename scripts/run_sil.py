@@ -666,16 +666,19 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
         print('[run] interrupted')
         exit_code = 130
     finally:
-        for node in reversed(nodes):
-            close = getattr(node, 'close', None)
-            if close is not None and close() and not exit_code:   # the recorder's status
-                exit_code = 1
-            if not recorder_in_process:    # the recorder process acknowledges what it got
-                flush_publishers(node)
-            node.destroy_node()
-        executor.shutdown(timeout_sec=1.0)
-        rclpy.try_shutdown()
-        graph.stop()
+        try:
+            for node in reversed(nodes):
+                close = getattr(node, 'close', None)
+                if close is not None and close() and not exit_code:   # the recorder's status
+                    exit_code = 1
+                if not recorder_in_process:    # the recorder process acknowledges what it got
+                    flush_publishers(node)
+                node.destroy_node()
+            executor.shutdown(timeout_sec=1.0)
+            rclpy.try_shutdown()
+        finally:
+            graph.stop()     # the recorder process, whatever happened here (it outlived a
+            #                  traceback of the Ctrl-C race before)
     if graph.report_exit_statuses() and not exit_code:
         exit_code = 1
     if bus is not None and bus.dropped:     # realtime only: lockstep bounds every lag
