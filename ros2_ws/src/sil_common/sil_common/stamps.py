@@ -32,16 +32,16 @@ from dataclasses import dataclass
 ACCEPT, AHEAD, BEHIND, RESET = 'accept', 'ahead', 'behind', 'reset'
 
 # Defaults for a 1 kHz graph: a forward step of more than 1 s is not a gap of the graph
-# (the supervisor calls 20 missing samples a gap and restarts its evaluation); 10 samples
-# (10 ms) in a row on another timeline are a reset, not a stray publisher.
+# (gaps up to it are bridged by the bank and the supervisor: max_bridged_samples); 10
+# samples (10 ms) in a row on another timeline are a reset, not a stray publisher.
 MAX_JUMP_S = 1.0
+RESET_AFTER_SAMPLES = 10
 
 
 def max_bridged_samples(sample_time_ns: int) -> int:
     """The longest gap (missing samples) the monitor bridges: the guard's jump. Beyond it
     the pairers start a new timeline, and the bank and the supervisor start from rest."""
     return round(MAX_JUMP_S * 1e9 / sample_time_ns)
-RESET_AFTER_SAMPLES = 10
 
 
 @dataclass
