@@ -12,7 +12,10 @@ processes). Targets (docs/performance.md): realtime, every node its own process,
 recorder on: RTF >= 0.99, 0 samples missing, late commands <= 0.5 %, latency p99 <=
 20 ms; lockstep separate processes >= 1.5x, one process + recorder process >= 2.5x, one
 process without a bag >= 5x; eight-process bank lockstep >= 0.5x; node CPU <= 1.0 ms per
-sample. Each one-process configuration (in-process deliveries through DDS, the default)
+sample. The separate-process rows run the default layout, the bank and the supervisor
+in one monitor process (``fdi_supervisor monitor``); beside the main two, ``separate bank,
+supervisor`` runs them in a process each (``--no-monitor-process``, the layout before).
+Each one-process configuration (in-process deliveries through DDS, the default)
 is followed by itself with ``--local-bus`` (``local bus``: the nodes of the process hand
 each other the bytes). The eight-process bank (eight residual topics, the old contract's
 deliveries per sample for the bank's output) runs in the same run as the reference, and
@@ -129,11 +132,17 @@ def main() -> None:
     # the defaults first (lockstep: the monitors niced), then each scheduling and collector
     # lever beside them, side by side
     configurations = [('realtime, 1-node bank', ['--mode', 'realtime']),
+                      # the default's bank and supervisor share the monitor process: beside
+                      # it, each in a process of its own (the layout before)
+                      ('realtime, separate bank, supervisor', ['--mode', 'realtime',
+                                                               '--no-monitor-process']),
                       ('realtime, FIFO loop', ['--mode', 'realtime', '--rt-priority', '10']),
                       ('realtime, monitors nice 10 only', ['--mode', 'realtime',
                                                           '--monitor-nice', '10']),
                       ('realtime, no GC freeze', ['--mode', 'realtime', 'env:SIL_GC_FREEZE=0']),
                       ('lockstep, 1-node bank', ['--mode', 'lockstep']),
+                      ('lockstep, separate bank, supervisor', ['--mode', 'lockstep',
+                                                               '--no-monitor-process']),
                       ('lockstep, FIFO loop', ['--mode', 'lockstep', '--rt-priority', '10']),
                       ('lockstep, no nice', ['--mode', 'lockstep', '--monitor-nice', '0']),
                       ('lockstep, one process', ['--mode', 'lockstep', '--single-process']),

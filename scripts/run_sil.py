@@ -1,13 +1,16 @@
 #!/usr/bin/env python3
-"""Run the SIL graph end to end: every node its own process, the run recorded.
+"""Run the SIL graph end to end: its nodes in processes of their own, the run recorded.
 
     python scripts/run_sil.py [--scenario NAME|FILE] [--mode lockstep|realtime]
-                              [--bank one|eight] [--single-process [--local-bus]]
-                              [--no-record] [--foxglove [PORT]]
+                              [--bank one|eight] [--no-monitor-process]
+                              [--single-process [--local-bus]] [--no-record]
+                              [--foxglove [PORT]]
 
-Starts controller, UIO bank (one node, or eight ``uio_observer`` processes), supervisor
-and recorder with ``ros2 run`` where the ``ros2`` command exists, else the installed
-executables of the same names; all read one parameter file. The simulator starts last and
+Starts controller, the monitor process (the one-node UIO bank and the supervisor, two
+nodes in one process: ``fdi_supervisor monitor``; ``--no-monitor-process``: a process
+each, ``--bank eight``: eight ``uio_observer`` processes and the supervisor) and recorder
+with ``ros2 run`` where the ``ros2`` command exists, else the installed executables of the
+same names; all read one parameter file. The simulator starts last and
 waits until every subscriber is matched. Progress lines come from the simulator; at the
 end (or on Ctrl-C) everything is stopped, and a table of faults injected against faults
 diagnosed is printed with the bag's path. A node that dies stops the run with its name
@@ -187,6 +190,14 @@ def main() -> int:
                              'recorder, bridge), so that the plant and the controller get '
                              f'the CPU first (default: {MONITOR_NICE} in lockstep with separate '
                              'processes and where --rt-priority is refused, else 0)')
+    parser.add_argument('--monitor-process', action=argparse.BooleanOptionalAction,
+                        default=None,
+                        help='the one-node bank and the supervisor in one process '
+                             '(fdi_supervisor monitor; the default with separate processes): '
+                             'they share its DDS readers of the measurement and the command, '
+                             'and the residuals go between them in-process: CPU per sample '
+                             '-0.1..-0.45 ms, lockstep +6-30 %% (docs/performance.md "The '
+                             'monitor process"). --no-monitor-process: a process each')
     parser.add_argument('--params', type=Path, default=None, help='parameter file')
     parser.add_argument('--bag', type=Path, default=None,
                         help='bag directory to write (default bags/<scenario>_<time>)')
@@ -234,6 +245,11 @@ def main() -> int:
         if args.local_bus and not args.single_process:
             raise ValueError('--local-bus: only with --single-process (separate processes '
                              'have no local bus)')
+        if args.monitor_process and (args.single_process or args.bank == 'eight'):
+            raise ValueError('--monitor-process: the one-node bank with separate processes '
+                             'only (not with --single-process or --bank eight)')
+        if args.monitor_process is None:
+            args.monitor_process = args.bank == 'one' and not args.single_process
         scenario_name = args.scenario or params['simulator.scenario']
         scenario = load_scenario(scenario_name)
         # the simulator's own checks (a run shorter than one sample, a fault on a damper
@@ -289,7 +305,8 @@ def main() -> int:
     n_observers = bank_size(params_file)
     bank_nodes = 1 if args.bank == 'one' or args.single_process else n_observers
     sim_overrides = simulator_overrides(scenario_name, args.mode, n_observers, bank_nodes,
-                                        record, measurement_probe=bool(args.stats))
+                                        record, measurement_probe=bool(args.stats),
+                                        monitor_process=args.monitor_process)
     recorded = recorded_topics(n_observers, bank_nodes)
 
     from summary import DiagnosisWatcher, print_summary
@@ -338,7 +355,9 @@ def main() -> int:
         # the lockstep simulator (its lag gate) - uio_bank.nodes.bank.HOLD_PARAMETER
         readers = 1 + (1 if record else 0) + (1 if args.mode == 'lockstep' else 0)
         hold = ['-p', f'hold_until_subscribers:={readers}']
-        if bank_nodes == 1:
+        if args.monitor_process:     # bank + supervisor, their readers shared
+            graph.start('monitor', executable('fdi_supervisor', 'monitor') + ros_args + hold)
+        elif bank_nodes == 1:
             graph.start('uio_bank', executable('uio_bank', 'uio_bank') + ros_args + hold)
         else:
             for i in range(1, bank_nodes + 1):
@@ -346,7 +365,9 @@ def main() -> int:
                             + ros_args + hold + ['-p', f'observer:={i}', '-r',
                                                  f'__node:=uio_observer_{i}'])
         split = [] if bank_nodes == 1 else ['-p', 'supervisor.residual_input:=split']
-        graph.start('supervisor', executable('fdi_supervisor', 'supervisor') + ros_args + split)
+        if not args.monitor_process:
+            graph.start('supervisor', executable('fdi_supervisor', 'supervisor') + ros_args
+                        + split)
         if record:
             start_recorder(graph, bag, ros_args, recorded)
         if args.foxglove is not None:
@@ -503,17 +524,20 @@ FINAL_DIAGNOSIS_IDLE_S = 0.3
 
 
 def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: int,
-                        record: bool, measurement_probe: bool = False) -> list[str]:
+                        record: bool, measurement_probe: bool = False,
+                        monitor_process: bool = False) -> list[str]:
     """``-p`` values that make the simulator wait for the whole graph, then pace it.
 
     ``measurement_probe``: the run script's watcher listens to the measurement too (its
     latency probe, ``--stats``). The counts are subscribers wherever they are: over DDS,
-    or in the one-process graph's local bus (the simulator adds both)."""
+    or in the one-process graph's local bus (the simulator adds both). ``monitor_process``:
+    the bank and the supervisor are one process with one reader of the measurement."""
     from sil_common import contract
     residuals = residual_streams(n_observers, bank_nodes)
     # who listens to the measurement: controller, bank node(s), supervisor, recorder, and
     # the watcher's probe: all of them, else the start might not wait for the recorder
-    listeners = 1 + bank_nodes + 1 + (1 if record else 0) + (1 if measurement_probe else 0)
+    monitors = 1 if monitor_process else bank_nodes + 1
+    listeners = 1 + monitors + (1 if record else 0) + (1 if measurement_probe else 0)
     # topics the simulator does not publish count publishers: the node behind them is up
     required = [f'{contract.MEASUREMENT}={listeners}', f'{contract.COMMAND}=1',
                 f'{contract.DIAGNOSIS}=1'] + [f'{topic}=1' for topic in residuals]

@@ -83,6 +83,17 @@ def bag_statuses(bag, topic):
             for stamp, data in zip(raw.log_time_ns, raw.data, strict=True)]
 
 
+def bag_decisions(recorded) -> list[tuple[bytes, dict]]:
+    """The supervisor's decisions in a bag, in order: (bytes, statuses) of every
+    /fdi/diagnosis message but its wall-clock watchdog's (STALE while no data comes)."""
+    from sil_bag.reader import read_diagnostics
+    from sil_common import contract
+    raw = recorded.raw(contract.DIAGNOSIS)
+    return [(data, statuses) for data, (_, statuses) in zip(raw.data, read_diagnostics(raw),
+                                                           strict=True)
+            if not statuses['fdi'].message.startswith(contract.WATCHDOG_MESSAGES)]
+
+
 def sample_decisions(graph_bag, offline_bag):
     """The /fdi/diagnosis decisions of a graph bag and of the offline bag of the same run,
     as (stamp, [(name, level, message, hardware_id, values)]) lists, the graph's without

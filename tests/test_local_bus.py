@@ -191,12 +191,51 @@ def test_a_publish_while_the_drainer_waits_wakes_it_once():
     assert bus.drain(10) == 3
 
 
+def test_a_fed_topic_reaches_every_subscriber_in_order_with_the_carried_ones():
+    """The monitor process's shape: the measurement fed from DDS to two nodes, the
+    residuals published by one of them to the other."""
+    bus = LocalBus(['/residuals'], depth=1000, fed=['/measurement'])
+    assert bus.feeds('/measurement') and not bus.carries('/measurement')
+    assert bus.carries('/residuals') and not bus.feeds('/residuals')
+    assert bus.topics == ('/residuals',) and bus.fed_topics == ('/measurement',)
+    received = []
+    bus.subscribe('/measurement', lambda d: (received.append(('bank', d)),
+                                             bus.publish('/residuals', b'r' + d)))
+    bus.subscribe('/measurement', lambda d: received.append(('supervisor', d)))
+    bus.subscribe('/residuals', lambda d: received.append(('supervisor', d)))
+    taken = [bytes([k]) for k in range(50)]
+    for k, data in enumerate(taken):
+        # what rclpy may hand a raw subscription: a memoryview, or bytes
+        assert bus.feed('/measurement', memoryview(data) if k % 2 else data) == 2
+    bus.drain(10_000)
+    # the second path: per message the bank, then the supervisor; the residuals the
+    # bank's callbacks publish queue behind every measurement fed before the drain
+    expected = ([e for d in taken for e in (('bank', d), ('supervisor', d))]
+                + [('supervisor', b'r' + d) for d in taken])
+    assert received == expected
+    assert all(type(d) is bytes for _, d in received)
+
+
+def test_a_fed_topic_is_not_published_and_a_carried_one_is_not_fed():
+    bus = LocalBus(['/a'], depth=10, fed=['/f'])
+    failures = [(lambda: bus.publish('/f', b'x'), 'fed from another process'),
+                (lambda: bus.feed('/a', b'x'), 'not fed'),
+                (lambda: bus.feed('/nowhere', b'x'), 'not one of its topics'),
+                (lambda: LocalBus(['/a'], depth=10, fed=['/a']), 'both published'),
+                (lambda: LocalBus([], depth=10, fed=['f']), 'not an absolute')]
+    for action, says in failures:
+        with pytest.raises(ValueError, match=says) as error:
+            action()
+        assert str(error.value).startswith('local bus') and '\n' not in str(error.value)
+    assert bus.feed('/f', b'x') == 0 and bus.pending == 0     # fed, nobody listens here
+
+
 # -- the rclpy glue ---------------------------------------------------------------------
 rclpy = pytest.importorskip('rclpy')
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.subscription import Subscription  # noqa: E402
-from ros_harness import spin_until  # noqa: E402
+from ros_harness import bag_decisions, spin_until  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from sil_common import cdr, contract  # noqa: E402
@@ -270,6 +309,39 @@ def test_in_process_subscribers_get_the_bytes_by_the_bus_and_dds_still_carries_t
     assert local_bus_of() is None and bus.closed  # the next rclpy.init starts without one
 
 
+def test_nodes_of_a_process_share_one_dds_reader_of_a_fed_topic(context):
+    """The monitor process (fdi_supervisor monitor): two nodes take the measurement of
+    another process by one DDS reader; each gets every message once, in order, and the
+    publisher sees one reader."""
+    bus = attach_local_bus([DIAGNOSIS_TOPIC], fed=[TOPIC])
+    bank, supervisor, plant = (rclpy.create_node(f'local_bus_{n}')
+                               for n in ('bank', 'supervisor', 'plant'))
+    context += [bank, supervisor, plant]
+    got = {'bank': [], 'supervisor': []}
+    create_sample_subscription(bank, JointState, TOPIC, got['bank'].append, raw=True)
+    create_sample_subscription(supervisor, JointState, TOPIC, got['supervisor'].append,
+                               raw=True)
+    # one reader, on the first subscriber's node; none on the second
+    assert len(list(bank.subscriptions)) == 1 and list(supervisor.subscriptions) == []
+    assert bus.feeders[TOPIC] is list(bank.subscriptions)[0]
+    # the plant: as if another process (the bus does not carry what it publishes)
+    publisher = create_sample_publisher(plant, JointState, TOPIC)
+    assert not isinstance(publisher, LocalBusPublisher)
+    loop = SampleLoop()
+    for node in (bank, supervisor, plant):
+        loop.add_node(node)
+    spin_until(loop, lambda: publisher.get_subscription_count() == 1)
+    encoder = cdr.JointStateEncoder(['story_1', 'story_2'], n_velocity=2)
+    sent = [encoder.encode(k, velocity=[k * 0.5, -k * 0.25]) for k in range(1, 301)]
+    for data in sent:
+        publisher.publish(data)
+    spin_until(loop, lambda: len(got['supervisor']) >= len(sent))
+    loop.spin_once(timeout_sec=0.05)
+    assert got['bank'] == got['supervisor'] == sent
+    assert publisher.get_subscription_count() == 1
+    loop.shutdown()
+
+
 def test_a_publish_from_another_thread_ends_the_loops_wait(context):
     """The realtime simulator publishes from its own thread: the delivery must not wait
     for the loop's timeout."""
@@ -310,16 +382,6 @@ faults:
 """
 
 
-def decisions(recorded) -> list[tuple[bytes, dict]]:
-    """The supervisor's decisions in a bag, in order: (bytes, statuses) of every
-    /fdi/diagnosis message but its wall-clock watchdog's (STALE while no data comes)."""
-    from sil_bag.reader import read_diagnostics
-    raw = recorded.raw(contract.DIAGNOSIS)
-    return [(data, statuses) for data, (_, statuses) in zip(raw.data, read_diagnostics(raw),
-                                                           strict=True)
-            if not statuses['fdi'].message.startswith(contract.WATCHDOG_MESSAGES)]
-
-
 def test_one_process_with_the_bus_equals_the_run_without_and_the_recorder_gets_it_all(
         tmp_path):
     from sil_bag.reader import read_bag
@@ -352,7 +414,7 @@ def test_one_process_with_the_bus_equals_the_run_without_and_the_recorder_gets_i
         assert len(by_stamp[0]) == len(streams[0]), topic
         assert by_stamp[0] == by_stamp[1], topic
     # the diagnosis: the same decisions, byte for byte and in order
-    decided = {name: decisions(bag) for name, bag in recorded.items()}
+    decided = {name: bag_decisions(bag) for name, bag in recorded.items()}
     assert len(decided['bus']) >= samples // contract.DIAGNOSIS_PERIOD_SAMPLES
     assert [d for d, _ in decided['bus']] == [d for d, _ in decided['dds']]
     # the watcher, its diagnosis by the bus: the first ERROR per component that the bag has

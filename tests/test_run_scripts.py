@@ -10,7 +10,9 @@ import time
 from pathlib import Path
 
 import pytest
+from ros_harness import bag_decisions
 
+from sil_common import contract
 from sil_common.parameters import default_parameter_file
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -112,11 +114,13 @@ def test_a_node_that_dies_stops_the_run(run_files):
 
 
 def test_single_process_run_gives_the_same_samples_as_separate_processes(run_files, tmp_path):
-    """--single-process: same topics, same results - the recorded per-sample streams of a
-    lockstep run are byte-identical to those of the run with one process per node."""
+    """--single-process and the monitor process (the default): same topics, same results -
+    the recorded per-sample streams and decisions of a lockstep run are byte-identical to
+    those of the run with one process per node (--no-monitor-process)."""
     params, scenario, _ = run_files(1.5)
     bags = {}
-    for name, options in (('separate', []), ('single', ['--single-process'])):
+    for name, options in (('separate', ['--no-monitor-process']), ('single', ['--single-process']),
+                          ('monitor', [])):
         bags[name] = tmp_path / f'bag_{name}'
         result = subprocess.run([sys.executable, str(RUN), '--scenario', str(scenario),
                                  '--params', str(params), '--bag', str(bags[name]), *options],
@@ -128,13 +132,18 @@ def test_single_process_run_gives_the_same_samples_as_separate_processes(run_fil
 
     from sil_bag.reader import read_bag
     from sil_bag.topics import per_sample_topics, stamp_ns_of_cdr
-    separate, single = read_bag(bags['separate']), read_bag(bags['single'])
-    assert set(separate.types) == set(single.types)
-    for topic in per_sample_topics(8) & set(separate.types):
-        by_stamp = [{stamp_ns_of_cdr(d): d for d in bag.raw(topic).data}
-                    for bag in (separate, single)]
-        assert len(by_stamp[0]) == 1500, topic
-        assert by_stamp[0] == by_stamp[1], topic
+    recorded = {name: read_bag(bag) for name, bag in bags.items()}
+    separate = recorded['separate']
+    decided = bag_decisions(separate)
+    assert len(decided) >= 1500 // contract.DIAGNOSIS_PERIOD_SAMPLES
+    for name in ('single', 'monitor'):
+        assert set(recorded[name].types) == set(separate.types), name
+        for topic in per_sample_topics(8) & set(separate.types):
+            by_stamp = [{stamp_ns_of_cdr(d): d for d in bag.raw(topic).data}
+                        for bag in (separate, recorded[name])]
+            assert len(by_stamp[0]) == 1500, topic
+            assert by_stamp[0] == by_stamp[1], (name, topic)
+        assert [d for d, _ in bag_decisions(recorded[name])] == [d for d, _ in decided], name
 
 
 def test_echo_diagnosis_prints_changes_and_stops_cleanly():
@@ -210,3 +219,13 @@ def test_ctrl_c_stops_every_node_and_closes_the_bag(run_files, options):
     recorded = read_bag(bag)                     # closed properly: metadata and summary
     assert (bag / 'metadata.yaml').is_file() and not recorded.notes, recorded.notes
     assert len(recorded.raw('/building/measurement')) > 0
+
+
+@pytest.mark.parametrize('option', [['--single-process'], ['--bank', 'eight']])
+def test_the_monitor_process_with_another_layout_is_a_one_line_error(option):
+    result = subprocess.run([sys.executable, str(RUN), '--monitor-process', *option,
+                             '--no-record'], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        'error: --monitor-process: the one-node bank with separate processes only (not with '
+        '--single-process or --bank eight)']

@@ -24,6 +24,7 @@ setup(
     entry_points={
         'console_scripts': [
             'supervisor = fdi_supervisor.nodes.supervisor:main',
+            'monitor = fdi_supervisor.nodes.monitor:main',
         ],
     },
 )

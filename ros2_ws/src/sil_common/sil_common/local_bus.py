@@ -37,6 +37,14 @@ Decisions (the "why" of each behaviour below):
 - **No history.** A subscription gets what is published after it subscribed (no
   transient-local replay): in the graph every subscriber exists before the simulator,
   created last, publishes sample 0, and the others only publish in answer to it.
+- **Fed topics: one DDS reader per process.** A topic published in another process (the
+  measurement and the command, for the monitor process of the bank and the supervisor)
+  can be *fed*: the process keeps one DDS reader of it (``sil_common.ros`` makes it for
+  the first subscriber and ``feed`` publishes what it takes onto the bus), and every
+  subscriber of the process gets the bytes by the bus. Two nodes taking the same topic
+  cost one DDS delivery instead of two (~25-30 us each). Publishing a fed topic from this
+  process is not the bus's business: such a publisher is plain DDS, and the process's own
+  reader takes what it sends like any other.
 - **Threads.** ``publish`` may be called from another thread (the realtime simulator's
   sleep-to-deadline loop): deque appends are atomic. The draining thread sets
   ``sleeping`` before it blocks in a wait and gives a ``waker``; a publish that queues a
@@ -71,16 +79,23 @@ class LocalSubscription:
 class LocalBus:
     """Deliveries of ``topics`` to the subscribers of this process (module docstring)."""
 
-    def __init__(self, topics: Iterable[str], depth: int):
-        topics = list(topics)
-        bad = [t for t in topics if not isinstance(t, str) or not t.startswith('/')]
+    def __init__(self, topics: Iterable[str], depth: int, fed: Iterable[str] = ()):
+        topics, fed = list(topics), list(fed)
+        bad = [t for t in topics + fed if not isinstance(t, str) or not t.startswith('/')]
         if bad:
             raise ValueError(f'local bus: topic {bad[0]!r} is not an absolute topic name')
+        both = set(topics) & set(fed)
+        if both:
+            raise ValueError(f'local bus: {sorted(both)[0]} is both published in this process '
+                             'and fed from another')
         if depth < 1:
             raise ValueError(f'local bus: depth must be at least 1, got {depth}')
         self.depth = depth
         # topic -> its subscriptions, a tuple rebuilt on (un)subscribe: publish iterates it
-        self._subscribers: dict[str, tuple[LocalSubscription, ...]] = dict.fromkeys(topics, ())
+        self._subscribers: dict[str, tuple[LocalSubscription, ...]] = dict.fromkeys(
+            topics + fed, ())
+        self._fed = frozenset(fed)
+        self.feeders: dict[str, object] = {}   # fed topic -> its DDS reader (sil_common.ros)
         self._queue: deque[tuple[LocalSubscription, bytes]] = deque()
         self._limit = depth
         self._draining = False
@@ -92,10 +107,21 @@ class LocalBus:
 
     @property
     def topics(self) -> tuple[str, ...]:
-        return tuple(self._subscribers)
+        """The topics published in this process (fed ones: :attr:`fed_topics`)."""
+        return tuple(t for t in self._subscribers if t not in self._fed)
 
     def carries(self, topic: str) -> bool:
-        return topic in self._subscribers
+        """Published in this process and delivered by the bus (not a fed topic)."""
+        return topic in self._subscribers and topic not in self._fed
+
+    def feeds(self, topic: str) -> bool:
+        """Published elsewhere, taken by one DDS reader of this process, delivered by the
+        bus to every subscriber here."""
+        return topic in self._fed
+
+    @property
+    def fed_topics(self) -> tuple[str, ...]:
+        return tuple(t for t in self._subscribers if t in self._fed)
 
     def subscriber_count(self, topic: str) -> int:
         return len(self._subscribers.get(topic, ()))
@@ -138,8 +164,11 @@ class LocalBus:
     def publish(self, topic: str, data: bytes) -> int:
         """Queue ``data`` for every subscriber of ``topic``; how many deliveries queued."""
         subscribers = self._subscribers.get(topic)
-        if subscribers is None:
+        if subscribers is None or topic in self._fed:
             self._known(topic)
+            if topic in self._fed:
+                raise ValueError(f'local bus: {topic} is fed from another process; its '
+                                 'messages come by feed()')
         if not isinstance(data, bytes):
             raise TypeError(f'local bus: {topic}: publish takes the CDR bytes, got '
                             f'{type(data).__name__}')
@@ -156,6 +185,24 @@ class LocalBus:
             waker = self.waker
             if waker is not None:
                 waker()
+        return len(subscribers)
+
+    def feed(self, topic: str, data) -> int:
+        """What the process's DDS reader of fed ``topic`` took (bytes, or the memoryview
+        rclpy may hand a raw subscription), queued for every subscriber here."""
+        if topic not in self._fed:
+            self._known(topic)
+            raise ValueError(f'local bus: {topic} is not fed from another process')
+        subscribers = self._subscribers[topic]
+        if not subscribers:
+            return 0
+        data = bytes(data)
+        queue = self._queue
+        for subscription in subscribers:
+            if len(queue) >= self._limit:
+                queue.popleft()
+                self.dropped += 1
+            queue.append((subscription, data))
         return len(subscribers)
 
     def drain(self, max_deliveries: int) -> int:

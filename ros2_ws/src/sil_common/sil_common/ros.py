@@ -4,6 +4,7 @@ loop, and the per-sample publishers and subscriptions that take the local bus
 
 from __future__ import annotations
 
+import functools
 import gc
 import os
 import signal
@@ -168,9 +169,11 @@ def make_executor(kind: str | None = None, **options):
 _LOCAL_BUSES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def attach_local_bus(topics: Iterable[str], context=None) -> LocalBus:
+def attach_local_bus(topics: Iterable[str], context=None, fed: Iterable[str] = ()) -> LocalBus:
     """Give ``context`` (default: rclpy's) a :class:`sil_common.local_bus.LocalBus` for
-    ``topics``: the per-sample topics whose every publisher is a node of this process.
+    ``topics``: the per-sample topics whose every publisher is a node of this process;
+    and ``fed``: topics published elsewhere that several nodes of this process take, by
+    one DDS reader (:func:`create_sample_subscription`).
 
     Attach it after ``rclpy.init`` and before creating the nodes: only entities created
     afterwards by :func:`create_sample_publisher` / :func:`create_sample_subscription` use
@@ -182,7 +185,7 @@ def attach_local_bus(topics: Iterable[str], context=None) -> LocalBus:
     context = context or rclpy.get_default_context()
     if context in _LOCAL_BUSES:
         raise ValueError('local bus: this context has one already')
-    bus = LocalBus(topics, depth=SAMPLE_QOS_DEPTH)
+    bus = LocalBus(topics, depth=SAMPLE_QOS_DEPTH, fed=fed)
     _LOCAL_BUSES[context] = bus
 
     def detach() -> None:
@@ -314,11 +317,20 @@ def create_sample_subscription(node: Node, msg_type, topic: str, callback: Calla
     info`` does not list the in-process subscribers of the bus's topics. ``raw`` False:
     the callback gets the message deserialised, as rclpy would hand it (the run script's
     watcher; not per sample).
+
+    A topic the bus *feeds* (published in another process): the first subscriber of the
+    process creates its one DDS reader (on its node, with its QoS, raw), which hands
+    every message it takes to the bus; every subscriber, that first one too, is a bus
+    subscription. The reader lives as long as that node: the nodes of such a process are
+    made and destroyed together (``run_nodes``).
     """
     bus = local_bus_of(node.context)
     if bus is not None:
         name = node.resolve_topic_name(topic)
-        if bus.carries(name):
+        if bus.feeds(name) and name not in bus.feeders:
+            bus.feeders[name] = node.create_subscription(
+                msg_type, topic, functools.partial(bus.feed, name), qos, raw=True)
+        if bus.carries(name) or bus.feeds(name):
             return bus.subscribe(name, callback if raw else _deserialising(callback, msg_type))
     return node.create_subscription(msg_type, topic, callback, qos, raw=raw)
 
@@ -688,46 +700,81 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None,
     the end the node's ``close()`` runs if it has one (a non-zero int it returns is the
     exit status), and its publishers are flushed (:func:`flush_publishers`).
     """
+    return run_nodes([factory], args, done=None if done is None else lambda nodes: done(nodes[0]),
+                     spin=None if spin is None else (
+                         lambda nodes, executor, stop: spin(nodes[0], executor, stop)),
+                     batch_period_s=batch_period_s)
+
+
+def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None,
+              done: Callable[[list[Node]], bool] | None = None,
+              spin: Callable[[list[Node], Any, list], int] | None = None,
+              batch_period_s: float = 0.0, local_topics: Iterable[str] = (),
+              fed_topics: Iterable[str] = ()) -> int:
+    """:func:`run_node` for several nodes in one process, on one executor, made in the
+    order given (``done`` and ``spin`` get the list); ``close()`` and the flush run for
+    each, in the reverse order.
+
+    ``local_topics`` / ``fed_topics`` (either non-empty): the process gets a local bus
+    (:func:`attach_local_bus`) before its nodes are made: the per-sample topics the nodes
+    publish to each other go by it, and the fed ones, which several of them take from
+    another process, come by one DDS reader each. Ignored (every delivery by DDS, with a
+    note) under ``SIL_EXECUTOR=events``, which does not drain the bus.
+    """
     try:
         rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     except RuntimeError as error:     # rclpy's RCLError: e.g. a params file rcl cannot parse
         print(f'error: {str(error).splitlines()[0]}', file=sys.stderr)
         return 2
     status = 0
+    nodes: list[Node] = []
     try:
         stop = []
         signal.signal(signal.SIGINT, lambda *_: stop.append(True))
         signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
         try:
             executor = make_executor(batch_period_s=batch_period_s)
-            node = factory()
-            check_overrides_applied(node, command_line_overrides(
-                list(sys.argv if args is None else args)))
+            local_topics, fed_topics = list(local_topics), list(fed_topics)
+            if (local_topics or fed_topics) and isinstance(executor, SampleLoop):
+                attach_local_bus(local_topics, fed=fed_topics)
+            elif local_topics or fed_topics:
+                print(f'note: {EXECUTOR_VARIABLE}={os.environ.get(EXECUTOR_VARIABLE)}: no '
+                      'local bus, every delivery by DDS', file=sys.stderr)
+            overrides = command_line_overrides(list(sys.argv if args is None else args))
+            for factory in factories:
+                nodes.append(factory())
+                check_overrides_applied(nodes[-1], overrides)
         except (ParameterError, ValueError, OSError) as error:
             print(f'error: {error}', file=sys.stderr)
+            for node in reversed(nodes):
+                node.destroy_node()
             return 2
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
         freeze_start_up_objects()
         profile = _start_profile()
         try:
             if spin is not None:
-                status = spin(node, executor, stop)
+                status = spin(nodes, executor, stop)
             else:
-                while rclpy.ok() and not stop and not (done and done(node)):
+                while rclpy.ok() and not stop and not (done and done(nodes)):
                     executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
-            _save_profile(profile, node.get_name())
-            close = getattr(node, 'close', None)
-            if close is not None:
-                status = close() or status
-            late = flush_publishers(node)
-            if late:
-                print(f'warning: {node.get_name()}: not every subscriber acknowledged the last '
-                      f'samples of {", ".join(late)} within {ACK_TIMEOUT_S:g} s', file=sys.stderr)
+            _save_profile(profile, '+'.join(node.get_name() for node in nodes))
+            for node in reversed(nodes):
+                close = getattr(node, 'close', None)
+                if close is not None:
+                    status = close() or status
+                late = flush_publishers(node)
+                if late:
+                    print(f'warning: {node.get_name()}: not every subscriber acknowledged the '
+                          f'last samples of {", ".join(late)} within {ACK_TIMEOUT_S:g} s',
+                          file=sys.stderr)
             executor.shutdown(timeout_sec=1.0)
-            node.destroy_node()
+            for node in reversed(nodes):
+                node.destroy_node()
     finally:
         rclpy.try_shutdown()
     return status
