@@ -87,9 +87,13 @@ def test_graph_streams_equal_the_offline_chain(building):
     assert np.array_equal(measurement.velocity, sim.measurement)     # bit for bit
     assert np.array_equal(command.effort, sim.command)
     residuals = read_joint_states(bag.raw(contract.RESIDUALS)).velocity
-    expected = offline.residuals.reshape(len(sim.time_s), -1)
-    scale = np.abs(expected).max(axis=0) + 1e-300
-    assert np.all(np.abs(residuals - expected) <= 1e-9 * scale)
+    expected = offline.residuals
+    # to rounding of each observer's own size: an output it decouples is zero but for
+    # rounding of its other outputs' terms (seen: 1e-20 m/s against a column maximum of
+    # 3e-18, where the other columns of that observer reach 0.5 m/s)
+    scale = np.abs(expected).max(axis=(0, 2), keepdims=True) + 1e-300
+    difference = np.abs(residuals.reshape(expected.shape) - expected)
+    assert np.all(difference <= 1e-9 * scale)
 
 
 def test_graph_diagnoses_equal_the_offline_chain(building):

@@ -409,15 +409,14 @@ def test_residuals_and_diagnoses_equal_the_offline_chain(runs):
     scale = np.abs(chain.residuals).max(axis=(0, 2))
     difference = np.abs(rows - chain.residuals)
     assert np.all(difference.max(axis=(0, 2)) <= 1e-9 * scale + 1e-18)
-    def decisions(bag):     # not the wall-clock watchdog's STALE after the run
-        out = []
-        for data in bag.raw(contract.DIAGNOSIS).data:
-            stamp, statuses = cdr.decode_diagnostic_array(data)
-            if not statuses[-1].message.startswith(contract.WATCHDOG_MESSAGES):
-                out.append((stamp, [(s.name, s.level, s.message) for s in statuses]))
-        return out
-    expected = decisions(offline)
-    assert len(expected) > 20 and decisions(graph) == expected
+    # not the wall-clock watchdog's STALE (a graph stalled under load, the run's end) nor
+    # the republish after it (checked there to be the offline decision in force)
+    from ros_harness import sample_decisions
+    node_decisions, expected = sample_decisions(graph, offline)
+
+    def rows(decisions):
+        return [(stamp, [row[:3] for row in statuses]) for stamp, statuses in decisions]
+    assert len(expected) > 20 and rows(node_decisions) == rows(expected)
     truth = [cdr.decode_diagnostic_array(d) for d in graph.raw(contract.FAULT_TRUTH).data]
     assert truth == [cdr.decode_diagnostic_array(d)
                      for d in offline.raw(contract.FAULT_TRUTH).data]

@@ -252,7 +252,7 @@ class Analysis:
     injected: dict[str, tuple[float, float | None]]
     diagnosed: dict[str, float]            # recomputed
     diagnosed_in_bag: dict[str, float]
-    watchdog_repeats: int = 0              # diagnosis messages repeating a stamp: skipped
+    watchdog_messages: int = 0             # the supervisor's wall-clock STALE: not compared
 
 
 def analyze(record: BagRecord, params: Mapping[str, Any], bank=None) -> Analysis:
@@ -282,15 +282,19 @@ def analyze(record: BagRecord, params: Mapping[str, Any], bank=None) -> Analysis
         present = ~np.isnan(recorded[:, o]).any(axis=1)
         if present.any():
             difference[o] = np.max(np.abs(recorded[present, o] - residuals[present, o]))
-    mismatches = compared = repeats = 0
+    mismatches = compared = watchdog = 0
     index = {int(t): k for k, t in enumerate(record.time_ns)}
     last_stamp = -1
     for stamp, statuses in record.diagnosis:
         k = index.get(int(stamp))
-        if stamp <= last_stamp:
-            # same stamp again: the supervisor's wall-clock watchdog (no new sample, e.g.
-            # STALE after the run ended), not a decision on a sample
-            repeats += 1
+        summary = statuses.get(SUMMARY_STATUS)
+        if stamp <= last_stamp or (summary is not None and summary.message.startswith(
+                contract.WATCHDOG_MESSAGES)):
+            # the supervisor's wall-clock watchdog: STALE once no complete sample has come
+            # for its timeout (a graph stalled under load, or the run's end), stamped with
+            # the last sample decided (or again with it): not a decision on a sample, and
+            # nothing the bag's data can reproduce
+            watchdog += 1
             continue
         last_stamp = stamp
         if k is None:
@@ -309,7 +313,7 @@ def analyze(record: BagRecord, params: Mapping[str, Any], bank=None) -> Analysis
             recomputed[name] = first
     return Analysis(record, getattr(bank, 'kind', '?'), bank, residuals, diagnosis, difference,
                     mismatches, compared, fault_onsets(record.fault_truth), recomputed,
-                    first_errors(record.diagnosis), repeats)
+                    first_errors(record.diagnosis), watchdog)
 
 
 def summary_lines(analysis: Analysis) -> list[str]:
@@ -333,8 +337,8 @@ def summary_lines(analysis: Analysis) -> list[str]:
     if analysis.levels_compared:
         lines.append(f'diagnosis levels recomputed vs bag: {analysis.level_mismatches} of '
                      f'{analysis.levels_compared} differ'
-                     + (f' ({analysis.watchdog_repeats} watchdog messages repeating a stamp '
-                        'not compared)' if analysis.watchdog_repeats else ''))
+                     + (f' ({analysis.watchdog_messages} messages of the wall-clock '
+                        'watchdog not compared)' if analysis.watchdog_messages else ''))
     else:
         lines.append('diagnosis levels recomputed vs bag: the bag has no /fdi/diagnosis')
     lines.append(f'{"component":<12} {"injected (s)":>12} {"diagnosed (s)":>13} '
