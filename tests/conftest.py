@@ -8,6 +8,12 @@ import sys
 
 import pytest
 
+from sil_common.blas import pin_blas_kernels
+
+# before numpy loads: the BLAS kernels of every machine with AVX2, so that the golden
+# streams' bits are those of any such machine (sil_common.blas); graph runs inherit it
+pin_blas_kernels()
+
 # Set before rclpy is imported anywhere: each pytest run talks only to itself, and each
 # pytest-xdist worker (gw0, gw1, gw2) of a run gets a domain of its own next to the run's
 # (three workers on two cores: the graph tests spend much of their time waiting).

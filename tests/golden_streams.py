@@ -3,7 +3,9 @@
 The offline chain is bit-identical to the lockstep graph (tested elsewhere), so these
 fingerprints pin the numbers a refactoring must not change. ``python tests/golden_streams.py
 --write`` records them in ``tests/data/golden_streams.json``; ``test_golden_streams.py``
-recomputes and compares them stream by stream.
+recomputes and compares them stream by stream. Both run with the BLAS kernels pinned
+(sil_common.blas.pin_blas_kernels): OpenBLAS's own choice by CPU changed these bits from
+one machine to another.
 """
 
 from __future__ import annotations
@@ -13,7 +15,11 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
+from sil_common.blas import pin_blas_kernels
+
+pin_blas_kernels()     # before numpy loads: the bits of every machine with AVX2 (conftest too)
+
+import numpy as np  # noqa: E402
 
 GOLDEN_FILE = Path(__file__).parent / 'data' / 'golden_streams.json'
 SCENARIOS = ('fault_free', 'paper_sensor_fault', 'paper_actuator_fault', 'paper_sinusoid',

@@ -14,7 +14,7 @@ import sys
 
 import pytest
 
-from sil_common.blas import THREAD_VARIABLES, use_one_blas_thread
+from sil_common.blas import THREAD_VARIABLES, cpu_flags, pin_blas_kernels, use_one_blas_thread
 
 NODE_PACKAGES = ('building_sim', 'lqr_controller', 'uio_bank', 'fdi_supervisor', 'sil_bag')
 
@@ -59,3 +59,42 @@ def test_a_value_in_the_environment_is_kept():
     use_one_blas_thread(environ)
     assert environ == {'OPENBLAS_NUM_THREADS': '4', 'OMP_NUM_THREADS': '1',
                        'MKL_NUM_THREADS': '1'}
+
+
+CPUINFO = '''processor\t: 0
+vendor_id\t: AuthenticAMD
+flags\t\t: fpu sse2 {extra} pni
+processor\t: 1
+flags\t\t: fpu
+'''
+
+
+def test_the_kernels_are_pinned_where_the_cpu_runs_them_and_a_value_set_is_kept():
+    assert cpu_flags(CPUINFO.format(extra='avx2 fma')) == {'fpu', 'sse2', 'avx2', 'fma', 'pni'}
+    environ = {}
+    assert pin_blas_kernels(environ, cpu_flags(CPUINFO.format(extra='avx2 fma')))
+    assert environ == {'OPENBLAS_CORETYPE': 'Haswell'}
+    for extra in ('avx2', 'fma', ''):            # the Haswell kernels need both
+        environ = {}
+        assert not pin_blas_kernels(environ, cpu_flags(CPUINFO.format(extra=extra)))
+        assert environ == {}
+    environ = {'OPENBLAS_CORETYPE': 'Zen'}
+    assert pin_blas_kernels(environ, frozenset())
+    assert environ == {'OPENBLAS_CORETYPE': 'Zen'}
+    assert cpu_flags('no flags here') == frozenset()
+
+
+PINNED_KERNELS = '''
+import {package}
+import os
+print(os.environ.get('OPENBLAS_CORETYPE'))
+'''
+
+
+@pytest.mark.skipif(not pin_blas_kernels({}), reason='the CPU has no AVX2 and FMA')
+@pytest.mark.parametrize('package', [f'{p}.nodes' for p in NODE_PACKAGES] + ['fdi_evaluation'])
+def test_importing_a_package_of_ours_first_pins_the_kernels(package):
+    env = {k: v for k, v in os.environ.items() if k != 'OPENBLAS_CORETYPE'}
+    out = subprocess.run([sys.executable, '-c', PINNED_KERNELS.format(package=package)],
+                         capture_output=True, text=True, env=env, timeout=60, check=True)
+    assert out.stdout.split() == ['Haswell']
