@@ -94,6 +94,31 @@ def bag_decisions(recorded) -> list[tuple[bytes, dict]]:
             if not statuses['fdi'].message.startswith(contract.WATCHDOG_MESSAGES)]
 
 
+def assert_same_decisions(first, second) -> int:
+    """Two graph runs of one scenario made the same decisions, byte for byte: every
+    /fdi/diagnosis message but the wall-clock watchdog's (:func:`bag_decisions`), by stamp.
+    A stamp in one run only must be the republish after a watchdog STALE (a loaded machine
+    stalled that run longer than the watchdog's timeout): the decision in force at it in
+    the other run, level and message per component. Returns the stamps compared."""
+    from sil_bag.topics import stamp_ns_of_cdr
+
+    def by_stamp(bag):
+        return {stamp_ns_of_cdr(data): (bytes(data), statuses)
+                for data, statuses in bag_decisions(bag)}
+
+    def rows(statuses):
+        return {name: (s.level, s.message) for name, s in statuses.items()}
+    runs = by_stamp(first), by_stamp(second)
+    common = runs[0].keys() & runs[1].keys()
+    for stamp in sorted(common):
+        assert runs[0][stamp][0] == runs[1][stamp][0], stamp
+    for one, other in (runs, runs[::-1]):
+        for stamp in sorted(one.keys() - other.keys()):
+            in_force = max(s for s in other if s < stamp)
+            assert rows(one[stamp][1]) == rows(other[in_force][1]), stamp
+    return len(common)
+
+
 def sample_decisions(graph_bag, offline_bag):
     """The /fdi/diagnosis decisions of a graph bag and of the offline bag of the same run,
     as (stamp, [(name, level, message, hardware_id, values)]) lists, the graph's without

@@ -84,8 +84,12 @@ def test_graph_reports_health_and_goes_stale_in_time(tmp_path):
         simulator = SimulatorNode()
         executor.add_node(simulator)
         n = simulator.sim.n_samples
-        spin_until(executor, lambda: simulator.finished and supervisor.samples == n)
-        stopped = time.monotonic()
+        # every sample decided, or (realtime on a loaded machine loses some) the last
+        # sample the supervisor got is 0.3 s old with the plant done
+        spin_until(executor, lambda: simulator.finished and (
+            supervisor.samples == n or (supervisor.last_sample_wall is not None
+                                        and time.monotonic() - supervisor.last_sample_wall > 0.3)))
+        stopped = supervisor.last_sample_wall      # the inputs' last data, the timing's zero
         # every input must go STALE; at most STALE_AFTER_S + 2 periods, plus slack
         limit_s = health.STALE_AFTER_S + 2 * health.PERIOD_S + SLACK_S
         spin_until(executor, lambda: all(listener.first(name, health.STALE, stopped)

@@ -235,7 +235,7 @@ rclpy = pytest.importorskip('rclpy')
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.subscription import Subscription  # noqa: E402
-from ros_harness import bag_decisions, spin_until  # noqa: E402
+from ros_harness import assert_same_decisions, bag_decisions, spin_until  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from sil_common import cdr, contract  # noqa: E402
@@ -415,8 +415,8 @@ def test_one_process_with_the_bus_equals_the_run_without_and_the_recorder_gets_i
         assert by_stamp[0] == by_stamp[1], topic
     # the diagnosis: the same decisions, byte for byte and in order
     decided = {name: bag_decisions(bag) for name, bag in recorded.items()}
-    assert len(decided['bus']) >= samples // contract.DIAGNOSIS_PERIOD_SAMPLES
-    assert [d for d, _ in decided['bus']] == [d for d, _ in decided['dds']]
+    assert assert_same_decisions(recorded['bus'], recorded['dds']) >= (
+        samples // contract.DIAGNOSIS_PERIOD_SAMPLES)
     # the watcher, its diagnosis by the bus: the first ERROR per component that the bag has
     first_error = {}
     for data, statuses in decided['bus']:

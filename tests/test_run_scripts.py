@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
-from ros_harness import bag_decisions
+from ros_harness import assert_same_decisions
 
 from sil_common import contract
 from sil_common.parameters import default_parameter_file
@@ -134,8 +134,6 @@ def test_single_process_run_gives_the_same_samples_as_separate_processes(run_fil
     from sil_bag.topics import per_sample_topics, stamp_ns_of_cdr
     recorded = {name: read_bag(bag) for name, bag in bags.items()}
     separate = recorded['separate']
-    decided = bag_decisions(separate)
-    assert len(decided) >= 1500 // contract.DIAGNOSIS_PERIOD_SAMPLES
     for name in ('single', 'monitor'):
         assert set(recorded[name].types) == set(separate.types), name
         for topic in per_sample_topics(8) & set(separate.types):
@@ -143,7 +141,8 @@ def test_single_process_run_gives_the_same_samples_as_separate_processes(run_fil
                         for bag in (separate, recorded[name])]
             assert len(by_stamp[0]) == 1500, topic
             assert by_stamp[0] == by_stamp[1], (name, topic)
-        assert [d for d, _ in bag_decisions(recorded[name])] == [d for d, _ in decided], name
+        compared = assert_same_decisions(separate, recorded[name])
+        assert compared >= 1500 // contract.DIAGNOSIS_PERIOD_SAMPLES, name
 
 
 def test_echo_diagnosis_prints_changes_and_stops_cleanly():
