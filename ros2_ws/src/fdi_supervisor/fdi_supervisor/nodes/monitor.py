@@ -11,6 +11,10 @@ of the command, whose messages reach both nodes by the process's local bus
 supervisor by the bus too (DDS still carries them to the recorder and everyone else):
 two deliveries per sample instead of five. docs/performance.md "The monitor process".
 
+So this supervisor takes the residuals of its own bank only: a /uio/residuals published by
+another process (a replay of a bag's recorded residuals) does not reach it. To evaluate
+those, run ``fdi_supervisor supervisor`` on its own.
+
 Loop: one SampleLoop, batched as the bank's (``uio_bank.nodes.bank.BATCH_PERIOD_S``, the
 shorter of the two nodes' periods).
 """
