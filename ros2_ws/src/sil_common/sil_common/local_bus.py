@@ -174,12 +174,7 @@ class LocalBus:
                             f'{type(data).__name__}')
         if not subscribers:
             return 0
-        queue = self._queue
-        for subscription in subscribers:
-            if len(queue) >= self._limit:
-                queue.popleft()
-                self.dropped += 1
-            queue.append((subscription, data))
+        self._enqueue(subscribers, data)
         if self.sleeping:
             self.sleeping = False        # one wake-up per wait, not one per publish
             waker = self.waker
@@ -194,16 +189,19 @@ class LocalBus:
             self._known(topic)
             raise ValueError(f'local bus: {topic} is not fed from another process')
         subscribers = self._subscribers[topic]
-        if not subscribers:
-            return 0
-        data = bytes(data)
+        if subscribers:
+            # from the draining thread's own take: no wait to end
+            self._enqueue(subscribers, bytes(data))
+        return len(subscribers)
+
+    def _enqueue(self, subscribers: tuple[LocalSubscription, ...], data: bytes) -> None:
+        """One delivery per subscriber, the oldest queued dropped beyond the bound."""
         queue = self._queue
         for subscription in subscribers:
             if len(queue) >= self._limit:
                 queue.popleft()
                 self.dropped += 1
             queue.append((subscription, data))
-        return len(subscribers)
 
     def drain(self, max_deliveries: int) -> int:
         """Run queued deliveries in order, those their callbacks queue included, at most
