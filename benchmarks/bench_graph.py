@@ -12,9 +12,10 @@ processes). Targets (docs/performance.md): realtime, every node its own process,
 recorder on: RTF >= 0.99, 0 samples missing, late commands <= 0.5 %, latency p99 <=
 20 ms; lockstep separate processes >= 1.5x, one process + recorder process >= 2.5x, one
 process without a bag >= 5x; eight-process bank lockstep >= 0.5x; node CPU <= 1.0 ms per
-sample. The separate-process rows run the default layout, the bank and the supervisor
-in one monitor process (``fdi_supervisor monitor``); beside the main two, ``separate bank,
-supervisor`` runs them in a process each (``--no-monitor-process``, the layout before).
+sample. The separate-process rows run the default layouts: in lockstep the bank and the
+supervisor share one monitor process (``fdi_supervisor monitor``), in realtime they run in
+a process each; beside the main two, the other layout (``monitor process``,
+``separate bank, supervisor``).
 Each one-process configuration (in-process deliveries through DDS, the default)
 is followed by itself with ``--local-bus`` (``local bus``: the nodes of the process hand
 each other the bytes). The eight-process bank (eight residual topics, the old contract's
@@ -132,10 +133,10 @@ def main() -> None:
     # the defaults first (lockstep: the monitors niced), then each scheduling and collector
     # lever beside them, side by side
     configurations = [('realtime, 1-node bank', ['--mode', 'realtime']),
-                      # the default's bank and supervisor share the monitor process: beside
-                      # it, each in a process of its own (the layout before)
-                      ('realtime, separate bank, supervisor', ['--mode', 'realtime',
-                                                               '--no-monitor-process']),
+                      # the bank and the supervisor: a process each in realtime (the
+                      # default), one monitor process in lockstep (the default); beside each,
+                      # the other layout
+                      ('realtime, monitor process', ['--mode', 'realtime', '--monitor-process']),
                       ('realtime, FIFO loop', ['--mode', 'realtime', '--rt-priority', '10']),
                       ('realtime, monitors nice 10 only', ['--mode', 'realtime',
                                                           '--monitor-nice', '10']),

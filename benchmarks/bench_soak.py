@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / 'benchmarks'))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
-NODES = ('simulator', 'controller', 'uio_bank', 'supervisor', 'recorder')
+NODES = ('simulator', 'controller', 'monitor', 'uio_bank', 'supervisor', 'recorder')
 
 
 def node_pids(run_pid: int) -> dict[str, int]:

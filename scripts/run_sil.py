@@ -6,9 +6,10 @@
                               [--single-process [--local-bus]] [--no-record]
                               [--foxglove [PORT]]
 
-Starts controller, the monitor process (the one-node UIO bank and the supervisor, two
-nodes in one process: ``fdi_supervisor monitor``; ``--no-monitor-process``: a process
-each, ``--bank eight``: eight ``uio_observer`` processes and the supervisor) and recorder
+Starts controller, the monitor process in lockstep (the one-node UIO bank and the
+supervisor, two nodes in one process: ``fdi_supervisor monitor``; in realtime or with
+``--no-monitor-process`` a process each, with ``--bank eight`` eight ``uio_observer``
+processes and the supervisor) and recorder
 with ``ros2 run`` where the ``ros2`` command exists, else the installed executables of the
 same names; all read one parameter file. The simulator starts last and
 waits until every subscriber is matched. Progress lines come from the simulator; at the
@@ -195,11 +196,13 @@ def main() -> int:
     parser.add_argument('--monitor-process', action=argparse.BooleanOptionalAction,
                         default=None,
                         help='the one-node bank and the supervisor in one process '
-                             '(fdi_supervisor monitor; the default with separate processes): '
-                             'they share its DDS readers of the measurement and the command, '
-                             'and the residuals go between them in-process: CPU per sample '
-                             '-0.1..-0.45 ms, lockstep +6-30 %% (docs/performance.md "The '
-                             'monitor process"). --no-monitor-process: a process each')
+                             '(fdi_supervisor monitor; the default in lockstep with separate '
+                             'processes): they share its DDS readers of the measurement and '
+                             'the command, and the residuals go between them in-process: CPU '
+                             'per sample -0.1..-0.45 ms, lockstep +6-30 %%. Not the realtime '
+                             'default: a 10-minute realtime soak lost 8 153 residual samples '
+                             'with it, none without (docs/performance.md "The monitor '
+                             'process"). --no-monitor-process: a process each')
     parser.add_argument('--params', type=Path, default=None, help='parameter file')
     parser.add_argument('--bag', type=Path, default=None,
                         help='bag directory to write (default bags/<scenario>_<time>)')
@@ -250,8 +253,6 @@ def main() -> int:
         if args.monitor_process and (args.single_process or args.bank == 'eight'):
             raise ValueError('--monitor-process: the one-node bank with separate processes '
                              'only (not with --single-process or --bank eight)')
-        if args.monitor_process is None:
-            args.monitor_process = args.bank == 'one' and not args.single_process
         scenario_name = args.scenario or params['simulator.scenario']
         scenario = load_scenario(scenario_name)
         # the simulator's own checks (a run shorter than one sample, a fault on a damper
@@ -269,6 +270,15 @@ def main() -> int:
         if args.mode not in ('lockstep', 'realtime'):
             raise ValueError(f'{params_file}: simulator.mode {args.mode!r} is not lockstep or '
                              'realtime')
+        if args.monitor_process is None:
+            # lockstep: the plant waits for its slowest reader, so the graph's CPU per sample
+            # sets the pace, and the monitor process has less (lockstep 0.95-1.06x ->
+            # 1.12-1.24x). Realtime: the monitors must keep up by themselves, and one
+            # thread doing the bank's and the supervisor's work fell more than its 1 000-
+            # sample history behind in a 10-minute soak (8 153 residual samples lost; a
+            # process each: none lost, the two nodes on the two cores at once)
+            args.monitor_process = (args.bank == 'one' and not args.single_process
+                                    and args.mode == 'lockstep')
     except (ScenarioError, ValueError) as error:
         print(f'error: {error}', file=sys.stderr)
         return 2
@@ -329,7 +339,9 @@ def main() -> int:
 
     graph = Graph(log_dir, monitor_nice)
     print(f'[run] scenario {scenario.name}: {scenario.description}')
-    print(f'[run] mode {args.mode}, bank {args.bank}, ROS_DOMAIN_ID '
+    print(f'[run] mode {args.mode}, bank {args.bank}'
+          + (' (with the supervisor: monitor process)' if args.monitor_process else '')
+          + f', ROS_DOMAIN_ID '
           f'{os.environ.get("ROS_DOMAIN_ID", "0")}, logs in {log_dir}')
 
     import rclpy
