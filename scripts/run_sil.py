@@ -2,7 +2,7 @@
 """Run the SIL graph end to end: its nodes in processes of their own, the run recorded.
 
     python scripts/run_sil.py [--scenario NAME|FILE] [--mode lockstep|realtime]
-                              [--bank one|eight] [--no-monitor-process]
+                              [--bank one|eight] [--[no-]monitor-process]
                               [--single-process [--local-bus]] [--no-record]
                               [--foxglove [PORT]]
 
