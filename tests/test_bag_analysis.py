@@ -115,3 +115,29 @@ def test_reading_in_two_processes_gives_the_same_record(closed_loop):
     assert [(s, {n: v.level for n, v in d.items()}) for s, d in one.diagnosis] == \
         [(s, {n: v.level for n, v in d.items()}) for s, d in two.diagnosis]
     assert len(one.fault_truth) == len(two.fault_truth)
+
+
+def test_the_wall_clock_watchdog_s_stale_is_not_compared(closed_loop, tmp_path):
+    """A graph stalled under load: the supervisor's watchdog publishes STALE stamped with a
+    sample no decision was published at (seen at sample 501 of a loaded MR run). Nothing
+    in the bag can reproduce it: counted, not compared as a level mismatch."""
+    path, params, _ = closed_loop
+    bag = read_bag(path)
+    before = analyze(load_record(path), params)
+    stamp_ns = 1_234_000_000                    # between two periodic diagnoses
+    names = [s.name for s in cdr.decode_diagnostic_array(
+        bag.raw(contract.DIAGNOSIS).data[0])[1]]
+    stale = cdr.encode_diagnostic_array(stamp_ns, [
+        contract.Status(name, contract.STALE,
+                        f'{contract.NO_COMPLETE_SAMPLE} for 1.9 s' if name == 'fdi' else 'stale',
+                        name, ()) for name in names])
+    stalled = tmp_path / 'stalled'
+    with BagWriter(stalled, bag.types) as writer:
+        for time_ns, topic, data in iter_time_ordered(bag):
+            writer.write(topic, time_ns, data)
+            if topic == contract.MEASUREMENT and time_ns == stamp_ns:
+                writer.write(contract.DIAGNOSIS, stamp_ns, stale)
+    analysis = analyze(load_record(stalled), params)
+    assert before.watchdog_messages == 0 and analysis.watchdog_messages == 1
+    assert analysis.levels_compared == before.levels_compared > 0
+    assert analysis.level_mismatches == before.level_mismatches == 0
