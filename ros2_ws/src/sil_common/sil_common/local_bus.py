@@ -163,12 +163,12 @@ class LocalBus:
 
     def publish(self, topic: str, data: bytes) -> int:
         """Queue ``data`` for every subscriber of ``topic``; how many deliveries queued."""
+        if topic in self._fed:
+            raise ValueError(f'local bus: {topic} is fed from another process; its messages '
+                             'come by feed()')
         subscribers = self._subscribers.get(topic)
-        if subscribers is None or topic in self._fed:
+        if subscribers is None:
             self._known(topic)
-            if topic in self._fed:
-                raise ValueError(f'local bus: {topic} is fed from another process; its '
-                                 'messages come by feed()')
         if not isinstance(data, bytes):
             raise TypeError(f'local bus: {topic}: publish takes the CDR bytes, got '
                             f'{type(data).__name__}')
