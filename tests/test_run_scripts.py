@@ -78,14 +78,16 @@ def test_run_script_diagnoses_records_and_leaves_nothing_behind(run_files):
     assert 2 in levels                                     # ERROR on sensor_2 is in the bag
 
 
-def start_long_run(run_files, *options: str) -> tuple[subprocess.Popen, Path, Path]:
-    """A 60 s run script, returned once its simulator is running: (process, params, bag)."""
+def start_long_run(run_files, *options: str, until: str = 'all subscribers up'
+                   ) -> tuple[subprocess.Popen, Path, Path]:
+    """A 60 s run script, returned once it has printed a line with ``until`` (default: its
+    simulator is running): (process, params, bag)."""
     params, scenario, bag = run_files(60.0)
     run = subprocess.Popen([sys.executable, str(RUN), '--scenario', str(scenario), '--params',
                             str(params), '--bag', str(bag), *options], stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
     for line in run.stdout:
-        if 'all subscribers up' in line:
+        if until in line:
             break
     return run, params, bag
 
@@ -200,8 +202,11 @@ def test_echo_diagnosis_prints_changes_and_stops_cleanly():
 @pytest.mark.parametrize('options', [[], ['--single-process']], ids=['processes', 'one'])
 def test_ctrl_c_stops_every_node_and_closes_the_bag(run_files, options):
     """One process too: rclpy's own signal handler used to shut its context down from
-    another thread while a node published (a traceback, no exit status 130)."""
-    run, params, bag = start_long_run(run_files, *options)
+    another thread while a node published (a traceback, no exit status 130). Interrupted
+    after the first progress line (5 s simulated): interrupted at "all subscribers up", a
+    loaded machine had not yet scheduled the simulator's first sample when the recorder
+    closed its bag (CI of stop 22: an empty measurement topic)."""
+    run, params, bag = start_long_run(run_files, *options, until='progress: 5.0 of')
     try:
         run.send_signal(signal.SIGINT)
         output, _ = run.communicate(timeout=60)
