@@ -365,9 +365,9 @@ def main() -> int:
     try:
         graph.start('controller', priority + executable('lqr_controller', 'controller')
                     + ros_args)
-        # the bank's first residuals wait for their readers: the supervisor, the recorder,
-        # the lockstep simulator (its lag gate) - uio_bank.nodes.bank.HOLD_PARAMETER
-        readers = 1 + (1 if record else 0) + (1 if args.mode == 'lockstep' else 0)
+        # the bank's first residuals wait for their readers: the supervisor and the
+        # recorder - uio_bank.nodes.bank.HOLD_PARAMETER
+        readers = 1 + (1 if record else 0)
         hold = ['-p', f'hold_until_subscribers:={readers}']
         if args.monitor_process:     # bank + supervisor, their readers shared
             graph.start('monitor', executable('fdi_supervisor', 'monitor') + ros_args + hold)
@@ -561,22 +561,29 @@ def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: 
         required += [f'{contract.STATE}=1', f'{contract.GROUND_ACCELERATION}=1',
                      f'{contract.FAULT_TRUTH}=1', f'{contract.RECORDER_PROGRESS}=1']
     # lockstep waits for the command of each sample (the plant needs it), and keeps the
-    # bank and the supervisor within 500 samples, half their queue depth: no observer falls
+    # supervisor within 500 samples, half the queue depth, and with it the bank, whose
+    # residuals of a sample come before the supervisor's decision on it: no observer falls
     # behind the plant by more, and neither holds up the loop (they are off the command
-    # path; the bank takes its messages in batches, uio_bank.nodes.bank.BATCH_PERIOD_S)
+    # path; the bank takes its messages in batches, uio_bank.nodes.bank.BATCH_PERIOD_S).
+    # The plant does not read the residuals themselves: a delivery per sample (eight with
+    # the eight-node bank) on the command path's process, for a bound the diagnosis (10 Hz)
+    # gives already (docs/performance.md "The lag gate without the residuals")
     lockstep = [contract.COMMAND]
-    lag = [f'{topic}={LOCKSTEP_MAX_LAG_SAMPLES}' for topic in [contract.DIAGNOSIS] + residuals]
-    final = residuals + [f'{contract.DIAGNOSIS}={contract.DIAGNOSIS_PERIOD_SAMPLES - 1}']
+    lag = [f'{contract.DIAGNOSIS}={LOCKSTEP_MAX_LAG_SAMPLES}']
+    final = [f'{contract.DIAGNOSIS}={contract.DIAGNOSIS_PERIOD_SAMPLES - 1}']
     if record:
         # and the recorder within 500 samples of the plant, half the writers' history
-        # (1000): a recorder starved for longer lost samples (docs/performance.md)
+        # (1000): a recorder starved for longer lost samples (docs/performance.md); its
+        # progress counts the residuals too, so the run ends with the last sample's
+        # residuals in the bag
         lag.append(f'{contract.RECORDER_PROGRESS}={LOCKSTEP_MAX_LAG_SAMPLES}')
         final.append(contract.RECORDER_PROGRESS)
     return [f'simulator.scenario:={scenario}', f'simulator.mode:={mode}',
             f"simulator.lockstep_topics:=[{','.join(repr(t) for t in lockstep)}]",
             f"simulator.lockstep_max_lag:=[{','.join(repr(t) for t in lag)}]",
-            # the last sample's residuals, the recorder at it, the supervisor within its
-            # publishing period of it, before the run ends (nothing lost)
+            # the recorder at the last sample (its measurement and residuals in the bag),
+            # the supervisor within its publishing period of it, before the run ends
+            # (nothing lost)
             f"simulator.lockstep_final_topics:=[{','.join(repr(t) for t in final)}]",
             f"simulator.required_subscribers:=[{','.join(repr(r) for r in required)}]"]
 

@@ -339,6 +339,61 @@ def test_recorder_announces_its_progress_only_once_every_topic_has_a_publisher(t
         assert recorder.close() == 0
 
 
+@pytest.mark.parametrize('residual_topics', [[contract.RESIDUALS],
+                                             [contract.residual_topic(1),
+                                              contract.residual_topic(2)]],
+                         ids=['one-node bank', 'eight-node form'])
+def test_recorder_progress_counts_the_residuals_and_never_goes_back(tmp_path, residual_topics):
+    """/recorder/progress, which a lockstep plant gates on and waits for at its last sample:
+    the latest stamp up to which the measurement and every residual stream that has begun
+    are in the bag (the plant does not read the residuals itself); never backwards. The
+    expected stamp is computed here from what was fed, stream by stream."""
+    from rclpy.serialization import serialize_message
+    from ros_harness import ros_graph
+
+    from sil_bag.nodes.recorder import Recorder
+    joint_state = 'sensor_msgs/msg/JointState'
+    topics = {MEASUREMENT: joint_state, contract.STATE: joint_state,
+              **dict.fromkeys(residual_topics, joint_state)}
+    fed: dict[str, int] = {}
+    published: list[int] = []
+
+    def feed(topic, samples):
+        for k in samples:
+            recorder.on_message(topic, serialize_message(
+                contract.joint_state(k * SAMPLE_TIME_NS, [])))
+            fed[topic] = k * SAMPLE_TIME_NS
+        before = recorder.progress_ns
+        recorder.publish_progress()
+        if recorder.progress_ns != before:
+            published.append(recorder.progress_ns)
+
+    def expected():
+        paced = [fed[t] for t in [MEASUREMENT, *residual_topics] if t in fed]
+        return min(paced)
+
+    with ros_graph():
+        recorder = Recorder(tmp_path / 'bag', topics, overwrite=False)
+        assert recorder.progress_stamp_ns() is None
+        feed(MEASUREMENT, range(5))
+        assert recorder.progress_stamp_ns() == expected() == 4 * SAMPLE_TIME_NS
+        feed(residual_topics[0], range(1))           # the bank's first residuals, late
+        assert recorder.progress_stamp_ns() == expected() == 0
+        feed(contract.STATE, range(50))              # not a paced stream
+        feed(residual_topics[0], range(1, 7))
+        feed(MEASUREMENT, range(5, 9))
+        for topic in residual_topics[1:]:
+            feed(topic, range(3))
+        assert recorder.progress_stamp_ns() == expected()
+        for topic in residual_topics:
+            feed(topic, range(max(0, fed[topic] // SAMPLE_TIME_NS + 1), 9))
+        assert recorder.progress_stamp_ns() == expected() == 8 * SAMPLE_TIME_NS
+        assert recorder.close() == 0
+    # strictly increasing: sorted, no stamp twice
+    assert published == sorted(set(published)), published
+    assert published[0] == 4 * SAMPLE_TIME_NS and published[-1] == 8 * SAMPLE_TIME_NS
+
+
 @pytest.mark.parametrize('content', [['notes.txt'], ['metadata.yaml', 'sub/']])
 def test_overwrite_removes_only_a_bag(tmp_path, content):
     target = tmp_path / 'home'

@@ -25,8 +25,9 @@ COMMAND = '/control/command'
 DIAGNOSIS = '/fdi/diagnosis'
 RESET = '/fdi/reset'                # service (std_srvs/srv/Trigger): clear the supervisor's latches
 RESIDUALS = '/uio/residuals'       # one message per sample: every observer's residual
-# the recorder's progress (JointState, no arrays: header.stamp = the latest measurement it
-# has handed to its writer), one per write batch; lockstep paces the plant on it
+# the recorder's progress (JointState, no arrays: header.stamp = the latest stamp up to
+# which the measurement and every residual stream that has begun are handed to its
+# writer), one per write batch; lockstep paces the plant on it and ends at the last sample
 RECORDER_PROGRESS = '/recorder/progress'
 # how the supervisor's wall-clock watchdog STALE messages on /fdi/diagnosis begin, so that
 # tools can tell them from decisions on data

@@ -29,7 +29,13 @@ from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 
-from sil_bag.topics import contract_topics, message_class, per_sample_topics, stamp_ns_of_cdr
+from sil_bag.topics import (
+    contract_topics,
+    message_class,
+    observer_of_topic,
+    per_sample_topics,
+    stamp_ns_of_cdr,
+)
 from sil_bag.writer import BagWriteError, BagWriter, GapCounter
 from sil_common import contract
 from sil_common import diagnostics as health
@@ -186,14 +192,25 @@ class Recorder(Node):
                                     'dropping messages (counted, reported at the end)')
         self.publish_progress()
 
-    def publish_progress(self) -> None:
+    def progress_stamp_ns(self) -> int | None:
+        """How far the bag has got: the latest stamp up to which the measurement and every
+        residual stream that has begun are handed to the writer (the residuals follow the
+        measurement by the bank's batch). A lockstep plant that ends once this reaches its
+        last sample knows the bag holds that sample's residuals too, so it need not read
+        every residual itself (docs/performance.md "The lag gate without the residuals").
+        Without those streams recorded: the latest stamp of any per-sample stream."""
         streams = self.gaps.topics
-        latest = (streams[contract.MEASUREMENT].last_ns if contract.MEASUREMENT in streams
-                  else None)
-        if latest is None:
-            latest = max((g.last_ns for g in streams.values() if g.last_ns is not None),
-                         default=None)
-        if latest is not None and latest != self.progress_ns and self.progress is not None:
+        paced = [g.last_ns for t, g in streams.items()
+                 if (t == contract.MEASUREMENT or is_residual_topic(t)) and g.last_ns is not None]
+        if contract.MEASUREMENT in streams and streams[contract.MEASUREMENT].last_ns is not None:
+            return min(paced)
+        return max((g.last_ns for g in streams.values() if g.last_ns is not None), default=None)
+
+    def publish_progress(self) -> None:
+        latest = self.progress_stamp_ns()
+        # never backwards (a residual stream beginning after the measurement)
+        if latest is not None and self.progress is not None and (
+                self.progress_ns is None or latest > self.progress_ns):
             self.progress_ns = latest
             self.progress.publish(contract.joint_state(latest, []))
 
@@ -225,6 +242,11 @@ class Recorder(Node):
             print(f'warning: recorder: {self.undecodable} messages without a stamp not '
                   'recorded', file=sys.stderr, flush=True)
         return status
+
+
+def is_residual_topic(topic: str) -> bool:
+    """/uio/residuals or one of /uio/residual_1..N."""
+    return topic == contract.RESIDUALS or observer_of_topic(topic) is not None
 
 
 def default_bag_path() -> Path:

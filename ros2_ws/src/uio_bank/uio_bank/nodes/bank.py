@@ -83,7 +83,7 @@ class UioBankNode(Node):
                                                         contract.residual_topic(i))
                                 for i in self.bank.observers]
         # the first residuals wait until the expected readers are matched (run_sil passes
-        # hold_until_subscribers: supervisor, recorder, a lockstep simulator): a writer
+        # hold_until_subscribers: the supervisor and the recorder): a writer
         # that published before matching lost them to the bag (sil_common.ros.HeldPublisher)
         expected = int(params.get(HOLD_PARAMETER, 0))
         if expected < 0:
