@@ -199,10 +199,13 @@ def test_echo_diagnosis_prints_changes_and_stops_cleanly():
     assert echo.returncode == 0 and 'Traceback' not in stderr, stderr
 
 
-@pytest.mark.parametrize('options', [[], ['--single-process']], ids=['processes', 'one'])
+@pytest.mark.parametrize('options', [[], ['--single-process'], ['--mode', 'realtime']],
+                         ids=['processes', 'one', 'realtime'])
 def test_ctrl_c_stops_every_node_and_closes_the_bag(run_files, options):
     """One process too: rclpy's own signal handler used to shut its context down from
-    another thread while a node published (a traceback, no exit status 130). Interrupted
+    another thread while a node published (a traceback, no exit status 130). Realtime too:
+    the simulator's deadline thread published on its destroyed publishers (a traceback
+    echoed from the simulator at every Ctrl-C; it now ends first). Interrupted
     after the first progress line (5 s simulated): interrupted at "all subscribers up", a
     loaded machine had not yet scheduled the simulator's first sample when the recorder
     closed its bag (CI of stop 22: an empty measurement topic)."""
@@ -215,7 +218,8 @@ def test_ctrl_c_stops_every_node_and_closes_the_bag(run_files, options):
             run.kill()
     assert run.returncode == 130, output
     assert 'Traceback' not in output, output
-    said = '[run] interrupted' if options else '[run] interrupted: stopping every node'
+    said = ('[run] interrupted' if '--single-process' in options
+            else '[run] interrupted: stopping every node')
     assert said in output, output
     assert f'bag: {bag}' in output
     assert_no_process_left(params)

@@ -125,3 +125,47 @@ def test_context_shutdown_ends_the_loop(context):
 def test_an_unknown_executor_is_a_one_line_error():
     with pytest.raises(ValueError, match='SIL_EXECUTOR=threads: need one of sample_loop, events'):
         make_executor('threads')
+
+
+def test_a_polled_subscription_is_left_to_its_node_and_taken_in_order(context):
+    """create_sample_subscription(polled=True): the loop neither waits on it nor takes it
+    (its callback never runs in spin_once); take_polled hands over, in this thread, every
+    message that has arrived, in order, at most max_take at a time. A plain subscription
+    of the same node is still the loop's."""
+    from sil_common.ros import create_sample_subscription, take_polled
+    polled_received, loop_received = [], []
+    talker = rclpy.create_node('polled_talker')
+    listener = rclpy.create_node('polled_listener')
+    context += [talker, listener]
+    publisher = talker.create_publisher(JointState, TOPIC, SAMPLE_QOS)
+    other = talker.create_publisher(JointState, TOPIC + '_other', SAMPLE_QOS)
+    polled = create_sample_subscription(listener, JointState, TOPIC, lambda data:
+                                        polled_received.append(cdr.decode_stamp(data)),
+                                        raw=True, polled=True)
+    create_sample_subscription(listener, JointState, TOPIC + '_other', lambda data:
+                               loop_received.append(cdr.decode_stamp(data)), raw=True)
+    loop = SampleLoop()
+    loop.add_node(talker)
+    loop.add_node(listener)
+    spin_until(loop, lambda: publisher.get_subscription_count() >= 1
+               and other.get_subscription_count() >= 1)
+    encoder = cdr.JointStateEncoder(['story_1'], n_velocity=1)
+    for k in range(1, 31):
+        publisher.publish(encoder.encode(k, velocity=[0.0]))
+        other.publish(encoder.encode(k, velocity=[0.0]))
+    spin_until(loop, lambda: len(loop_received) >= 30)
+    for _ in range(5):
+        loop.spin_once(timeout_sec=0.02)
+    assert polled_received == []                 # never the loop's
+    assert loop_received == list(range(1, 31))
+    assert take_polled(polled, max_take=10) == 10
+    assert polled_received == list(range(1, 11))
+    deadline = time.monotonic() + 10
+    while len(polled_received) < 30 and time.monotonic() < deadline:
+        take_polled(polled)
+        time.sleep(0.01)
+    assert polled_received == list(range(1, 31))
+    assert take_polled(polled) == 0              # nothing left
+    plain = [s for s in listener.subscriptions if s is not polled]
+    assert take_polled(plain[0]) == 0            # not polled: the loop's, untouched
+    loop.shutdown()

@@ -256,6 +256,42 @@ def test_realtime_sleeps_to_each_deadline_and_counts_overruns():
     assert clock.now() == pytest.approx(origin + n * TS_S, abs=1e-9)
 
 
+def test_realtime_polls_at_each_deadline_before_it_reads_the_command():
+    """RealtimeDeadlines(poll=...): the plant's own take of the commands that have
+    arrived, once per deadline, after the sleep and before the held command is read - so
+    an answer the poll takes at deadline k counts for deadline k. Here the answers reach
+    the reader (a list) 0.3 Ts after their sample and only the poll moves them to the hold:
+    none is late, and each deadline's command is the answer to the sample before."""
+    n = 200
+    clock = DrivenClock()
+    arrived: list[tuple[int, np.ndarray]] = []
+    clock.deliver = lambda stamp, command: arrived.append((stamp, command))
+    polls: list[float] = []
+
+    def poll():
+        polls.append(clock.now())
+        while arrived:
+            deadlines.hold(*arrived.pop(0))
+
+    deadlines = RealtimeDeadlines(TS_S, 3, now=clock.now, sleep=clock.sleep, poll=poll)
+    origin = clock.now()
+    used = []
+    clock.schedule(origin + 0.3 * TS_S, 0, np.full(3, 1.0))
+    for k, command in enumerate(deadlines.commands(n), start=1):
+        used.append(command)
+        if k < n:
+            clock.schedule(clock.now() + 0.3 * TS_S, k * TS_NS, np.full(3, k + 1.0))
+    assert polls == pytest.approx([origin + k * TS_S for k in range(1, n + 1)], abs=1e-9)
+    for k in range(1, n + 1):
+        np.testing.assert_array_equal(used[k - 1], np.full(3, float(k)), err_msg=f'{k}')
+    assert deadlines.late_commands == 0
+    # without the poll the same answers never reach the hold: every deadline late
+    clock2 = DrivenClock()
+    clock2.deliver = lambda stamp, command: None
+    unpolled = RealtimeDeadlines(TS_S, 3, now=clock2.now, sleep=clock2.sleep)
+    assert len(list(unpolled.commands(n))) == n and unpolled.late_commands == n
+
+
 def test_realtime_keeps_only_the_newest_command():
     deadlines = RealtimeDeadlines(TS_S, 2, now=lambda: 0.0, sleep=lambda s: None)
     deadlines.hold(5 * TS_NS, np.array([5.0, 5.0]))

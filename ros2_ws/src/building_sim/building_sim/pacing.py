@@ -200,7 +200,12 @@ class RealtimeDeadlines:
 
     def __init__(self, sample_time_s: float, n_dampers: int,
                  now: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep):
+                 sleep: Callable[[float], None] = time.sleep,
+                 poll: Callable[[], object] | None = None):
+        """``poll``: called at each deadline before the held command is read, in the
+        deadline thread (the plant takes the commands that have arrived: one wake-up of
+        another thread less between a command's arrival and its use)."""
+        self.poll = poll
         self.period_s = sample_time_s
         self.sample_time_ns = contract.sample_time_ns(sample_time_s)
         self.now = now
@@ -229,6 +234,8 @@ class RealtimeDeadlines:
                 self.sleep(delay)
             elif delay < -self.period_s:
                 self.overruns += 1                # more than a period behind the wall clock
+            if self.poll is not None:
+                self.poll()
             with self.lock:
                 command, stamp = self.command, self.command_ns
             if stamp != (k - 1) * self.sample_time_ns:

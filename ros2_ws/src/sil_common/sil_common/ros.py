@@ -305,8 +305,14 @@ class HeldPublisher:
         return getattr(self.publisher, name)
 
 
+# marks a DDS subscription whose node takes its messages itself (take_polled): the
+# SampleLoop neither waits on it nor takes from it
+POLLED_ATTRIBUTE = 'sil_polled'
+
+
 def create_sample_subscription(node: Node, msg_type, topic: str, callback: Callable,
-                               qos: QoSProfile = SAMPLE_QOS, raw: bool = False):
+                               qos: QoSProfile = SAMPLE_QOS, raw: bool = False,
+                               polled: bool = False):
     """``node.create_subscription``, or, when the node's context has a local bus that
     carries ``topic``, a subscription of that bus and no DDS reader at all.
 
@@ -323,6 +329,14 @@ def create_sample_subscription(node: Node, msg_type, topic: str, callback: Calla
     every message it takes to the bus; every subscriber, that first one too, is a bus
     subscription. The reader lives as long as that node: the nodes of such a process are
     made and destroyed together (``run_nodes``).
+
+    ``polled``: the node takes this DDS reader's messages itself, when it needs them, with
+    :func:`take_polled` from a thread of its own (the realtime plant, at each deadline):
+    :class:`SampleLoop` neither waits on it nor takes from it, so no wake-up of the loop's
+    thread stands between a message's arrival and its use. A bus subscription is not
+    polled: the bus delivers it on the loop's thread as before. Under rclpy's executors
+    (``SIL_EXECUTOR=events``) the executor takes it too; both call the same callback, which
+    must then be thread-safe.
     """
     bus = local_bus_of(node.context)
     if bus is not None:
@@ -332,7 +346,33 @@ def create_sample_subscription(node: Node, msg_type, topic: str, callback: Calla
                 msg_type, topic, functools.partial(bus.feed, name), qos, raw=True)
         if bus.carries(name) or bus.feeds(name):
             return bus.subscribe(name, callback if raw else _deserialising(callback, msg_type))
-    return node.create_subscription(msg_type, topic, callback, qos, raw=raw)
+    subscription = node.create_subscription(msg_type, topic, callback, qos, raw=raw)
+    if polled:
+        setattr(subscription, POLLED_ATTRIBUTE, True)
+    return subscription
+
+
+def take_polled(subscription, max_take: int = SAMPLE_QOS_DEPTH) -> int:
+    """Every message a ``polled`` subscription (:func:`create_sample_subscription`) holds
+    now, at most ``max_take``, each handed to its callback in this thread; how many. Not a
+    polled subscription (a bus one, delivered by the loop): 0. The node or its context
+    going away meanwhile (a stop): the messages taken so far."""
+    if not getattr(subscription, POLLED_ATTRIBUTE, False):
+        return 0
+    from rclpy.exceptions import InvalidHandle
+    taken = 0
+    while taken < max_take:
+        try:
+            with subscription.handle:
+                message = subscription.handle.take_message(subscription.msg_type,
+                                                           subscription.raw)
+        except (InvalidHandle, RuntimeError):     # destroyed, or rcl's context shut down
+            break
+        if message is None:
+            break
+        taken += 1
+        subscription.callback(message[0])      # its exceptions are the caller's
+    return taken
 
 
 def _deserialising(callback: Callable, msg_type) -> Callable[[bytes], object]:
@@ -575,7 +615,9 @@ class SampleLoop:
                 except InvalidHandle:       # destroyed meanwhile
                     pass
             return kept
-        subscriptions = usable(s for n in self._nodes for s in n.subscriptions)
+        # polled ones are their node's to take (take_polled)
+        subscriptions = usable(s for n in self._nodes for s in n.subscriptions
+                               if not getattr(s, POLLED_ATTRIBUTE, False))
         timers = usable(t for n in self._nodes for t in n.timers)
         self._guards = usable(g for n in self._nodes for g in n.guards)
         self._services = usable(s for n in self._nodes for s in n.services)

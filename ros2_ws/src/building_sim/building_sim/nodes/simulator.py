@@ -55,6 +55,7 @@ from sil_common.ros import (
     create_sample_subscription,
     node_parameters,
     run_node,
+    take_polled,
 )
 from sil_common.ros_diagnostics import node_updater
 
@@ -78,7 +79,8 @@ class SimulatorNode(Node):
                                      pacing.lockstep_max_lag, pacing.lockstep_timeout_s,
                                      final_topics=pacing.lockstep_final_topics)
         else:
-            self.realtime = RealtimeDeadlines(self.sim.sample_time_s, m)
+            self.realtime = RealtimeDeadlines(self.sim.sample_time_s, m,
+                                              poll=self.take_commands)
         # MR dampers: the load cells ride in the measurement's effort, the voltages in the
         # command's position (docs/interfaces.md)
         self.measurement_bytes = contract.measurement_encoder(n, m if self.sim.mr else 0)
@@ -95,8 +97,13 @@ class SimulatorNode(Node):
                                                   contract.GROUND_ACCELERATION)
         self.state_pub = create_sample_publisher(self, JointState, contract.STATE)
         self.truth_pub = create_sample_publisher(self, DiagnosticArray, contract.FAULT_TRUTH)
-        create_sample_subscription(self, JointState, contract.COMMAND, self.on_command,
-                                   raw=True)
+        # realtime: the deadline thread takes the commands itself at each deadline
+        # (polled), not the spin loop's thread: a command in the reader by the deadline is
+        # on time, whatever that thread's scheduling (docs/performance.md "The command
+        # taken at the deadline"); lockstep steps on the command's arrival
+        self.command_sub = create_sample_subscription(
+            self, JointState, contract.COMMAND, self.on_command, raw=True,
+            polled=self.realtime is not None)
         # lockstep pacing and lag topics, only their stamps read; realtime never waits for
         # them, so it does not subscribe (no deliveries to pay for)
         if self.gate is not None:
@@ -117,6 +124,8 @@ class SimulatorNode(Node):
 
         self.started = False
         self.finished = False
+        self.stopping = False           # close(): the deadline thread ends at its next step
+        self.realtime_thread: threading.Thread | None = None
         self.exit_code = 0
         self.last_truth: dict[str, bool] = {}
         # /building/state effort at t_k: the force applied over [t_k-1, t_k) (zero at k = 0);
@@ -209,7 +218,8 @@ class SimulatorNode(Node):
         if self.gate is not None:
             self.publish_sample(self.sim.sample())
         else:
-            threading.Thread(target=self.realtime_loop, daemon=True).start()
+            self.realtime_thread = threading.Thread(target=self.realtime_loop, daemon=True)
+            self.realtime_thread.start()
 
     def finish(self) -> None:
         if self.gate is not None:
@@ -243,6 +253,10 @@ class SimulatorNode(Node):
         else:
             self.step(self.gate.command(stamp, command))
 
+    def take_commands(self) -> None:
+        """Realtime, at each deadline: the commands that have arrived (on_command)."""
+        take_polled(self.command_sub)
+
     def on_lockstep(self, topic: str, data: bytes) -> None:
         stamp = self.read_stamp(data)
         if stamp is not None:
@@ -266,9 +280,20 @@ class SimulatorNode(Node):
         commands = self.realtime.commands(self.sim.n_samples)   # deadlines count from now
         self.publish_sample(self.sim.sample())
         for command in commands:
+            if self.stopping:
+                return
             self.step(command)
             if self.finished:
                 return
+
+    def close(self) -> None:
+        """A stop (Ctrl-C, SIGTERM) or the end, before the node is destroyed: the realtime
+        deadline thread ends first. It publishes at 1 kHz; a publish on the destroyed
+        publishers was a traceback at every Ctrl-C of a realtime run."""
+        self.stopping = True
+        thread = self.realtime_thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=2.0)
 
     def step(self, command: np.ndarray | None) -> None:
         """Sample k+1 from sample k and ``command`` (None: the gate still waits), then
