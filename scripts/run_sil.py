@@ -35,13 +35,12 @@ import threading
 import time
 from pathlib import Path
 
-from sil_common.blas import pin_blas_kernels, use_one_blas_thread  # noqa: E402 - before numpy
+from sil_common.blas import configure_node_blas  # noqa: E402 - before numpy
 
 # one BLAS thread and the same BLAS kernels on every machine (sil_common.blas):
 # --single-process runs the nodes in this process, and the node processes inherit the
 # environment
-use_one_blas_thread()
-pin_blas_kernels()
+configure_node_blas()
 
 ROOT = Path(__file__).resolve().parent.parent
 INSTALL = ROOT / 'ros2_ws' / 'install'

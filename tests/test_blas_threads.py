@@ -14,7 +14,13 @@ import sys
 
 import pytest
 
-from sil_common.blas import THREAD_VARIABLES, cpu_flags, pin_blas_kernels, use_one_blas_thread
+from sil_common.blas import (
+    THREAD_VARIABLES,
+    configure_node_blas,
+    cpu_flags,
+    pin_blas_kernels,
+    use_one_blas_thread,
+)
 
 NODE_PACKAGES = ('building_sim', 'lqr_controller', 'uio_bank', 'fdi_supervisor', 'sil_bag')
 
@@ -82,6 +88,13 @@ def test_the_kernels_are_pinned_where_the_cpu_runs_them_and_a_value_set_is_kept(
     assert pin_blas_kernels(environ, frozenset())
     assert environ == {'OPENBLAS_CORETYPE': 'Zen'}
     assert cpu_flags('no flags here') == frozenset()
+
+
+def test_a_node_process_gets_both_one_thread_and_the_kernels_of_this_cpu():
+    environ = {}
+    configure_node_blas(environ)
+    pinned = {'OPENBLAS_CORETYPE': 'Haswell'} if pin_blas_kernels({}) else {}
+    assert environ == dict.fromkeys(THREAD_VARIABLES, '1') | pinned
 
 
 PINNED_KERNELS = '''

@@ -16,9 +16,9 @@ AVX-512 machine (SkylakeX kernels) to an AMD one without AVX-512 (Haswell kernel
 the golden streams (tests/golden_streams.py), which pin those bits, failed on the second.
 Without AVX2 and FMA (the Haswell kernels' instructions) nothing is pinned.
 
-Each ``<package>.nodes`` package calls both on import, so ``ros2 run`` gets them too;
-``scripts/run_sil.py``, ``fdi_evaluation`` and the tests call them too. A value already in
-the environment is kept.
+Each ``<package>.nodes`` package calls both on import (:func:`configure_node_blas`), so
+``ros2 run`` gets them too, and so does ``scripts/run_sil.py``; ``fdi_evaluation`` and the
+tests pin the kernels. A value already in the environment is kept.
 """
 
 from __future__ import annotations
@@ -64,3 +64,9 @@ def pin_blas_kernels(environ: MutableMapping[str, str] = os.environ,
         return False
     environ[CORETYPE_VARIABLE] = PINNED_CORETYPE
     return True
+
+
+def configure_node_blas(environ: MutableMapping[str, str] = os.environ) -> None:
+    """What a node process calls before numpy loads: one BLAS thread, the pinned kernels."""
+    use_one_blas_thread(environ)
+    pin_blas_kernels(environ)

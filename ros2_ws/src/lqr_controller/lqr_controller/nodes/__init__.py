@@ -2,7 +2,6 @@
 
 # before numpy loads: one BLAS thread, the same BLAS kernels on every machine (why:
 # sil_common.blas)
-from sil_common.blas import pin_blas_kernels, use_one_blas_thread
+from sil_common.blas import configure_node_blas
 
-use_one_blas_thread()
-pin_blas_kernels()
+configure_node_blas()
