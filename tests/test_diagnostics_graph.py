@@ -41,7 +41,9 @@ faults:
 """
 INPUTS = ['simulator: command input', 'controller: measurement input', 'uio_bank: inputs',
           'supervisor: inputs', 'recorder: inputs']
-SLACK_S = 0.3    # delivery of the status and the test's own spin
+# delivery of the status, the test's own spin, and the updaters' 1 Hz timers, which fire
+# late when the one executor of six nodes is behind (0.39 s seen on a loaded machine)
+SLACK_S = 1.0
 
 
 class HealthListener(Node):
