@@ -43,7 +43,6 @@ from typing import Any
 
 import numpy as np
 import yaml
-from scipy.optimize import brentq, linprog
 
 from fdi_supervisor.evaluation import (
     EvaluationConstants,
@@ -57,7 +56,7 @@ from fdi_supervisor.evaluation import (
     whitened_energy,
     whitening_matrix,
 )
-from sil_common.parameters import ParameterError, default_parameter_file
+from sil_common.parameters import ParameterError, default_parameter_file, load_yaml
 
 # supervisor.* parameters the calibrated constants depend on: changing one of them makes the
 # constants stale, so they are recorded with the calibration and checked by the supervisor
@@ -200,6 +199,7 @@ def excitation_gains(evaluation: np.ndarray, noise_threshold: float, output_exci
     x, z = x[order], z[order]
     running_min = np.minimum.accumulate(z)
     keep = np.concatenate([[True], z[1:] < running_min[:-1]])
+    from scipy.optimize import linprog  # the calibration's only: ~0.5 s to import in a node
     result = linprog(c=[1.0, 1.0], A_ub=-np.column_stack([x[keep], z[keep]]),
                      b_ub=-np.ones(int(keep.sum())), bounds=[(0, None), (0, None)],
                      method='highs')
@@ -225,6 +225,7 @@ def sequential_limit(degrees_of_freedom: float, scale: float, shift: float,
     upper = 1.0 / (2.0 * n * g)
     low = upper * 1e-12
     high = upper * (1.0 - 1e-15)
+    from scipy.optimize import brentq  # ~0.5 s to import: not at a node's start
     root = brentq(log_mgf, low, high, xtol=1e-14 * upper, rtol=1e-12)
     return float(np.log(1.0 / false_alarm_probability) / root)
 
@@ -433,7 +434,7 @@ def read_calibration_file(path: str | Path) -> Calibration:
     """The calibration in ``path``; a :class:`ParameterError` naming the file if unusable."""
     path = Path(path)
     try:
-        document = yaml.safe_load(path.read_text())
+        document = load_yaml(path.read_text())
     except OSError as error:
         raise ParameterError(f'{path}: cannot read calibration file ({error.strerror}): '
                              f'run `calibrate`') from None

@@ -45,7 +45,7 @@ from functools import cached_property, reduce
 from operator import add
 
 import numpy as np
-from scipy import signal, stats
+from scipy.special import chdtri
 
 # Eigenvalues of a residual covariance below this fraction of the largest are noise-free
 # directions (numerical zero of a decoupled or reduced-order residual).
@@ -339,6 +339,9 @@ def evaluate_segment(constants: EvaluationConstants, residuals: np.ndarray,
     residuals (N, n_obs, p), measurement (N, p), command (N, m) ->
     J (N, n_obs), Th (N, n_obs), e_y (N,), e_u (N,).
     """
+    # here, not at the top: the node steps sample by sample and never needs scipy.signal,
+    # which costs a process ~0.75 s to import
+    from scipy import signal
     c = constants
     energy = whitened_energy(c, residuals)
     window_sum = signal.lfilter(np.ones(c.window_samples), [1.0], energy, axis=0)
@@ -385,7 +388,7 @@ def chi2_noise_threshold(degrees_of_freedom: float, false_alarm_probability: flo
         raise ValueError('false_alarm_probability must lie in (0, 1)')
     nu = float(degrees_of_freedom)
     scale = 1.0 / nu if scale is None else scale
-    return float(np.sqrt(scale * stats.chi2.isf(false_alarm_probability, nu) + shift))
+    return float(np.sqrt(scale * chdtri(nu, false_alarm_probability) + shift))
 
 
 def moment_matched_chi2(squared_evaluation: np.ndarray) -> tuple[float, float, float]:
@@ -401,6 +404,7 @@ def moment_matched_chi2(squared_evaluation: np.ndarray) -> tuple[float, float, f
     mean, variance = float(values.mean()), float(values.var())
     if not mean > 0 or not variance > 0:
         raise ValueError('fault-free evaluation has no noise: cannot calibrate a threshold')
+    from scipy import stats  # the calibration's only: ~0.6 s to import in a node
     skewness = float(stats.skew(values))
     if not skewness > 0:
         nu = 2 * mean ** 2 / variance

@@ -63,7 +63,6 @@ from typing import Any
 
 import numpy as np
 from scipy.linalg import block_diag, expm
-from scipy.signal import lfilter
 
 from sil_common.arrays import gap_inputs
 from sil_common.model import BuildingModel, load_model
@@ -434,6 +433,9 @@ def tracked_estimates(constants: UncertaintyThreshold, output: np.ndarray,
 def _recursion(drive: np.ndarray, pole: float, initial: np.ndarray) -> np.ndarray:
     """x(k) = pole x(k-1) + drive(k) from x(-1) = initial, along axis 0 (the same
     operations as the per-sample update)."""
+    # here, not at the top: the node's per-sample path never needs scipy.signal, which
+    # costs a process ~0.75 s to import
+    from scipy.signal import lfilter
     flat = drive.reshape(drive.shape[0], -1)
     state = (pole * np.ravel(initial))[None, :]
     out = lfilter([1.0], [1.0, -pole], flat, axis=0, zi=state)[0]

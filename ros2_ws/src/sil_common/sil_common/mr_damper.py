@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from sil_common.parameters import ParameterError, get_float, get_str
+from sil_common.parameters import ParameterError, get_float, get_str, load_yaml
 
 # parameters that carry a force: multiplied by the force scale (z, y and x0 are lengths)
 ACTUATORS = ('ideal', 'mr')   # building.actuator: ideal force sources, or MR dampers
@@ -111,7 +111,7 @@ def published_parameters(model: str | Path = 'spencer1997') -> MrDamperParameter
     if path.suffix not in ('.yaml', '.yml'):
         path = Path(str(resources.files('sil_common') / 'data' / f'mr_damper_{model}.yaml'))
     try:
-        document = yaml.safe_load(path.read_text())
+        document = load_yaml(path.read_text())
     except OSError as error:
         raise DamperModelError(f'{path}: cannot read damper model ({error.strerror})') from None
     except yaml.YAMLError as error:

@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import solve_discrete_are
-from scipy.signal import place_poles
 
 from uio_bank.analysis import (
     RANK_TOL,
@@ -129,6 +128,9 @@ def _riccati_gain(A_o, C_o, process_weight, noise_weight):
 
 
 def _placed_gain(A_o, C_o, bandwidth_rad_s, sample_time):
+    # here, not at the top: scipy.signal costs a process ~0.75 s to import, and the
+    # default K1 (riccati) does not need it
+    from scipy.signal import place_poles
     n = A_o.shape[0]
     poles = np.exp(-bandwidth_rad_s * (1 + 0.1 * np.arange(n)) * sample_time)
     try:

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import block_diag, schur
-from scipy.signal import lfilter
 
 from sil_common.arrays import all_finite, gap_inputs
 from uio_bank.bank import BankDesign
@@ -181,6 +180,9 @@ def _run_generator(generator, w: np.ndarray) -> np.ndarray:
     amplify rounding by ~1/((1 - |z|) angle) for poles near 1). The state at k is built
     from samples < k (``xi(0) = 0``).
     """
+    # here, not at the top: the nodes step sample by sample and never need scipy.signal,
+    # which costs a process ~0.75 s to import
+    from scipy.signal import lfilter
     prepared = _prepare(generator)
     wt = np.ascontiguousarray(w.T)
     out = prepared.feedthrough @ wt

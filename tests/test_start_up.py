@@ -1,0 +1,104 @@
+"""What a node pays at start: no module it does not use at run time, and the parameter files
+parsed by libyaml.
+
+scipy.signal (with scipy.stats, which it imports) costs a process ~0.75 s of CPU to import
+and scipy.optimize ~0.4 s; the nodes step sample by sample and need neither (the batch
+paths and the calibration import them where they are called). Each node is built in a
+fresh interpreter from the shipped parameter file, so an import that comes back at the
+top of a module fails here. The loader is checked against PyYAML's pure-Python one on
+every YAML file the packages ship.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from scipy import stats
+
+from fdi_supervisor.evaluation import chi2_noise_threshold
+from sil_common.parameters import default_parameter_file, load_yaml
+
+HEAVY = ('scipy.signal', 'scipy.stats', 'scipy.optimize')
+ROOT = Path(__file__).resolve().parent.parent
+MR_PARAMS = default_parameter_file().with_name('sil_params_mr.yaml')
+# (module, node class, extra --ros-args): every node of the 1 kHz graph and the eight-node form
+NODES = [
+    ('building_sim.nodes.simulator', 'SimulatorNode', []),
+    ('lqr_controller.nodes.controller', 'ControllerNode', []),
+    ('uio_bank.nodes.bank', 'UioBankNode', []),
+    ('uio_bank.nodes.observer', 'UioObserverNode', ['-p', 'observer:=3']),
+    ('fdi_supervisor.nodes.supervisor', 'SupervisorNode', []),
+    # MR dampers: the extended design and the damper model
+    ('fdi_supervisor.nodes.supervisor', 'SupervisorNode', ['--params-file', str(MR_PARAMS)]),
+    ('building_sim.nodes.simulator', 'SimulatorNode', ['--params-file', str(MR_PARAMS)]),
+]
+IDS = ['simulator', 'controller', 'bank', 'observer', 'supervisor', 'supervisor_mr',
+       'simulator_mr']
+BUILD = f"""
+import json, sys
+import rclpy
+module = __import__(sys.argv[1], fromlist=[sys.argv[2]])
+rclpy.init(args=['--ros-args', '--params-file', sys.argv[3], *sys.argv[4:]])
+node = getattr(module, sys.argv[2])()
+print(json.dumps(sorted(name for name in sys.modules if name in {set(HEAVY)!r})))
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+@pytest.mark.parametrize('module, node_class, extra', NODES, ids=IDS)
+def test_a_node_starts_without_scipy_signal_stats_or_optimize(module, node_class, extra):
+    environment = dict(os.environ, ROS_DOMAIN_ID=str(os.getpid() % 100 + 101))
+    done = subprocess.run(
+        [sys.executable, '-c', BUILD, module, node_class, str(default_parameter_file()),
+         *extra], capture_output=True, text=True, timeout=60, env=environment)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout.splitlines()[-1]) == []
+
+
+def test_the_monitor_process_imports_none_of_them():
+    done = subprocess.run(
+        [sys.executable, '-c', 'import sys, json, fdi_supervisor.nodes.monitor; '
+         f'print(json.dumps(sorted(n for n in sys.modules if n in {set(HEAVY)!r})))'],
+        capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout) == []
+
+
+def shipped_yaml_files() -> list[Path]:
+    files = sorted((ROOT / 'ros2_ws' / 'src').glob('*/*/**/*.yaml'))
+    return [f for f in files if '/build/' not in str(f)]
+
+
+def test_load_yaml_reads_every_shipped_file_as_pyyaml_does():
+    files = shipped_yaml_files()
+    assert len(files) >= 10     # parameter, calibration, scenario and damper files
+    for path in files:
+        text = path.read_text()
+        assert load_yaml(text) == yaml.load(text, Loader=yaml.SafeLoader), path
+
+
+@pytest.mark.parametrize('text', ['a: [1\n', 'a: b: c\n', 'a:\n\t- 1\n', '{a: 1',
+                                  '!!python/object:os.system ls\n'])
+def test_load_yaml_refuses_what_safe_load_refuses(text):
+    with pytest.raises(yaml.YAMLError):
+        yaml.load(text, Loader=yaml.SafeLoader)
+    with pytest.raises(yaml.YAMLError):
+        load_yaml(text)
+
+
+def test_the_chi2_threshold_is_scipy_stats_isf_to_the_bit():
+    # chdtri is what scipy.stats.chi2.isf calls; the node uses it without importing stats
+    for alpha in (0.2, 1e-2, 1e-3, 1e-5, 1e-9):
+        for nu in (1.0, 2.5, 24.0, 101.3, 3000.0):
+            for scale, shift in ((None, 0.0), (0.013, 0.2)):
+                expected = np.sqrt((1 / nu if scale is None else scale)
+                                   * stats.chi2.isf(alpha, nu) + shift)
+                assert chi2_noise_threshold(nu, alpha, scale, shift) == expected
