@@ -499,10 +499,8 @@ def realtime_prefix(priority: int) -> list[str]:
 def bank_size(params_file: Path) -> int:
     """Observers of the bank of the parameter file's building (m + p + 2)."""
     from sil_common import contract
-    from sil_common.model import load_model
     from sil_common.parameters import load_parameters
-    _, model = load_model(load_parameters(params_file))
-    return contract.n_observers(model.n_inputs, model.n_outputs)
+    return contract.bank_size(load_parameters(params_file))
 
 
 def residual_streams(n_observers: int, bank_nodes: int) -> list[str]:

@@ -3,10 +3,11 @@ parsed by libyaml.
 
 scipy.signal (with scipy.stats, which it imports) costs a process ~0.75 s of CPU to import
 and scipy.optimize ~0.4 s; the nodes step sample by sample and need neither (the batch
-paths and the calibration import them where they are called). Each node is built in a
-fresh interpreter from the shipped parameter file, so an import that comes back at the
-top of a module fails here. The loader is checked against PyYAML's pure-Python one on
-every YAML file the packages ship.
+paths and the calibration import them where they are called). The recorder needs no scipy
+at all (~0.3 s): the bank's size comes from the building's sizes, not its discretisation.
+Each node is built in a fresh interpreter from the shipped parameter file, so an import
+that comes back at the top of a module fails here. The loader is checked against PyYAML's
+pure-Python one on every YAML file the packages ship.
 """
 
 from __future__ import annotations
@@ -20,10 +21,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from building_variants import FIVE_STORY, TWO_STORY
 from scipy import stats
 
 from fdi_supervisor.evaluation import chi2_noise_threshold
-from sil_common.parameters import default_parameter_file, load_yaml
+from sil_common import contract
+from sil_common.model import load_model
+from sil_common.parameters import default_parameter_file, load_parameters, load_yaml
 
 HEAVY = ('scipy.signal', 'scipy.stats', 'scipy.optimize')
 ROOT = Path(__file__).resolve().parent.parent
@@ -70,6 +74,35 @@ def test_the_monitor_process_imports_none_of_them():
         capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout) == []
+
+
+def test_the_recorder_starts_without_scipy(tmp_path):
+    build = f"""
+import json, sys
+import rclpy
+from pathlib import Path
+from sil_bag.nodes.recorder import Recorder
+rclpy.init(args=['--ros-args', '--params-file', {str(default_parameter_file())!r}])
+recorder = Recorder(Path({str(tmp_path / 'bag')!r}), None, overwrite=False)
+loaded = sorted(n for n in sys.modules if n == 'scipy' or n.startswith('scipy.'))
+recorder.close()
+rclpy.shutdown()
+print(json.dumps(loaded))
+"""
+    environment = dict(os.environ, ROS_DOMAIN_ID=str(os.getpid() % 100 + 101))
+    done = subprocess.run([sys.executable, '-c', build], capture_output=True, text=True,
+                          timeout=60, env=environment)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout.splitlines()[-1]) == []
+
+
+@pytest.mark.parametrize('overrides', [{}, TWO_STORY, FIVE_STORY], ids=['paper', '2', '5'])
+def test_bank_size_from_the_sizes_is_the_discretised_model_s(overrides):
+    params = {**load_parameters(default_parameter_file()), **overrides}
+    _, model = load_model(params)
+    assert contract.bank_size(params) == contract.n_observers(model.n_inputs, model.n_outputs)
+    assert contract.bank_size(params) == len(overrides.get(
+        'building.story_mass_kg', [0] * 3)) + model.n_inputs + 2
 
 
 def shipped_yaml_files() -> list[Path]:

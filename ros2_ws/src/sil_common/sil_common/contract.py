@@ -15,6 +15,7 @@ from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 
 from sil_common import cdr
+from sil_common.model import BuildingModel
 
 CLOCK = '/clock'
 MEASUREMENT = '/building/measurement'
@@ -54,6 +55,13 @@ def n_observers(n_dampers: int, n_sensors: int) -> int:
     """Size of the bank: one observer per damper, the ground motion, one per sensor, and
     the last one (paper numbering: 1..m actuators, m+1 ground, m+2..m+1+p sensors)."""
     return n_dampers + 1 + n_sensors + 1
+
+
+def bank_size(params: Mapping) -> int:
+    """Observers of the bank of the parameters' building (:func:`n_observers`), from its
+    sizes alone (no discretisation)."""
+    model = BuildingModel.from_parameters(params)
+    return n_observers(model.n_dampers, model.C.shape[0])
 
 
 def residual_names(n_observers: int, n_outputs: int) -> list[str]:

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.linalg import expm
 
 from sil_common.parameters import ParameterError, get_float, get_float_list
 
@@ -160,6 +159,9 @@ class DiscreteModel:
 
 def discretise(model: BuildingModel, sample_time: float) -> DiscreteModel:
     """Exact ZOH discretisation of (A_c, [B_c, M_c]) by one matrix exponential."""
+    # here, not at the top: scipy.linalg costs a process ~0.3 s to import, and a node
+    # that needs only the building's sizes (the recorder) never discretises
+    from scipy.linalg import expm
     if not sample_time > 0:
         raise ValueError(f'sample_time must be positive, got {sample_time}')
     n_x, n_u = model.n_states, model.n_dampers

@@ -40,7 +40,6 @@ from sil_bag.writer import BagWriteError, BagWriter, GapCounter
 from sil_common import contract
 from sil_common import diagnostics as health
 from sil_common.contract import SAMPLE_QOS_DEPTH, sample_time_ns
-from sil_common.model import load_model
 from sil_common.parameters import get_float
 from sil_common.ros import (
     SAMPLE_QOS,
@@ -75,9 +74,9 @@ class Recorder(Node):
         matched 1 000 samples late under load, after the writer's history had moved on)."""
         super().__init__('recorder', automatically_declare_parameters_from_overrides=True)
         params = node_parameters(self)
-        topics = chosen_topics(topics, bank_size(params))
+        topics = chosen_topics(topics, contract.bank_size(params))
         self.gaps = GapCounter(sample_time_ns(get_float(params, 'sample_time_s')),
-                               per_sample_topics(bank_size(params)) & set(topics))
+                               per_sample_topics(contract.bank_size(params)) & set(topics))
         self.writer = BagWriter(output, topics, overwrite=overwrite,
                                 qos_depth=SAMPLE_QOS.depth)
         self.readers = {}
@@ -266,12 +265,6 @@ def parse_arguments(argv: list[str]) -> argparse.Namespace:
                              'waits for before its first sample) only once every recorded '
                              'topic has a publisher matched to its reader')
     return parser.parse_args(argv)
-
-
-def bank_size(params) -> int:
-    """Observers of the bank the parameter file describes (the eight-node form's topics)."""
-    _, model = load_model(params)
-    return contract.n_observers(model.n_inputs, model.n_outputs)
 
 
 def chosen_topics(names: list[str] | None, n_observers: int) -> dict[str, str]:
