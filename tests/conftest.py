@@ -8,11 +8,16 @@ import sys
 
 import pytest
 
-from sil_common.blas import pin_blas_kernels
+from sil_common.blas import pin_blas_kernels, use_one_blas_thread
 
 # before numpy loads: the BLAS kernels of every machine with AVX2, so that the golden
-# streams' bits are those of any such machine (sil_common.blas); graph runs inherit it
+# streams' bits are those of any such machine (sil_common.blas); graph runs inherit it.
+# And one BLAS thread, as in every node process: the count of scipy's OpenBLAS was
+# otherwise the default or 1 depending on whether a test module importing a nodes package
+# (which sets 1) came before scipy loaded, and a knife-edge design (a DARE that fails with
+# one count and not the other) changed with the order of the test files.
 pin_blas_kernels()
+use_one_blas_thread()
 
 # Set before rclpy is imported anywhere: each pytest run talks only to itself, and each
 # pytest-xdist worker (gw0, gw1, gw2) of a run gets a domain of its own next to the run's

@@ -371,10 +371,12 @@ def test_two_story_robust_bank_does_not_exist_and_says_why(params):
 
 
 def test_riccati_failure_is_a_one_line_error_that_names_the_observer(params):
-    """A 0.1 %-damped 5-story building: scipy's DARE finds no solution for one observer at
-    r = 1e6; the error names the bank, the observer and the remedy, which works."""
+    """A 0.02 %-damped 5-story building: scipy's DARE finds no solution for one observer at
+    r = 1e6; the error names the bank, the observer and the remedy, which works. (At 0.1 %
+    the DARE failed with two BLAS threads and gave an unstable generator with one: this
+    damping fails with both.)"""
     lightly_damped = shear_frame([2.0e6, 1.8e6, 1.6e6, 1.4e6, 1.2e6], [6e3] * 5,
-                                 damper_stories=[1, 3, 5], damping_ratios=(0.001, 0.001))
+                                 damper_stories=[1, 3, 5], damping_ratios=(0.0002, 0.0002))
     robust = dict(params, **lightly_damped, **{'uio.bank': 'robust'})
     with pytest.raises(UIODesignError, match=r'^robust bank, observer \d+ \(.*\): riccati K1 '
                                              r'failed on the \d+-state observable part .*'
