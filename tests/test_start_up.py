@@ -32,68 +32,65 @@ from sil_common.parameters import default_parameter_file, load_parameters, load_
 HEAVY = ('scipy.signal', 'scipy.stats', 'scipy.optimize')
 ROOT = Path(__file__).resolve().parent.parent
 MR_PARAMS = default_parameter_file().with_name('sil_params_mr.yaml')
-# (module, node class, extra --ros-args): every node of the 1 kHz graph and the eight-node form
-NODES = [
-    ('building_sim.nodes.simulator', 'SimulatorNode', []),
-    ('lqr_controller.nodes.controller', 'ControllerNode', []),
-    ('uio_bank.nodes.bank', 'UioBankNode', []),
-    ('uio_bank.nodes.observer', 'UioObserverNode', ['-p', 'observer:=3']),
-    ('fdi_supervisor.nodes.supervisor', 'SupervisorNode', []),
-    # MR dampers: the extended design and the damper model
-    ('fdi_supervisor.nodes.supervisor', 'SupervisorNode', ['--params-file', str(MR_PARAMS)]),
-    ('building_sim.nodes.simulator', 'SimulatorNode', ['--params-file', str(MR_PARAMS)]),
-]
-IDS = ['simulator', 'controller', 'bank', 'observer', 'supervisor', 'supervisor_mr',
-       'simulator_mr']
-BUILD = f"""
+# (module, node class): every node of the graph and of the eight-node form, built one after
+# another in one interpreter; the recorder first (it must load no scipy at all)
+NODES = [('sil_bag.nodes.recorder', 'Recorder'),
+         ('building_sim.nodes.simulator', 'SimulatorNode'),
+         ('lqr_controller.nodes.controller', 'ControllerNode'),
+         ('uio_bank.nodes.bank', 'UioBankNode'),
+         ('uio_bank.nodes.observer', 'UioObserverNode'),
+         ('fdi_supervisor.nodes.supervisor', 'SupervisorNode'),
+         ('fdi_supervisor.nodes.monitor', None)]
+BUILD = """
 import json, sys
-import rclpy
-module = __import__(sys.argv[1], fromlist=[sys.argv[2]])
-rclpy.init(args=['--ros-args', '--params-file', sys.argv[3], *sys.argv[4:]])
-node = getattr(module, sys.argv[2])()
-print(json.dumps(sorted(name for name in sys.modules if name in {set(HEAVY)!r})))
-node.destroy_node()
-rclpy.shutdown()
-"""
-
-
-@pytest.mark.parametrize('module, node_class, extra', NODES, ids=IDS)
-def test_a_node_starts_without_scipy_signal_stats_or_optimize(module, node_class, extra):
-    environment = dict(os.environ, ROS_DOMAIN_ID=str(os.getpid() % 100 + 101))
-    done = subprocess.run(
-        [sys.executable, '-c', BUILD, module, node_class, str(default_parameter_file()),
-         *extra], capture_output=True, text=True, timeout=60, env=environment)
-    assert done.returncode == 0, done.stderr
-    assert json.loads(done.stdout.splitlines()[-1]) == []
-
-
-def test_the_monitor_process_imports_none_of_them():
-    done = subprocess.run(
-        [sys.executable, '-c', 'import sys, json, fdi_supervisor.nodes.monitor; '
-         f'print(json.dumps(sorted(n for n in sys.modules if n in {set(HEAVY)!r})))'],
-        capture_output=True, text=True, timeout=60)
-    assert done.returncode == 0, done.stderr
-    assert json.loads(done.stdout) == []
-
-
-def test_the_recorder_starts_without_scipy(tmp_path):
-    build = f"""
-import json, sys
-import rclpy
 from pathlib import Path
-from sil_bag.nodes.recorder import Recorder
-rclpy.init(args=['--ros-args', '--params-file', {str(default_parameter_file())!r}])
-recorder = Recorder(Path({str(tmp_path / 'bag')!r}), None, overwrite=False)
-loaded = sorted(n for n in sys.modules if n == 'scipy' or n.startswith('scipy.'))
-recorder.close()
+import rclpy
+nodes, bag, params = json.loads(sys.argv[1]), Path(sys.argv[2]), sys.argv[3:]
+rclpy.init(args=['--ros-args', *params, '-p', 'observer:=3'])
+loaded = {}
+for module_name, class_name in nodes:
+    module = __import__(module_name, fromlist=['_'])
+    if class_name == 'Recorder':
+        module.Recorder(bag, None, overwrite=False).close()
+    elif class_name:
+        getattr(module, class_name)().destroy_node()
+    loaded[module_name] = sorted(n for n in sys.modules if n == 'scipy' or n.startswith('scipy.'))
 rclpy.shutdown()
 print(json.dumps(loaded))
 """
+
+
+def scipy_loaded_after_each(nodes, tmp_path, *params: str) -> dict[str, list[str]]:
+    """Module -> the scipy modules loaded once its node is built (and every one before)."""
     environment = dict(os.environ, ROS_DOMAIN_ID=str(os.getpid() % 100 + 101))
-    done = subprocess.run([sys.executable, '-c', build], capture_output=True, text=True,
-                          timeout=60, env=environment)
-    assert done.returncode == 0, done.stderr
-    assert json.loads(done.stdout.splitlines()[-1]) == []
+    done = subprocess.run([sys.executable, '-c', BUILD, json.dumps(nodes), str(tmp_path / 'bag'),
+                           *params], capture_output=True, text=True, timeout=120,
+                          env=environment)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+def heavy(modules: list[str]) -> list[str]:
+    return [m for m in modules if m in HEAVY]
+
+
+def test_every_node_starts_without_scipy_signal_stats_or_optimize(tmp_path):
+    loaded = scipy_loaded_after_each(NODES, tmp_path, '--params-file',
+                                     str(default_parameter_file()))
+    assert loaded['sil_bag.nodes.recorder'] == []          # the recorder: no scipy at all
+    for module, _ in NODES:
+        assert heavy(loaded[module]) == [], module
+    assert 'scipy.linalg' in loaded['building_sim.nodes.simulator']    # the check sees scipy
+
+
+def test_the_mr_building_s_nodes_start_without_them(tmp_path):
+    # MR dampers: the damper model, the clipped-optimal law, the extended design
+    nodes = [NODES[1], NODES[2], NODES[3], NODES[5]]
+    loaded = scipy_loaded_after_each(nodes, tmp_path, '--params-file',
+                                     str(default_parameter_file()), '--params-file',
+                                     str(MR_PARAMS))
+    for module, _ in nodes:
+        assert heavy(loaded[module]) == [], module
 
 
 @pytest.mark.parametrize('overrides', [{}, TWO_STORY, FIVE_STORY], ids=['paper', '2', '5'])
