@@ -24,8 +24,10 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   echo "[setup] installing pinned dependencies (about a minute on a fresh machine)"
+  # --no-compile: Python compiles (and caches) the bytecode of the modules it imports, on
+  # first import, instead of pip compiling every module of every package (76 -> 53 s here)
   # shellcheck disable=SC2086
-  "$venv/bin/pip" install --disable-pip-version-check -q $reqs 2>&1 | grep -v "is ignored: it is neither" || true
+  "$venv/bin/pip" install --disable-pip-version-check --no-compile -q $reqs 2>&1 | grep -v "is ignored: it is neither" || true
   "$venv/bin/python" -c "import rclpy, numpy, scipy, rosbags, mcap" \
     || { echo "[setup] dependency install failed" >&2; exit 1; }
   echo "$want" > "$stamp"
