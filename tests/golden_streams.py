@@ -2,7 +2,7 @@
 
 The offline chain is bit-identical to the lockstep graph (tested elsewhere), so these
 fingerprints pin the numbers a refactoring must not change. ``python tests/golden_streams.py
---write`` records them in ``tests/data/golden_streams.json``; ``test_golden_streams.py``
+--write`` records them in ``tests/data/golden_streams.json``; ``test_fast_chain.py``
 recomputes and compares them stream by stream. Both run with the BLAS kernels pinned
 (sil_common.blas.pin_blas_kernels): OpenBLAS's own choice by CPU changed these bits from
 one machine to another.

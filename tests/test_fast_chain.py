@@ -1,20 +1,29 @@
 """The compiled offline chain (fdi_evaluation.fast_chain) against the Python chain
-(closed_loop.run + closed_loop.diagnose, the cores the nodes call), sample by sample.
+(closed_loop.run + closed_loop.diagnose, the cores the nodes call), sample by sample; and
+the Python chain's streams against their golden fingerprints.
 
 Simulation, residuals and the shipped scenarios' diagnoses; the compiled supervisor's
 decisions are compared in tests/test_fast_supervisor.py (shared: fast_chain_support).
+
+The golden streams: every per-sample stream of every shipped scenario is byte-identical to
+the recorded fingerprints (tests/golden_streams.py): refactoring must not change a number.
+They are checked here, in the file that compares the compiled chain on the same runs, so
+that each shipped scenario's Python run is computed once (``shipped_reference_run``).
 """
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
+from evaluation_api import shipped_reference_run
 from fast_chain_support import (
     assert_close,
     chain_fixture,
     compare_runs,
     parameters_fixture,
 )
+from golden_streams import GOLDEN_FILE, SCENARIOS, fingerprints
 
 from building_sim.faults import Fault
 from building_sim.scenario import load_scenario, parse_scenario, shipped_scenarios
@@ -30,8 +39,18 @@ both = chain_fixture('both')
 @pytest.mark.parametrize('name', [name for name in shipped_scenarios()    # the ideal building's
                                   if not load_scenario(name).needs_mr_dampers])
 def test_every_shipped_scenario_matches_the_python_chain(robust, name):
-    diagnosis = compare_runs(robust, load_scenario(name))
+    # robust: the shipped parameters' chain, as the shared reference run's
+    diagnosis = compare_runs(robust, load_scenario(name), shipped_reference_run(name))
     assert len(diagnosis.changes) >= 2       # warm-up, then decisions: something compared
+
+
+@pytest.mark.parametrize('scenario', SCENARIOS)
+def test_streams_are_byte_identical_to_the_golden_run(scenario):
+    golden = json.loads(GOLDEN_FILE.read_text())[scenario]
+    now = fingerprints(scenario)
+    assert sorted(now) == sorted(golden)
+    changed = [name for name in golden if now[name] != golden[name]]
+    assert changed == [], f'{scenario}: streams changed: {changed}'
 
 
 @pytest.mark.parametrize('name', ['elcentro_sensor_fault', 'paper_sensor_fault'])

@@ -170,8 +170,8 @@ class EvaluationConstants:
 
 
 # How the products W_i r_i are rounded (both energy functions below): as ``np.matmul`` of
-# a whole record rounded them when the shipped streams were pinned
-# (tests/test_golden_streams.py) - elementwise multiply and add, first to last, for a
+# a whole record rounded them when the shipped streams were pinned (the golden streams,
+# tests/test_fast_chain.py) - elementwise multiply and add, first to last, for a
 # single-row W_i (matmul took BLAS gemv), one BLAS ddot per row (``np.vecdot``: fused
 # multiply-adds) for a W_i of several rows (matmul took gemm). Each form gives the same
 # bits for one sample and for a record.
