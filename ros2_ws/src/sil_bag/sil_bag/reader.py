@@ -32,6 +32,7 @@ from rosbags.rosbag2 import Reader as Rosbag2Reader
 
 from sil_bag.topics import ACCEL_STAMPED, JOINT_STATE, jazzy_typestore, stamp_ns_of_cdr
 from sil_common import cdr
+from sil_common.parameters import load_yaml
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 METADATA_FILE = 'metadata.yaml'
@@ -119,7 +120,7 @@ def resolve_bag(path: Path | str) -> tuple[Path, Path]:
 
 def _read_metadata(metadata: Path) -> dict:
     try:
-        document = yaml.safe_load(metadata.read_text())
+        document = load_yaml(metadata.read_text())
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
         raise _fail(metadata, f'unreadable: {str(error).splitlines()[0]}') from None
     if not isinstance(document, dict) or not isinstance(

@@ -51,6 +51,7 @@ from sil_common.diagnostics import (
     DIAGNOSTICS_QOS_DURABILITY,
     DIAGNOSTICS_TOPIC,
 )
+from sil_common.parameters import load_yaml
 
 ROSBAG2_VERSION = 9  # what rosbag2 of Jazzy writes
 # A closed chunk sits in the file object's buffer until flushed; flushing this often bounds
@@ -325,7 +326,7 @@ def write_jazzy_metadata(bag: Path | str, ros_distro: str | None = None) -> None
     offered QoS as strings, custom_data, files with durations and counts) is rosbags' own.
     """
     path = Path(bag) / 'metadata.yaml'
-    document = yaml.safe_load(path.read_text())
+    document = load_yaml(path.read_text())
     info = document['rosbag2_bagfile_information']
     info['ros_distro'] = ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy'
     topics = []
