@@ -7,7 +7,8 @@ paths and the calibration import them where they are called). The recorder needs
 at all (~0.3 s): the bank's size comes from the building's sizes, not its discretisation.
 Each node is built in a fresh interpreter from the shipped parameter file, so an import
 that comes back at the top of a module fails here. The loader is checked against PyYAML's
-pure-Python one on every YAML file the packages ship.
+pure-Python one on every YAML file the packages ship, and a malformed parameter file is a
+one-line error naming its line (PyYAML's own message takes several lines).
 """
 
 from __future__ import annotations
@@ -27,7 +28,12 @@ from scipy import stats
 from fdi_supervisor.evaluation import chi2_noise_threshold
 from sil_common import contract
 from sil_common.model import load_model
-from sil_common.parameters import default_parameter_file, load_parameters, load_yaml
+from sil_common.parameters import (
+    ParameterError,
+    default_parameter_file,
+    load_parameters,
+    load_yaml,
+)
 
 HEAVY = ('scipy.signal', 'scipy.stats', 'scipy.optimize')
 ROOT = Path(__file__).resolve().parent.parent
@@ -122,6 +128,24 @@ def test_load_yaml_refuses_what_safe_load_refuses(text):
         yaml.load(text, Loader=yaml.SafeLoader)
     with pytest.raises(yaml.YAMLError):
         load_yaml(text)
+
+
+# (text, the line of its problem): an unclosed list whose end is the stream's end on the
+# next line, a second mapping on one line, a tab at a line's start, a list left open
+MALFORMED = [('a: [1\n', 2), ('a: b: c\n', 1), ('a:\n\t- 1\n', 2),
+             ('x:\n  ros__parameters:\n    a: 1\n  b: [\n', 5)]
+
+
+@pytest.mark.parametrize('text, line', MALFORMED)
+def test_a_malformed_parameter_file_is_a_one_line_error_naming_its_line(tmp_path, text, line):
+    path = tmp_path / 'params.yaml'
+    path.write_text(text)
+    with pytest.raises(ParameterError) as error:
+        load_parameters(path)
+    message = str(error.value)
+    assert '\n' not in message
+    assert message.startswith(f'{path}:{line}: not valid YAML: '), message
+    assert len(message) > len(f'{path}:{line}: not valid YAML: ') + 5      # the problem, named
 
 
 def test_the_chi2_threshold_is_scipy_stats_isf_to_the_bit():

@@ -30,6 +30,7 @@ import yaml
 
 from building_sim.faults import KINDS, MR_KINDS, NO_MAGNITUDE_KINDS, Fault
 from building_sim.ground_motion import GroundMotion, read_record_csv
+from sil_common.parameters import yaml_error
 
 
 class ScenarioError(ValueError):
@@ -140,11 +141,8 @@ def compose_yaml(text: str, source: str,
     ``error`` (default ScenarioError) saying ``source:line: not valid YAML: ...``."""
     try:
         return yaml.compose(text, Loader=yaml.SafeLoader)
-    except yaml.YAMLError as problem_:
-        mark = getattr(problem_, 'problem_mark', None)
-        where = f':{mark.line + 1}' if mark is not None else ''
-        problem = getattr(problem_, 'problem', None) or str(problem_)
-        raise (error or ScenarioError)(f'{source}{where}: not valid YAML: {problem}') from None
+    except yaml.YAMLError as problem:
+        raise (error or ScenarioError)(yaml_error(source, problem)) from None
 
 
 def parse_scenario(text: str, source: str = '<scenario>', n_stories: int = 3,

@@ -56,7 +56,12 @@ from fdi_supervisor.evaluation import (
     whitened_energy,
     whitening_matrix,
 )
-from sil_common.parameters import ParameterError, default_parameter_file, load_yaml
+from sil_common.parameters import (
+    ParameterError,
+    default_parameter_file,
+    load_yaml,
+    yaml_error,
+)
 
 # supervisor.* parameters the calibrated constants depend on: changing one of them makes the
 # constants stale, so they are recorded with the calibration and checked by the supervisor
@@ -199,7 +204,9 @@ def excitation_gains(evaluation: np.ndarray, noise_threshold: float, output_exci
     x, z = x[order], z[order]
     running_min = np.minimum.accumulate(z)
     keep = np.concatenate([[True], z[1:] < running_min[:-1]])
-    from scipy.optimize import linprog  # the calibration's only: ~0.5 s to import in a node
+    # here, not at the top: the calibration's only, and scipy.optimize costs a process
+    # ~0.4 s to import
+    from scipy.optimize import linprog
     result = linprog(c=[1.0, 1.0], A_ub=-np.column_stack([x[keep], z[keep]]),
                      b_ub=-np.ones(int(keep.sum())), bounds=[(0, None), (0, None)],
                      method='highs')
@@ -225,7 +232,7 @@ def sequential_limit(degrees_of_freedom: float, scale: float, shift: float,
     upper = 1.0 / (2.0 * n * g)
     low = upper * 1e-12
     high = upper * (1.0 - 1e-15)
-    from scipy.optimize import brentq  # ~0.5 s to import: not at a node's start
+    from scipy.optimize import brentq  # as linprog above: not at a node's start
     root = brentq(log_mgf, low, high, xtol=1e-14 * upper, rtol=1e-12)
     return float(np.log(1.0 / false_alarm_probability) / root)
 
@@ -439,8 +446,7 @@ def read_calibration_file(path: str | Path) -> Calibration:
         raise ParameterError(f'{path}: cannot read calibration file ({error.strerror}): '
                              f'run `calibrate`') from None
     except yaml.YAMLError as error:
-        raise ParameterError(f'{path}: not valid YAML ({str(error).splitlines()[0]}): '
-                             f'{RUN_CALIBRATE}') from None
+        raise ParameterError(f'{yaml_error(path, error)}: {RUN_CALIBRATE}') from None
     if not isinstance(document, Mapping) or document.get('format') != FILE_FORMAT:
         raise ParameterError(f'{path}: not a calibration file of format {FILE_FORMAT}: '
                              f'{RUN_CALIBRATE}')

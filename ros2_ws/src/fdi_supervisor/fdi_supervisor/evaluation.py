@@ -404,7 +404,9 @@ def moment_matched_chi2(squared_evaluation: np.ndarray) -> tuple[float, float, f
     mean, variance = float(values.mean()), float(values.var())
     if not mean > 0 or not variance > 0:
         raise ValueError('fault-free evaluation has no noise: cannot calibrate a threshold')
-    from scipy import stats  # the calibration's only: ~0.6 s to import in a node
+    # here, not at the top: the calibration's only, and scipy.stats costs a process ~0.6 s
+    # to import
+    from scipy import stats
     skewness = float(stats.skew(values))
     if not skewness > 0:
         nu = 2 * mean ** 2 / variance

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from sil_common.parameters import ParameterError, get_float, get_str, load_yaml
+from sil_common.parameters import ParameterError, get_float, get_str, load_yaml, yaml_error
 
 # parameters that carry a force: multiplied by the force scale (z, y and x0 are lengths)
 ACTUATORS = ('ideal', 'mr')   # building.actuator: ideal force sources, or MR dampers
@@ -115,7 +115,7 @@ def published_parameters(model: str | Path = 'spencer1997') -> MrDamperParameter
     except OSError as error:
         raise DamperModelError(f'{path}: cannot read damper model ({error.strerror})') from None
     except yaml.YAMLError as error:
-        raise DamperModelError(f'{path}: not valid YAML: {error}') from None
+        raise DamperModelError(yaml_error(path, error)) from None
     if not isinstance(document, Mapping):
         raise DamperModelError(f'{path}: expected a mapping of parameter names to values')
     missing = [key for key in _PUBLISHED if key not in document]

@@ -74,6 +74,15 @@ def load_yaml(text: str) -> Any:
     return yaml.load(text, Loader=_SAFE_LOADER)
 
 
+def yaml_error(source: object, error: yaml.YAMLError) -> str:
+    """``source:line: not valid YAML: problem`` in one line (PyYAML's messages take three
+    to six, with a copy of the line and a caret)."""
+    mark = getattr(error, 'problem_mark', None)
+    where = f':{mark.line + 1}' if mark is not None else ''
+    problem = getattr(error, 'problem', None) or str(error).splitlines()[0]
+    return f'{source}{where}: not valid YAML: {problem}'
+
+
 def _read_file(path: Path) -> dict[str, Any]:
     try:
         text = path.read_text()
@@ -82,7 +91,7 @@ def _read_file(path: Path) -> dict[str, Any]:
     try:
         document = load_yaml(text)
     except yaml.YAMLError as error:
-        raise ParameterError(f'{path}: not valid YAML: {error}') from None
+        raise ParameterError(yaml_error(path, error)) from None
     if not isinstance(document, Mapping):
         raise ParameterError(f'{path}: expected a mapping of node names to ros__parameters')
     flat: dict[str, Any] = {}
