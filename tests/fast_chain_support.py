@@ -62,14 +62,14 @@ def assert_same_diagnosis(fast, reference):
     assert np.array_equal(fast.time_ns, reference.time_ns)
 
 
-def compare_runs(chain, scenario, reference=None):
+def compare_runs(chain, scenario, python_run=None):
     """The compiled chain's run of ``scenario`` against the Python chain's, sample by
-    sample; ``reference``: that (run, diagnosis) if already computed (for the same
-    parameters). The Python chain's diagnosis."""
-    if reference is None:
+    sample; ``python_run``: the Python chain's (run, diagnosis) if already computed (for
+    the same parameters). Returns the Python chain's diagnosis."""
+    if python_run is None:
         run = closed_loop.run(chain.params, chain.bank, scenario)
-        reference = run, closed_loop.diagnose(chain.params, chain.bank, run)
-    reference, diagnosis = reference
+        python_run = run, closed_loop.diagnose(chain.params, chain.bank, run)
+    reference, diagnosis = python_run
     simulation, residuals, fast_diagnosis = chain.run(scenario)
     expected = reference.simulation
     assert np.array_equal(simulation.time_s, expected.time_s)
