@@ -74,9 +74,13 @@ class Recorder(Node):
         matched 1 000 samples late under load, after the writer's history had moved on)."""
         super().__init__('recorder', automatically_declare_parameters_from_overrides=True)
         params = node_parameters(self)
-        topics = chosen_topics(topics, contract.bank_size(params))
+        n_observers = contract.bank_size(params)
+        topics = chosen_topics(topics, n_observers)
         self.gaps = GapCounter(sample_time_ns(get_float(params, 'sample_time_s')),
-                               per_sample_topics(contract.bank_size(params)) & set(topics))
+                               per_sample_topics(n_observers) & set(topics))
+        # the streams the progress follows (progress_stamp_ns), fixed with the topics
+        self.paced_streams = [gaps for topic, gaps in self.gaps.topics.items()
+                              if topic == contract.MEASUREMENT or is_residual_topic(topic)]
         self.writer = BagWriter(output, topics, overwrite=overwrite,
                                 qos_depth=SAMPLE_QOS.depth)
         self.readers = {}
@@ -199,8 +203,7 @@ class Recorder(Node):
         every residual itself (docs/performance.md "The lag gate without the residuals").
         Without those streams recorded: the latest stamp of any per-sample stream."""
         streams = self.gaps.topics
-        paced = [g.last_ns for t, g in streams.items()
-                 if (t == contract.MEASUREMENT or is_residual_topic(t)) and g.last_ns is not None]
+        paced = [g.last_ns for g in self.paced_streams if g.last_ns is not None]
         if contract.MEASUREMENT in streams and streams[contract.MEASUREMENT].last_ns is not None:
             return min(paced)
         return max((g.last_ns for g in streams.values() if g.last_ns is not None), default=None)
