@@ -7,8 +7,9 @@ Each node is made in this process from the shipped parameter file, its publisher
 replaced by a recorder of the bytes they are given, and its subscription callbacks are
 called directly with the CDR bytes of an offline El Centro run (closed_loop.simulate):
 the controller gets the measurements, the bank measurements and commands, the supervisor
-the bank's published residuals with the measurements and commands, the recorder every
-one of these streams; 'supervisor, lossy' the same with every other residual message lost
+the bank's published residuals (and the measurements and commands, if it subscribes to
+them: a checkout before the residuals carried y_k, u_k), the recorder every one of these
+streams; 'supervisor, lossy' the same with every other residual message lost
 (its skipped-messages warning path, as when overloaded). Printed: main-thread CPU
 (time.thread_time) per sample of each node's callbacks, best of --rounds, and a sha256 of
 every byte each node published (two checkouts that print the same digests published the
@@ -69,6 +70,15 @@ def _inputs(seconds: float):
     return ([measurement.encode(k * ts_ns, velocity=y.tolist())
              for k, y in enumerate(run.measurement)],
             [command.encode(k * ts_ns, effort=u.tolist()) for k, u in enumerate(run.command)])
+
+
+def _inputs(on: dict, measurement: bytes, command: bytes) -> tuple:
+    """The calls of a supervisor's measurement and command subscriptions, those it has
+    (none where the residuals carry y_k and u_k)."""
+    from sil_common import contract
+    return tuple((on[topic], data) for topic, data in ((contract.MEASUREMENT, measurement),
+                                                       (contract.COMMAND, command))
+                 if topic in on)
 
 
 def _subscription_callbacks(node) -> dict[str, object]:
@@ -134,8 +144,7 @@ def measure(seconds: float, rounds: int) -> dict:
             sink = _sink_publishers(node, ('publisher', 'publish_diagnosis'))
             on = _subscription_callbacks(node)
             calls = [c for r, y, u in zip(residuals, measurements, commands, strict=True)
-                     for c in ((on[contract.RESIDUALS], r), (on[contract.MEASUREMENT], y),
-                               (on[contract.COMMAND], u))]
+                     for c in ((on[contract.RESIDUALS], r), *_inputs(on, y, u))]
             return node, sink, calls
 
         def recorder():
@@ -159,7 +168,7 @@ def measure(seconds: float, rounds: int) -> dict:
             calls = [c for k, (r, y, u) in enumerate(zip(residuals, measurements, commands,
                                                          strict=True))
                      for c in ((on[contract.RESIDUALS], r),) * (k % 2 == 0)
-                     + ((on[contract.MEASUREMENT], y), (on[contract.COMMAND], u))]
+                     + _inputs(on, y, u)]
             return node, sink, calls
 
         for name, make in (('controller', controller), ('uio_bank', bank),

@@ -545,9 +545,10 @@ def simulator_overrides(scenario: str, mode: str, n_observers: int, bank_nodes: 
     the bank and the supervisor are one process with one reader of the measurement."""
     from sil_common import contract
     residuals = residual_streams(n_observers, bank_nodes)
-    # who listens to the measurement: controller, bank node(s), supervisor, recorder, and
-    # the watcher's probe: all of them, else the start might not wait for the recorder
-    monitors = 1 if monitor_process else bank_nodes + 1
+    # who listens to the measurement: controller, bank node(s), the split supervisor
+    # (the merged one takes y_k from the residuals), recorder, and the watcher's probe:
+    # all of them, else the start might not wait for the recorder
+    monitors = 1 if monitor_process or bank_nodes == 1 else bank_nodes + 1
     listeners = 1 + monitors + (1 if record else 0) + (1 if measurement_probe else 0)
     # topics the simulator does not publish count publishers: the node behind them is up
     required = [f'{contract.MEASUREMENT}={listeners}', f'{contract.COMMAND}=1',

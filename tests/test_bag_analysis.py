@@ -90,6 +90,29 @@ def test_a_tampered_residual_is_found(closed_loop, tmp_path):
     assert np.all(np.delete(difference, 2) < 1e-12)
 
 
+def test_residuals_computed_from_other_inputs_are_noted(closed_loop, tmp_path):
+    """The inputs /uio/residuals carries are the bag's own measurement and command (no
+    note); a bag where 7 samples carry another y_k gets a note that counts them."""
+    path, params, _ = closed_loop
+    bag = read_bag(path)
+    record = load_record(path)
+    assert not any('carry inputs' in note for note in record.notes)
+    n_obs, p = record.residuals.shape[1:]
+    encoder = contract.residuals_encoder(n_obs, p, record.command.shape[1])
+    changed = set(record.time_ns[100:107].tolist())
+    other = tmp_path / 'other_inputs'
+    with BagWriter(other, bag.types) as writer:
+        for time_ns, topic, data in iter_time_ordered(bag):
+            if topic == contract.RESIDUALS and time_ns in changed:
+                index = int(np.searchsorted(record.time_ns, time_ns))
+                data = encoder.encode(time_ns, velocity=[
+                    *record.residuals[index].ravel(), *(record.measurement[index] + 1e-9),
+                    *record.command[index]])
+            writer.write(topic, time_ns, data)
+    notes = [note for note in load_record(other).notes if 'carry inputs' in note]
+    assert len(notes) == 1 and notes[0].startswith('7 samples of /uio/residuals'), notes
+
+
 def test_analyze_cli_prints_the_summary(closed_loop, capsys):
     path, _, _ = closed_loop
     assert analyze_main([str(path)]) == 0

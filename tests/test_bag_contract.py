@@ -61,10 +61,24 @@ def test_per_sample_streams_are_byte_identical(bags, topic):
 def test_residuals_equal_to_rounding(bags):
     graph, offline = bags
     node, batch = (read_joint_states(b.raw(contract.RESIDUALS)) for b in bags)
-    assert node.names == batch.names == contract.residual_names(8, 3)
+    assert node.names == batch.names == contract.residuals_message_names(8, 3, 3)
     assert np.array_equal(node.stamp_ns, batch.stamp_ns)
     scale = np.abs(batch.velocity).max(axis=0)
     assert np.all(np.abs(node.velocity - batch.velocity) <= 1e-9 * scale + 1e-18)
+
+
+def test_residuals_carry_the_measurement_and_command_they_answer(bags):
+    """The inputs after the residuals are, to the bit, the same sample's recorded
+    /building/measurement velocity and /control/command effort (both bags)."""
+    for bag in bags:
+        residuals = read_joint_states(bag.raw(contract.RESIDUALS))
+        measurement = read_joint_states(bag.raw(contract.MEASUREMENT))
+        command = read_joint_states(bag.raw(contract.COMMAND))
+        assert np.array_equal(residuals.stamp_ns, measurement.stamp_ns)
+        assert np.array_equal(residuals.stamp_ns, command.stamp_ns)
+        assert np.array_equal(residuals.velocity[:, 24:27], measurement.velocity)
+        assert np.array_equal(residuals.velocity[:, 27:], command.effort)
+        assert np.abs(command.effort).max() > 0      # a controlled run: not zeros equal
 
 
 def test_fault_truth_is_the_same_message_at_the_same_samples(bags):

@@ -181,9 +181,10 @@ def _replay_through_monitor(bag_path):
         # can overflow however slow a loaded machine makes that node
         replay = _replay(bag_path, '--fast', '--topics', contract.MEASUREMENT, contract.COMMAND,
                          '--pace-topic', contract.DIAGNOSIS, '--pace-lag', '300',
-                         # both nodes subscribe to measurement and command; the supervisor
-                         # and this test to the residuals, this test to the diagnosis
-                         '--wait-for', f'{contract.MEASUREMENT}=2', f'{contract.COMMAND}=2',
+                         # the bank subscribes to measurement and command; the supervisor
+                         # (which reads y_k, u_k in them) and this test to the residuals,
+                         # this test to the diagnosis
+                         '--wait-for', f'{contract.MEASUREMENT}=1', f'{contract.COMMAND}=1',
                          f'{contract.RESIDUALS}=2', f'{contract.DIAGNOSIS}=1',
                          '--wait-timeout', '60')
         try:
@@ -215,8 +216,9 @@ def _assert_monitor_reproduces(bag_path):
     assert stamps == [int(t) for t in record.time_ns], topic
     states = read_joint_states(RawTopic(topic, 'sensor_msgs/msg/JointState',
                                         np.array(stamps), received[topic]))
-    n_obs, p = contract.residual_shape(states.names)
-    values = states.velocity.reshape(-1, n_obs, p)
+    n_obs, p, m = contract.residual_layout(states.names)
+    assert m == record.command.shape[1]       # the inputs ride after the residuals
+    values = states.velocity[:, :n_obs * p].reshape(-1, n_obs, p)
     for o in range(n_obs):
         recorded = record.residuals[[index[s] for s in stamps], o]
         # the node steps one sample at a time, the bag's residuals came from the batch

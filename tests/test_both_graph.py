@@ -52,8 +52,9 @@ def test_the_bank_node_publishes_both_banks_rows(runs):
     _, graph, _, chain = runs
     node = read_joint_states(graph.raw(contract.RESIDUALS))
     assert chain.residuals.shape == (2000, 16, 3)
-    assert list(node.names) == contract.residual_names(16, 3)
-    rows = node.velocity.reshape(chain.residuals.shape)
+    assert list(node.names) == contract.residuals_message_names(16, 3, 3)
+    rows, _ = contract.residual_rows(node.names, node.velocity)
+    assert rows.shape == chain.residuals.shape
     scale = np.abs(chain.residuals).max(axis=(0, 2))
     assert np.all(np.abs(rows - chain.residuals).max(axis=(0, 2)) <= 1e-9 * scale + 1e-18)
     assert np.abs(rows[:, 15]).max() < 1e-12 < np.abs(rows[:, 8]).max()   # 16: blind

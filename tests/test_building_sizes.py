@@ -75,7 +75,7 @@ def test_sizes_follow_from_the_parameter_file(building):
     assert offline.simulation.command.shape[1] == m
     assert offline.residuals.shape[1:] == (contract.n_observers(m, n), n)
     residuals = read_joint_states(bag.raw(contract.RESIDUALS))
-    assert residuals.names == contract.residual_names(contract.n_observers(m, n), n)
+    assert residuals.names == contract.residuals_message_names(contract.n_observers(m, n), n, m)
 
 
 def test_graph_streams_equal_the_offline_chain(building):
@@ -86,7 +86,10 @@ def test_graph_streams_equal_the_offline_chain(building):
     assert len(measurement.stamp_ns) == len(sim.time_s) == 1500
     assert np.array_equal(measurement.velocity, sim.measurement)     # bit for bit
     assert np.array_equal(command.effort, sim.command)
-    residuals = read_joint_states(bag.raw(contract.RESIDUALS)).velocity
+    states = read_joint_states(bag.raw(contract.RESIDUALS))
+    residuals, inputs = contract.residual_rows(states.names, states.velocity)
+    # the inputs they carry: the measurement and command recorded, bit for bit
+    assert np.array_equal(inputs, np.hstack([measurement.velocity, command.effort]))
     expected = offline.residuals
     # to rounding, amplified: r = y - C x_hat differs by the rounding of the observer's
     # largest terms (its gains against masses of 1e6 kg), not of r itself. Measured on an

@@ -320,29 +320,47 @@ def test_bank_node_counts_bad_bytes_as_invalid(ros):
     assert node.pairer.counters.released == 1
     ((data,),) = node.publishers_       # one /uio/residuals message: every observer
     np.testing.assert_array_equal(cdr.decode_joint_state(data).velocity,
-                                  np.concatenate(reference.step(y, u)))
+                                  np.concatenate([*reference.step(y, u), y, u]))
     node.destroy_node()
 
 
 def test_supervisor_node_gives_stale_on_bad_bytes(ros):
     from fdi_supervisor.nodes.supervisor import SupervisorNode
     from fdi_supervisor.supervisor import STALE
-    from sil_common.contract import COMMAND, MEASUREMENT, RESIDUALS, residual_names
+    from sil_common.contract import RESIDUALS, residuals_encoder
     node = SupervisorNode()
     node.publisher = Published()
-    residual = cdr.JointStateEncoder(residual_names(8, 3), n_velocity=24)
-    command = cdr.JointStateEncoder(['damper_1', 'damper_2', 'damper_3'], n_effort=3)
+    residual = residuals_encoder(8, 3, 3)       # 24 residuals, then y_k and u_k
     node.on_message(RESIDUALS, 'velocity', b'not cdr at all')   # dropped, counted
     assert node.undecodable == 1 and not node.publisher
-    assert node.topics == [RESIDUALS, MEASUREMENT, COMMAND]
-    node.on_message(RESIDUALS, 'velocity', residual.encode(0, velocity=[0.0] * 24)[:29])
-    node.on_message(COMMAND, 'effort', command.encode(0, effort=[0.0, 0.0, 0.0]))
-    node.on_message(MEASUREMENT, 'velocity', measurement_bytes(0, [0.0, 0.0, 0.0]))
+    assert node.topics == [RESIDUALS]       # y_k and u_k ride in the residuals
+    node.on_message(RESIDUALS, 'velocity', residual.encode(0, velocity=[0.0] * 30)[:29])
     assert node.undecodable == 2 and node.samples == 1
     (data,) = node.publisher
     _, statuses = cdr.decode_diagnostic_array(data)
     assert all(status.level == STALE for status in statuses)
     assert any('wrong sizes' in status.message for status in statuses)
+    node.destroy_node()
+
+
+def test_supervisor_node_names_the_parameter_for_residuals_without_inputs(ros, capfd):
+    """A /uio/residuals of an earlier version (the residual grid only): STALE, and a
+    warning that says what to set; a whole message of this version is decided."""
+    from fdi_supervisor.nodes.supervisor import SupervisorNode
+    from fdi_supervisor.supervisor import STALE
+    from sil_common.contract import RESIDUALS, residual_names, residuals_encoder
+    node = SupervisorNode()
+    node.publisher = Published()
+    old = cdr.JointStateEncoder(residual_names(8, 3), n_velocity=24)
+    node.on_message(RESIDUALS, 'velocity', old.encode(0, velocity=[0.0] * 24))
+    assert node.samples == 1 and node.wrong_layout == 1
+    _, statuses = cdr.decode_diagnostic_array(node.publisher[-1])
+    assert all(status.level == STALE for status in statuses)
+    assert 'supervisor.excitation_input: topics' in capfd.readouterr().err
+    node.on_message(RESIDUALS, 'velocity', residuals_encoder(8, 3, 3).encode(
+        1_000_000, velocity=[0.0] * 30))
+    assert node.samples == 2 and node.wrong_layout == 1
+    assert node.supervisor.intake.counts['invalid'] == 1     # the old message only
     node.destroy_node()
 
 
@@ -358,3 +376,26 @@ def test_simulator_node_ignores_bad_commands():
         node.on_lagging('/x', b'')
         assert node.ignored_messages == 4
         node.destroy_node()
+
+
+def test_residual_layout_reads_both_layouts_and_refuses_others():
+    """The names of /uio/residuals: the grid then the inputs (this version), the grid
+    alone (bags of earlier versions); anything else is a one-line ValueError."""
+    from sil_common import contract
+    names = contract.residuals_message_names(11, 3, 3)      # the MR building's
+    assert names[33:] == ['measurement/story_1', 'measurement/story_2', 'measurement/story_3',
+                          'known_input/damper_1', 'known_input/damper_2',
+                          'known_input/damper_3']
+    layout = contract.residual_layout(names)
+    assert layout == (11, 3, 3) and layout.n_residuals == 33 and layout.size == 39
+    assert contract.residual_layout(contract.residual_names(8, 3)) == (8, 3, None)
+    assert contract.residual_layout(contract.residual_names(8, 3)).size == 24
+    assert contract.residuals_encoder(8, 3, 2).names == tuple(
+        contract.residuals_message_names(8, 3, 2))
+    for broken in (names[:33] + names[34:],            # a measurement name missing
+                   names[:33] + names[36:] + names[33:36],   # inputs swapped
+                   names[:32] + names[33:],            # a residual missing
+                   names[33:]):                        # no residuals
+        with pytest.raises(ValueError) as error:
+            contract.residual_layout(broken)
+        assert '\n' not in str(error.value)

@@ -72,7 +72,7 @@ def test_graph_reports_health_and_goes_stale_in_time(tmp_path):
     # the inputs flowing (lockstep finished a short run between two updates)
     with ros_graph(f'simulator.scenario:={scenario}', 'simulator.mode:=realtime',
                    "simulator.lockstep_topics:=['/control/command','/uio/residuals']",
-                   "simulator.required_subscribers:=['/building/measurement=4',"
+                   "simulator.required_subscribers:=['/building/measurement=3',"
                    "'/control/command=1','/uio/residuals=1']") as executor:
         listener = HealthListener()
         collector = Collector({contract.DIAGNOSIS: DiagnosticArray})

@@ -102,7 +102,7 @@ def watched_run(tmp_path_factory):
     bag = tmp / 'bag'
     with ros_graph(f'simulator.scenario:={scenario}',
                    "simulator.lockstep_topics:=['/control/command','/uio/residuals']",
-                   "simulator.required_subscribers:=['/building/measurement=5',"
+                   "simulator.required_subscribers:=['/building/measurement=4',"
                    "'/control/command=1','/uio/residuals=1']") as executor:
         types = contract_topics(8, residuals='merged')
         bridge = FoxgloveBridge({t: types[t] for t in LIVE_TOPICS}, port=0, rate_hz=RATE_HZ)

@@ -233,9 +233,13 @@ def test_bank_node_runs_the_extended_residuals_on_load_cells_and_voltages(ros, s
     assert node.pairer.counters.invalid == 1
     published = [cdr.decode_joint_state(d) for d in node.publishers_[0]]
     assert [m.stamp_ns for m in published] == chain.time_ns.tolist()
-    assert {m.names for m in published} == {tuple(contract.residual_names(design.n_observers,
-                                                                          3))}
-    got = np.array([m.velocity for m in published]).reshape(chain.residuals.shape)
+    assert {m.names for m in published} == {tuple(contract.residuals_message_names(
+        design.n_observers, 3, 3))}
+    carried = np.array([m.velocity for m in published])
+    got = carried[:, :design.n_observers * 3].reshape(chain.residuals.shape)
+    # then y_k and the bank's known input, the load cells, as received
+    np.testing.assert_array_equal(carried[:, design.n_observers * 3:],
+                                  np.hstack([sim.measurement, sim.measured_force]))
     scale = np.abs(chain.residuals).max(axis=(0, 2))
     assert np.all(np.abs(got - chain.residuals).max(axis=(0, 2)) <= 1e-9 * scale + 1e-18)
     node.destroy_node()
@@ -263,27 +267,51 @@ def test_the_eight_node_form_is_refused_with_mr_dampers_in_one_line():
         'the one-node bank runs the damper-aware monitor (--bank one)']
 
 
-def test_supervisor_node_takes_e_u_from_the_measurement_s_load_cells(ros, short_mr):
-    """Two subscriptions (/uio/residuals, /building/measurement: no /control/command), the
-    config of the extended design: every sample's J_i, Th_i and statuses equal the batch
-    supervisor's on (residuals, y, load cells); a measurement without load cells is STALE."""
+@pytest.mark.parametrize('excitation_input', ['residuals', 'topics'])
+def test_supervisor_node_takes_e_u_from_the_load_cells(short_mr, excitation_input):
+    """The config of the extended design, e_u = the load cells: carried by /uio/residuals
+    (the default, one subscription) or read from /building/measurement (``topics``: two
+    subscriptions, no /control/command). Every sample's J_i, Th_i and statuses equal the
+    batch supervisor's on (residuals, y, load cells); a sample without load cells is STALE."""
+    from ros_harness import ros_graph
+
     from fdi_supervisor.nodes.supervisor import SupervisorNode
     _, chain, batch = short_mr
+    carried = excitation_input == 'residuals'
+    with ros_graph('building.actuator:=mr', 'controller.kind:=clipped_optimal',
+                   f'supervisor.excitation_input:={excitation_input}'):
+        node = SupervisorNode()
+        node.publisher = Published()
+        _check_load_cell_supervisor(node, chain, batch, carried)
+        node.destroy_node()
+
+
+def _check_load_cell_supervisor(node, chain, batch, carried: bool) -> None:
     sim = chain.simulation
-    node = SupervisorNode()
-    node.publisher = Published()
     topics = {s.topic_name for s in node.subscriptions} & set(contract_topics(0, clock=True))
-    assert topics == {contract.RESIDUALS, contract.MEASUREMENT}
+    assert topics == ({contract.RESIDUALS} if carried
+                      else {contract.RESIDUALS, contract.MEASUREMENT})
     n_rows = chain.residuals.shape[1]
-    residual_bytes = cdr.JointStateEncoder(contract.residual_names(n_rows, 3),
-                                           n_velocity=n_rows * 3)
+    residual_bytes = (contract.residuals_encoder(n_rows, 3, 3) if carried else
+                      cdr.JointStateEncoder(contract.residual_names(n_rows, 3),
+                                            n_velocity=n_rows * 3))
     measurement = contract.measurement_encoder(3, 3)
-    evaluated = 0
-    for k, t in enumerate(chain.time_ns.tolist()):
+
+    def deliver(t: int, k: int, load_cells) -> None:
+        if carried:      # no load cells: NaN in their place (the encoder keeps sizes)
+            _deliver(node, contract.RESIDUALS, residual_bytes.encode(t, velocity=[
+                *chain.residuals[k].ravel(), *sim.measurement[k],
+                *(load_cells if len(load_cells) else [np.nan] * 3)]))
+            return
         _deliver(node, contract.RESIDUALS, residual_bytes.encode(
             t, velocity=chain.residuals[k].ravel()))
-        _deliver(node, contract.MEASUREMENT, measurement.encode(
-            t, velocity=sim.measurement[k], effort=sim.measured_force[k]))
+        _deliver(node, contract.MEASUREMENT, (measurement if len(load_cells) else
+                                              contract.measurement_encoder(3)).encode(
+            t, velocity=sim.measurement[k], effort=load_cells))
+
+    evaluated = 0
+    for k, t in enumerate(chain.time_ns.tolist()):
+        deliver(t, k, sim.measured_force[k])
         assert node.samples == k + 1
         decided = node.last_diagnosis
         np.testing.assert_array_equal(decided.evaluation, batch.evaluation[k])
@@ -292,13 +320,9 @@ def test_supervisor_node_takes_e_u_from_the_measurement_s_load_cells(ros, short_
         evaluated += bool(np.isfinite(decided.evaluation).all())
     assert evaluated > 100
     end = int(chain.time_ns[-1]) + 10**6
-    _deliver(node, contract.RESIDUALS, residual_bytes.encode(
-        end, velocity=chain.residuals[-1].ravel()))
-    _deliver(node, contract.MEASUREMENT,
-             contract.measurement_encoder(3).encode(end, velocity=sim.measurement[-1]))
+    deliver(end, -1, [])        # no load cells
     assert node.samples == len(chain.time_ns) + 1
     assert node.last_diagnosis.statuses[-1].level == contract.STALE
-    node.destroy_node()
 
 
 # -- the lockstep graph against the offline chain ----------------------------------------------
@@ -403,8 +427,12 @@ def test_residuals_and_diagnoses_equal_the_offline_chain(runs):
     n_rows, p = chain.residuals.shape[1:]
     n_bank = contract.n_observers(3, 3)
     assert n_rows == n_bank + 3
-    assert list(node.names) == contract.residual_names(n_rows, p)
-    rows = node.velocity.reshape(chain.residuals.shape)
+    assert list(node.names) == contract.residuals_message_names(n_rows, p, 3)
+    rows, inputs = contract.residual_rows(node.names, node.velocity)
+    assert rows.shape == chain.residuals.shape
+    # y_k and the bank's known input, the load cells, bit for bit the offline chain's
+    assert np.array_equal(inputs, np.hstack([chain.simulation.measurement,
+                                             chain.simulation.measured_force]))
     assert np.all(rows[:, n_bank:, 1:] == 0) and np.abs(rows[:, n_bank:, 0]).max() > 100
     scale = np.abs(chain.residuals).max(axis=(0, 2))
     difference = np.abs(rows - chain.residuals)
@@ -456,8 +484,9 @@ def test_analyze_recomputes_the_graph_bag_with_the_damper_aware_monitor(runs, tm
     _, graph, _, chain, path = runs
     analysis, _ = analyze_bag(path, MR)
     assert analysis.residuals.shape == chain.residuals.shape
-    recorded = read_joint_states(graph.raw(contract.RESIDUALS)).velocity.reshape(
-        chain.residuals.shape)
+    states = read_joint_states(graph.raw(contract.RESIDUALS))
+    recorded, _ = contract.residual_rows(states.names, states.velocity)
+    assert recorded.shape == chain.residuals.shape
     scale = np.abs(recorded).max(axis=(0, 2))
     assert np.all(analysis.residual_difference <= 1e-9 * scale + 1e-18)
     assert analysis.levels_compared > 100 and analysis.level_mismatches == 0

@@ -130,7 +130,8 @@ def test_bank_survives_a_far_future_sample(record):
     assert _stamps(residuals) == [k * TS for k in range(N)]
     assert node.pairer.counters.ahead == 2          # the stray measurement and command
     expected = np.stack(run_bank(design, record.measurement, record.command), axis=1)
-    got = np.array([m.velocity for m in residuals]).reshape(expected.shape)
+    got = np.array([m.velocity for m in residuals])[:, :expected[0].size].reshape(
+        expected.shape)
     np.testing.assert_allclose(got, expected, rtol=1e-10, atol=1e-10 * np.abs(expected).max())
 
 
@@ -139,27 +140,23 @@ def test_supervisor_survives_a_far_future_sample(record):
     params = load_parameters()
     bank = offline.design(params)
     residuals = offline.residual_array(bank, record.measurement, record.command)
-    stories, dampers = contract.story_names(3), contract.damper_names(3)
     n_obs = residuals.shape[1]
-    topics = [contract.RESIDUALS]
-    names = contract.residual_names(n_obs, 3)
+    topics = [contract.RESIDUALS]      # carrying y_k and u_k: the supervisor's one input
+    names = contract.residuals_message_names(n_obs, 3, 3)
     with ros_graph('supervisor.stale_timeout_s:=30.0') as executor:
         node = SupervisorNode()
         collector = Collector({contract.DIAGNOSIS: DiagnosticArray}, 'stamp_test_collector')
-        pubs = {t: collector.create_publisher(JointState, t, SAMPLE_QOS)
-                for t in topics + [contract.MEASUREMENT, contract.COMMAND]}
+        pubs = {t: collector.create_publisher(JointState, t, SAMPLE_QOS) for t in topics}
         for n in (node, collector):
             executor.add_node(n)
         spin_until(executor, lambda: all(p.get_subscription_count() for p in pubs.values()))
         for k in list(range(STRAY_AT)) + [None] + list(range(STRAY_AT, N)):
             stamp, j = (FAR_NS, 0) if k is None else (k * TS, k)
-            pubs[contract.RESIDUALS].publish(contract.joint_state(
-                stamp, names, velocity=residuals[j].ravel()))
-            pubs[contract.MEASUREMENT].publish(contract.joint_state(
-                stamp, stories, velocity=record.measurement[j]))
-            pubs[contract.COMMAND].publish(contract.joint_state(stamp, dampers,
-                                                                effort=record.command[j]))
-            spin_until(executor, lambda: node.pairer.pending_streams() == [], timeout_s=30)
+            pubs[contract.RESIDUALS].publish(contract.joint_state(stamp, names, velocity=[
+                *residuals[j].ravel(), *record.measurement[j], *record.command[j]]))
+            received = node.samples + node.pairer.counters.skipped
+            spin_until(executor, lambda r=received: node.samples
+                       + node.pairer.counters.skipped > r, timeout_s=30)
         spin_until(executor, lambda: node.samples >= N, timeout_s=30)
         diagnoses = list(collector.messages[contract.DIAGNOSIS])
     assert node.samples == N                    # every normal sample, not the stray one

@@ -60,7 +60,7 @@ def test_graph_diagnosis_names_the_fault_and_equals_batch(name, tmp_path):
     path.write_text(text)
     with ros_graph(f'simulator.scenario:={path}',
                    "simulator.lockstep_topics:=['/control/command','/uio/residuals']",
-                   "simulator.required_subscribers:=['/building/measurement=3',"
+                   "simulator.required_subscribers:=['/building/measurement=2',"
                    "'/control/command=1','/uio/residuals=1']") as executor:
         collector = Collector({contract.DIAGNOSIS: DiagnosticArray})
         supervisor, bank_node = SupervisorNode(), UioBankNode()

@@ -26,6 +26,7 @@ from sil_common.contract import (  # noqa: E402
     damper_names,
     joint_state,
     residual_names,
+    residuals_message_names,
     stamp_to_ns,
     story_names,
 )
@@ -62,29 +63,46 @@ def ros():
     rclpy.try_shutdown()
 
 
-def test_node_publishes_the_batch_decisions(record, ros):
+@pytest.mark.parametrize('excitation_input', ['residuals', 'topics'])
+def test_node_publishes_the_batch_decisions(record, ros, excitation_input):
+    """y_k and u_k carried by /uio/residuals (the default: the node subscribes to nothing
+    else) or on their own topics: the offline chain's decisions either way."""
     run, residuals, batch = record
     sim = run.simulation
     node = SupervisorNode(parameter_overrides=[
-        Parameter('supervisor.stale_timeout_s', value=0.3)]
+        Parameter('supervisor.stale_timeout_s', value=0.3),
+        Parameter('supervisor.excitation_input', value=excitation_input)]
         + [Parameter(key, value=value) for key, value in NO_MISMATCH])
     source = rclpy.create_node('supervisor_test_source')
     received = []
     source.create_subscription(DiagnosticArray, DIAGNOSIS, received.append, SAMPLE_QOS)
     n_obs = residuals.shape[1]
+    carried = excitation_input == 'residuals'
     pubs = {t: source.create_publisher(JointState, t, SAMPLE_QOS)
             for t in [RESIDUALS, MEASUREMENT, COMMAND]}
+    read = [RESIDUALS] if carried else [RESIDUALS, MEASUREMENT, COMMAND]
     executor = make_executor()
     executor.add_node(node)
     executor.add_node(source)
     deadline = time.monotonic() + WALL_DEADLINE_S
-    while not all(p.get_subscription_count() for p in pubs.values()) or \
+    while not all(pubs[t].get_subscription_count() for t in read) or \
             source.count_publishers(DIAGNOSIS) == 0:
         executor.spin_once(timeout_sec=0.05)
         assert time.monotonic() < deadline
+    # the default takes one delivery per sample: no reader of the measurement or command
+    assert [pubs[t].get_subscription_count() for t in (MEASUREMENT, COMMAND)] == \
+        ([0, 0] if carried else [1, 1])
     stories, dampers = story_names(3), damper_names(3)
     times = run.time_ns
     for k, t in enumerate(times):
+        if carried:
+            pubs[RESIDUALS].publish(joint_state(
+                int(t), residuals_message_names(n_obs, 3, 3), velocity=[
+                    *residuals[k].ravel(), *sim.measurement[k], *sim.command[k]]))
+            while node.samples < k + 1:   # the node has processed sample k
+                executor.spin_once(timeout_sec=0.05)
+                assert time.monotonic() < deadline, f'node stuck at sample {k}'
+            continue
         pubs[RESIDUALS].publish(joint_state(int(t), residual_names(n_obs, 3),
                                             velocity=residuals[k].ravel()))
         pubs[COMMAND].publish(joint_state(int(t), dampers, effort=sim.command[k]))

@@ -21,16 +21,12 @@ from fdi_evaluation import closed_loop as offline  # noqa: E402
 from fdi_supervisor.nodes.supervisor import RESET_AT, SupervisorNode  # noqa: E402
 from fdi_supervisor.supervisor import ERROR, OK, WARN, supervise  # noqa: E402
 from sil_common.contract import (  # noqa: E402
-    COMMAND,
     DIAGNOSIS,
-    MEASUREMENT,
     RESET,
     RESIDUALS,
-    damper_names,
     joint_state,
-    residual_names,
+    residuals_message_names,
     stamp_to_ns,
-    story_names,
 )
 from sil_common.parameters import load_parameters  # noqa: E402
 from sil_common.ros import SAMPLE_QOS, make_executor  # noqa: E402
@@ -60,8 +56,8 @@ class Rig:
         self.received = []
         self.source.create_subscription(DiagnosticArray, DIAGNOSIS, self.received.append,
                                         SAMPLE_QOS)
-        self.pubs = {t: self.source.create_publisher(JointState, t, SAMPLE_QOS)
-                     for t in [RESIDUALS, MEASUREMENT, COMMAND]}
+        # the default layout: y_k and u_k ride in /uio/residuals, one delivery per sample
+        self.pubs = {RESIDUALS: self.source.create_publisher(JointState, RESIDUALS, SAMPLE_QOS)}
         self.executor = make_executor()
         self.executor.add_node(self.node)
         self.executor.add_node(self.source)
@@ -79,10 +75,8 @@ class Rig:
         for k in samples:
             t = int(self.run.time_ns[k])
             self.pubs[RESIDUALS].publish(joint_state(
-                t, residual_names(residuals.shape[1], 3), velocity=residuals[k].ravel()))
-            self.pubs[COMMAND].publish(joint_state(t, damper_names(3), effort=sim.command[k]))
-            self.pubs[MEASUREMENT].publish(joint_state(t, story_names(3),
-                                                       velocity=sim.measurement[k]))
+                t, residuals_message_names(residuals.shape[1], 3, 3),
+                velocity=[*residuals[k].ravel(), *sim.measurement[k], *sim.command[k]]))
             self.spin_until(lambda k=k: self.node.samples >= k + 1)
         last = int(self.run.time_ns[samples[-1]])
         self.spin_until(lambda: self.received

@@ -110,8 +110,12 @@ def test_bank_node_equals_batch(record):
     msgs = received[contract.RESIDUALS]
     n_obs = design.n_observers
     assert [contract.stamp_to_ns(m.header.stamp) for m in msgs] == [k * 1_000_000 for k in valid]
-    assert all(list(m.name) == contract.residual_names(n_obs, 3) for m in msgs)
-    got = np.array([m.velocity for m in msgs]).reshape(len(msgs), n_obs, 3)
+    assert all(list(m.name) == contract.residuals_message_names(n_obs, 3, 3) for m in msgs)
+    carried = np.array([m.velocity for m in msgs])
+    got = carried[:, :n_obs * 3].reshape(len(msgs), n_obs, 3)
+    # after the residuals, the measurement and the command each was computed from
+    np.testing.assert_array_equal(carried[:, n_obs * 3:], np.hstack(
+        [record.measurement[valid], record.command[valid]]))
     expected = batch_residuals(design, record, valid)
     for o in range(n_obs):
         scale = max(np.abs(expected[o]).max(), 1e-300)
@@ -159,7 +163,8 @@ def test_bank_node_bridges_lost_samples(record):
             n.destroy_node()
     assert [contract.stamp_to_ns(m.header.stamp) for m in msgs] == [k * 1_000_000 for k in sent]
     assert bridged == {'gaps': 2, 'samples': 33}
-    got = np.array([m.velocity for m in msgs]).reshape(len(msgs), design.n_observers, 3)
+    got = np.array([m.velocity for m in msgs])[:, :design.n_observers * 3].reshape(
+        len(msgs), design.n_observers, 3)
     expected = batch_residuals(design, record, sent)
     for o in range(design.n_observers):
         scale = max(np.abs(expected[o]).max(), 1e-300)

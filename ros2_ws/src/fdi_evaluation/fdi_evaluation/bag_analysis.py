@@ -159,10 +159,20 @@ def _build_record(parts: dict, response: bool) -> BagRecord:
     time_ns, i_y, i_u = np.intersect1d(measurement.stamp_ns, command.stamp_ns,
                                        return_indices=True)
     residuals = _residuals(parts, time_ns, measurement.velocity.shape[1])
+    notes = list(parts['notes'])
+    # MR dampers: the bank's known input is the load cells, else the commanded force
+    known_input = (measurement.effort[i_y] if measurement.effort.shape[1]
+                   else command.effort[i_u])
+    differing = _carried_input_mismatches(parts, time_ns, measurement.velocity[i_y],
+                                          known_input)
+    if differing:
+        notes.append(f'{differing} samples of {contract.RESIDUALS} carry inputs other than '
+                     f'the recorded {contract.MEASUREMENT} and its known input: the '
+                     'residuals were computed from other data')
     record = BagRecord(path, time_ns, measurement.velocity[i_y], command.effort[i_u],
                        residuals, read_diagnostics(parts[contract.FAULT_TRUTH]),
                        read_diagnostics(parts[contract.DIAGNOSIS]),
-                       dropped=len(measurement.stamp_ns) - len(time_ns), notes=parts['notes'],
+                       dropped=len(measurement.stamp_ns) - len(time_ns), notes=notes,
                        measured_force=measurement.effort[i_y], voltage=command.position[i_u])
     if response:
         record.ground_time_ns, record.ground_acceleration = parts[contract.GROUND_ACCELERATION]
@@ -171,18 +181,37 @@ def _build_record(parts: dict, response: bool) -> BagRecord:
     return record
 
 
+def _carried_input_mismatches(parts: dict, time_ns: np.ndarray, measurement: np.ndarray,
+                              known_input: np.ndarray) -> int:
+    """Samples whose /uio/residuals carry a y_k or u_k other than the bag's own (0 when the
+    residuals carry none: a bag of an earlier version, or the eight-node form's)."""
+    merged = parts.get(contract.RESIDUALS)
+    if merged is None or not len(merged.stamp_ns):
+        return 0
+    n_obs, p, m = contract.residual_layout(merged.names)
+    if m is None or p != measurement.shape[1] or m != known_input.shape[1]:
+        return 0
+    _, i_t, i_r = np.intersect1d(time_ns, merged.stamp_ns, return_indices=True)
+    carried = merged.velocity[i_r, n_obs * p:]
+    expected = np.hstack([measurement[i_t], known_input[i_t]])
+    # bit for bit: the bank publishes the very values it received
+    return int(np.count_nonzero(np.any((carried != expected)
+                                       & ~(np.isnan(carried) & np.isnan(expected)), axis=1)))
+
+
 def _residuals(parts: dict, time_ns: np.ndarray, p: int) -> np.ndarray:
-    """(N, n_obs, p) residuals as recorded, from /uio/residuals or, when the bag has none,
-    from /uio/residual_1..N; NaN where a sample is absent."""
+    """(N, n_obs, p) residuals as recorded, from /uio/residuals (with or without the
+    inputs carried after them) or, when the bag has none, from /uio/residual_1..N; NaN
+    where a sample is absent."""
     merged = parts.get(contract.RESIDUALS)
     if merged is not None and len(merged.stamp_ns):
-        n_obs, n_out = contract.residual_shape(merged.names)
+        n_obs, n_out, _ = contract.residual_layout(merged.names)
         if n_out != p:
             raise BagError(f'{parts["path"]}: {contract.RESIDUALS} has {n_out} outputs per '
                            f'observer, {contract.MEASUREMENT} {p}')
         residuals = np.full((len(time_ns), n_obs, p), np.nan)
         _, i_t, i_r = np.intersect1d(time_ns, merged.stamp_ns, return_indices=True)
-        residuals[i_t] = merged.velocity[i_r].reshape(-1, n_obs, p)
+        residuals[i_t] = merged.velocity[i_r, :n_obs * p].reshape(-1, n_obs, p)
         return residuals
     split = sorted((observer_of_topic(t), t) for t in parts if isinstance(t, str)
                    and observer_of_topic(t))

@@ -33,7 +33,7 @@ def write_simulated_bag(path: Path | str, params: Mapping[str, Any], scenario, *
     damper-aware one (``closed_loop.design``: an ExtendedDesign), its /uio/residuals of
     n_obs + m observers (the damper rows last, their value in column story_1), the merged
     form only, as on the graph."""
-    from fdi_evaluation.closed_loop import design, diagnose, run
+    from fdi_evaluation.closed_loop import design, diagnose, run, supervisor_input
 
     _, model = load_model(params)
     if get_str(params, 'building.actuator', ACTUATORS) == 'mr':   # before simulating
@@ -57,8 +57,9 @@ def write_simulated_bag(path: Path | str, params: Mapping[str, Any], scenario, *
     command_force = sim.command_force
     ground_bytes = cdr.AccelStampedEncoder()
     if residuals == 'merged':
-        residual_writers = [(contract.RESIDUALS, cdr.JointStateEncoder(
-            contract.residual_names(n_obs, n), n_velocity=n_obs * n), slice(None))]
+        # with the inputs the bank computed them from, as the bank node publishes them
+        known_input = supervisor_input(sim)
+        merged_bytes = contract.residuals_encoder(n_obs, n, m)
     else:
         encoder = cdr.JointStateEncoder(stories, n_velocity=n)
         residual_writers = [(topic, encoder, o) for o, topic in
@@ -90,9 +91,14 @@ def write_simulated_bag(path: Path | str, params: Mapping[str, Any], scenario, *
             writer.write(contract.COMMAND, t, command_bytes.encode(
                 t, position=sim.command[k].tolist() if voltages else (),
                 effort=command_force[k].tolist()))
-            for topic, encoder, rows in residual_writers:
-                writer.write(topic, t, encoder.encode(
-                    t, velocity=closed_loop.residuals[k, rows].ravel().tolist()))
+            if residuals == 'merged':
+                writer.write(contract.RESIDUALS, t, merged_bytes.encode(t, velocity=[
+                    *closed_loop.residuals[k].ravel().tolist(), *sim.measurement[k].tolist(),
+                    *known_input[k].tolist()]))
+            else:
+                for topic, encoder, rows in residual_writers:
+                    writer.write(topic, t, encoder.encode(
+                        t, velocity=closed_loop.residuals[k, rows].ravel().tolist()))
             changed = k in changes
             if changed:
                 current = changes[k]

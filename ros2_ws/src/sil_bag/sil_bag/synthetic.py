@@ -60,9 +60,11 @@ def contract_messages(k: int, sample_time_ns: int, n: int = 3, m: int = 3,
             lambda c: error if faulty and c in ('sensor_1', 'fdi') else ok, f'at {k}'),
     }
     n_obs = contract.n_observers(m, n)
+    # the merged residuals carry the measurement and the command they answer
     result[contract.RESIDUALS] = contract.joint_state(
-        time_ns, contract.residual_names(n_obs, n),
-        velocity=values_of(contract.RESIDUALS, k, n_obs * n))
+        time_ns, contract.residuals_message_names(n_obs, n, m),
+        velocity=[*values_of(contract.RESIDUALS, k, n_obs * n),
+                  *values_of(contract.MEASUREMENT, k, n), *values_of(contract.COMMAND, k, m)])
     for topic in contract.residual_topics(n_obs):
         result[topic] = contract.joint_state(time_ns, stories, velocity=values_of(topic, k, n))
     return result

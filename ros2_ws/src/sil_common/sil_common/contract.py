@@ -9,7 +9,7 @@ same scenario carry the same messages. Only message packages are imported (no rc
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
@@ -65,16 +65,93 @@ def bank_size(params: Mapping) -> int:
 
 
 def residual_names(n_observers: int, n_outputs: int) -> list[str]:
-    """``name`` of a ``/uio/residuals`` message: ``observer_<i>/story_<j>``, observer-major."""
+    """The residual grid of a ``/uio/residuals`` message: ``observer_<i>/story_<j>``,
+    observer-major (the whole ``name`` of a message of an earlier version)."""
     return [f'observer_{i}/story_{j}' for i in range(1, n_observers + 1)
             for j in range(1, n_outputs + 1)]
 
 
+# the inputs the one-node bank computed a sample's residuals from, carried after them in
+# /uio/residuals so that the supervisor needs no other delivery per sample: y_k (m/s)
+MEASUREMENT_INPUT = 'measurement'
+KNOWN_INPUT = 'known_input'     # u_k (N): the commanded forces; MR dampers: the load cells
+
+
+def input_names(n_outputs: int, n_inputs: int) -> list[str]:
+    """The inputs' names in ``/uio/residuals``: ``measurement/story_<j>`` (y_k, m/s), then
+    ``known_input/damper_<i>`` (the bank's u_k, N)."""
+    return ([f'{MEASUREMENT_INPUT}/{name}' for name in story_names(n_outputs)]
+            + [f'{KNOWN_INPUT}/{name}' for name in damper_names(n_inputs)])
+
+
+def residuals_message_names(n_observers: int, n_outputs: int, n_inputs: int) -> list[str]:
+    """``name`` of a ``/uio/residuals`` message: the residual grid, then the inputs."""
+    return residual_names(n_observers, n_outputs) + input_names(n_outputs, n_inputs)
+
+
+def residuals_encoder(n_observers: int, n_outputs: int, n_inputs: int) -> cdr.JointStateEncoder:
+    """/uio/residuals (the one builder of its bytes): ``velocity`` = every observer's
+    residual, observer-major, then y_k and u_k (:func:`residuals_message_names`)."""
+    names = residuals_message_names(n_observers, n_outputs, n_inputs)
+    return cdr.JointStateEncoder(names, n_velocity=len(names))
+
+
+class ResidualLayout(NamedTuple):
+    """What a ``/uio/residuals`` name list holds, in the order of its ``velocity``."""
+
+    n_observers: int
+    n_outputs: int
+    n_inputs: int | None     # dampers of the known input; None: no inputs carried
+
+    @property
+    def n_residuals(self) -> int:
+        return self.n_observers * self.n_outputs
+
+    @property
+    def size(self) -> int:
+        return self.n_residuals + (0 if self.n_inputs is None
+                                   else self.n_outputs + self.n_inputs)
+
+
+def residual_layout(names: Sequence[str]) -> ResidualLayout:
+    """The layout of a ``/uio/residuals`` name list: the observer-major residual grid that
+    :func:`residual_names` makes, followed by the inputs (:func:`input_names`) or, in bags
+    of earlier versions, by nothing; ValueError otherwise."""
+    names = list(names)
+    n_known = 0
+    while n_known < len(names) and names[-1 - n_known].startswith(KNOWN_INPUT + '/'):
+        n_known += 1
+    n_measured = 0
+    while (n_known + n_measured < len(names)
+           and names[-1 - n_known - n_measured].startswith(MEASUREMENT_INPUT + '/')):
+        n_measured += 1
+    carried = n_known + n_measured
+    n_obs, n_out = residual_shape(names[:len(names) - carried])
+    if not carried:
+        return ResidualLayout(n_obs, n_out, None)
+    if names[len(names) - carried:] != input_names(n_out, n_known):
+        raise ValueError(f'/uio/residuals inputs are not {MEASUREMENT_INPUT}/story_1..'
+                         f'{n_out} then {KNOWN_INPUT}/damper_1..{n_known}')
+    return ResidualLayout(n_obs, n_out, n_known)
+
+
+def residual_rows(names: Sequence[str], velocity) -> tuple[Any, Any]:
+    """(residuals (..., n_obs, p), inputs (..., p + m) or None) of the ``velocity`` of
+    ``/uio/residuals`` messages (one row per message) with these ``names``."""
+    import numpy as np
+    layout = residual_layout(names)
+    values = np.asarray(velocity, dtype=float)
+    residuals = values[..., :layout.n_residuals].reshape(
+        values.shape[:-1] + (layout.n_observers, layout.n_outputs))
+    return residuals, (None if layout.n_inputs is None
+                       else values[..., layout.n_residuals:layout.size])
+
+
 def residual_shape(names: Sequence[str]) -> tuple[int, int]:
-    """(observers, outputs) of a ``/uio/residuals`` name list; ValueError if it is not the
+    """(observers, outputs) of a residual grid's names; ValueError if it is not the
     complete observer-major grid that :func:`residual_names` makes."""
     if not names:
-        raise ValueError('/uio/residuals message without names')
+        raise ValueError('/uio/residuals message without residual names')
     last = names[-1]
     try:
         observer, story = last.split('/')

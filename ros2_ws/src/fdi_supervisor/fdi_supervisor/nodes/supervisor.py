@@ -1,10 +1,13 @@
-"""Supervisor node: /uio/residuals + /building/measurement + /control/command ->
-/fdi/diagnosis (docs/interfaces.md). One core call per sample: ``Supervisor.step``.
+"""Supervisor node: /uio/residuals -> /fdi/diagnosis (docs/interfaces.md). One core call
+per sample: ``Supervisor.step``.
 
-Three deliveries per sample: the one-node bank's /uio/residuals (every observer in one
-message), and the measured outputs and commands its adaptive thresholds need. With
-``supervisor.residual_input: split`` it takes the eight-node form's /uio/residual_1..N
-instead. Publishes at once on every change of decision, every
+One delivery per sample: the one-node bank's /uio/residuals carries every observer's
+residual and the y_k and u_k the bank computed them from, which are what the adaptive
+thresholds need (``contract.residual_layout``). With ``supervisor.excitation_input:
+topics`` it takes y_k and u_k from /building/measurement and /control/command instead
+(three deliveries; for the residuals of a bag of an earlier version, which carry no
+inputs). With ``supervisor.residual_input: split`` it takes the eight-node form's
+/uio/residual_1..N and those two topics. Publishes at once on every change of decision, every
 ``contract.DIAGNOSIS_PERIOD_SAMPLES`` samples otherwise (10 Hz of sim time at 1 kHz), and,
 from a wall-clock watchdog, STALE when data stops. Everything is CDR bytes made and read
 by ``sil_common.cdr`` with the content of ``sil_common.contract`` (no rclpy conversion),
@@ -19,9 +22,10 @@ next sample).
 MR dampers (``building.actuator: mr``): the damper-aware monitor (docs/mr_damper.md
 "Monitoring"): the config of the ExtendedDesign (``uio_bank.extended``, calibration
 ``supervisor.calibration_files.robust_mr`` / ``paper_mr``), residuals of n_obs + m rows,
-and e_u = the measured damper forces, read with y_k from the one /building/measurement
-message (``velocity`` and ``effort``): no /control/command subscription, two deliveries
-per sample. The merged residual input only (the eight-node form runs ideal actuators).
+and e_u = the measured damper forces, the bank's known input (carried in /uio/residuals;
+with ``excitation_input: topics`` read with y_k from the one /building/measurement
+message, ``velocity`` and ``effort``: no /control/command subscription). The merged
+residual input only (the eight-node form runs ideal actuators).
 """
 
 from __future__ import annotations
@@ -66,6 +70,7 @@ from uio_bank.extended import extended_from_parameters
 
 WATCHDOG_PERIOD_S = 0.1       # wall clock
 RESIDUAL_INPUTS = ('merged', 'split')
+EXCITATION_INPUTS = ('residuals', 'topics')
 RESET_AT = 'supervisor.reset_at_s'
 
 
@@ -101,9 +106,14 @@ class SupervisorNode(Node):
                                  '/uio/residuals')
         residual_topics = ([contract.RESIDUALS] if self.merged
                            else contract.residual_topics(self.n_observers))
-        # the excitation's inputs: y_k and e_u (the commanded forces; MR: the load cells,
-        # in the measurement message itself)
-        self.input_topics = [MEASUREMENT] if self.mr else [MEASUREMENT, COMMAND]
+        # the excitation's inputs y_k and e_u (the commanded forces; MR: the load cells):
+        # carried by the merged residuals, else their own topics (MR: e_u in the
+        # measurement message itself)
+        self.carried_inputs = self.merged and get_str(
+            params, 'supervisor.excitation_input', EXCITATION_INPUTS) == 'residuals'
+        self.n_inputs = (bank.bank if self.mr else bank).n_inputs     # u_k: m values
+        self.input_topics = ([] if self.carried_inputs else [MEASUREMENT] if self.mr
+                             else [MEASUREMENT, COMMAND])
         self.topics = residual_topics + self.input_topics
         self.residual_topics = residual_topics
         # values unchecked: the supervisor answers a bad one with a STALE diagnosis
@@ -119,6 +129,8 @@ class SupervisorNode(Node):
         self.samples = 0
         self.undecodable = 0
         self.undecodable_warnings, self.skip_warnings = Throttle(1.0), Throttle(1.0)
+        self.layout_warnings = Throttle(1.0)
+        self.wrong_layout = 0
         self.last_sample_wall = None
         self.last_time_ns = 0
         self.create_timer(WATCHDOG_PERIOD_S, self.watchdog,
@@ -174,10 +186,13 @@ class SupervisorNode(Node):
             if self.reset_at_ns is not None and time_ns >= self.reset_at_ns:
                 self.reset_at_ns = None
                 self.get_logger().info(f'{self.reset()} ({RESET_AT})')
-            residuals = self.residual_array([parts[t] for t in self.residual_topics])
-            # MR: (velocities, load cells) of the one measurement message
-            measurement, command = (parts[MEASUREMENT] if self.mr
-                                    else (parts[MEASUREMENT], parts[COMMAND]))
+            if self.carried_inputs:
+                residuals, measurement, command = self.carried_sample(parts[contract.RESIDUALS])
+            else:
+                residuals = self.residual_array([parts[t] for t in self.residual_topics])
+                # MR: (velocities, load cells) of the one measurement message
+                measurement, command = (parts[MEASUREMENT] if self.mr
+                                        else (parts[MEASUREMENT], parts[COMMAND]))
             diagnosis = self.last_diagnosis = self.supervisor.step(
                 time_ns, residuals, measurement, command)
             if contract.diagnosis_due(self.samples, diagnosis.changed):
@@ -232,6 +247,27 @@ class SupervisorNode(Node):
             return np.stack(parts)
         return np.full((self.n_observers, 0), np.nan)
 
+    def carried_sample(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(residuals (n_obs, p), y_k, u_k) of one merged message with its inputs; of
+        another size (e.g. a bag of an earlier version, without inputs): NaN, so the core
+        says STALE, and a throttled warning that says what to set."""
+        n_residuals = self.n_observers * self.n_outputs
+        p = self.n_outputs
+        if flat.size == n_residuals + p + self.n_inputs:
+            return (flat[:n_residuals].reshape(self.n_observers, p),
+                    flat[n_residuals:n_residuals + p], flat[n_residuals + p:])
+        self.wrong_layout += 1
+        if self.layout_warnings.due():
+            expected = n_residuals + p + self.n_inputs
+            hint = ('; residuals without their inputs (a bag of an earlier version?) need '
+                    'supervisor.excitation_input: topics') if flat.size == n_residuals else ''
+            self.get_logger().warning(
+                f'{contract.RESIDUALS}: {flat.size} values, expected {expected} '
+                f'({self.n_observers} x {p} residuals, {p} + {self.n_inputs} inputs){hint} '
+                f'({self.wrong_layout} samples STALE)')
+        nan = np.full(0, np.nan)
+        return np.full((self.n_observers, 0), np.nan), nan, nan
+
     def watchdog(self) -> None:
         now = time.monotonic()
         if self.last_sample_wall is None:
@@ -254,8 +290,9 @@ class SupervisorNode(Node):
         return 0 if newest is None else max(0, newest - self.last_time_ns) // self.sample_time_ns
 
 
-# off the command path: its three streams (two with MR dampers) of a few samples are taken
-# per wake-up (at most one per 5 ms: sil_common.ros.SampleLoop), at up to 5 ms of diagnosis latency
+# off the command path: its one stream (three with excitation_input: topics) of a few
+# samples is taken per wake-up (at most one per 5 ms: sil_common.ros.SampleLoop), at up
+# to 5 ms of diagnosis latency
 BATCH_PERIOD_S = 0.005
 
 

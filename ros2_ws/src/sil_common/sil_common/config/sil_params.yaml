@@ -129,6 +129,7 @@
       uncertainty_tracking_level_m_s: 5.0e-4  # learn only while e_y is above this (at rest: ~1.7e-4, the noise)
       stale_timeout_s: 0.5           # node: no complete sample this long (wall clock) -> STALE
       residual_input: merged         # node: /uio/residuals (merged) or /uio/residual_1..N (split)
+      excitation_input: residuals    # node, merged only: y_k, u_k from /uio/residuals (residuals) or their own topics (topics)
       # constants of `calibrate` per uio.bank, each in a file of its own with the settings
       # (window_s, excitation_time_constant_s, false_alarm_probability,
       # excitation_safety_factor) and bank design it was made for: change one and

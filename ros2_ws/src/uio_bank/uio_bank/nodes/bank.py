@@ -2,7 +2,9 @@
 
 Subscribes /building/measurement (y_k) and /control/command (u_k), pairs them by stamp
 (sil_common.pairing) and publishes one /uio/residuals per sample: JointState, ``name``
-observer_<i>/story_<j>, ``velocity`` = every observer's r_k (m/s), stamp t_k. The
+observer_<i>/story_<j> then measurement/story_<j> and known_input/damper_<i>,
+``velocity`` = every observer's r_k (m/s), then the y_k and u_k it was computed from
+(``contract.residuals_encoder``: the supervisor takes nothing else per sample), stamp t_k. The
 single-observer node (observer.py) publishes its /uio/residual_<i> instead (``name``
 story_1..n). The bank design comes from the ``uio.*`` parameters (``uio.bank: both``:
 the robust bank's observers 1..n_obs then the paper bank's, 2 n_obs rows, the one-node
@@ -73,12 +75,14 @@ class UioBankNode(Node):
             self.bank = ResidualBank(self.design, observers if observers is not None
                                      else self.selected_observers(params))
             n_residuals = len(self.bank.observers)
-        if observers is None and self.selected_observers(params) is None:
-            # the one-node bank: every residual of a sample in one message
-            names = contract.residual_names(n_residuals, p)
+        self.merged = observers is None and self.selected_observers(params) is None
+        if self.merged:
+            # the one-node bank: every residual of a sample in one message, with the
+            # inputs they come from (the supervisor's excitation: no delivery of its own)
+            self.residual_bytes = contract.residuals_encoder(n_residuals, p, m)
             self.publishers_ = [create_sample_publisher(self, JointState, contract.RESIDUALS)]
         else:
-            names = contract.story_names(p)
+            self.residual_bytes = cdr.JointStateEncoder(contract.story_names(p), n_velocity=p)
             self.publishers_ = [create_sample_publisher(self, JointState,
                                                         contract.residual_topic(i))
                                 for i in self.bank.observers]
@@ -92,7 +96,6 @@ class UioBankNode(Node):
             self.publishers_ = [HeldPublisher(publisher, expected, on_release=self.on_release)
                                 for publisher in self.publishers_]
             self.hold_timer = self.create_timer(HOLD_POLL_S, self.poll_held)
-        self.residual_bytes = cdr.JointStateEncoder(names, n_velocity=len(names))
         # MR: the measurement is [y_k, f_k] (p + m), the command the voltages v_k (m)
         self.pairer = StampPairer({contract.MEASUREMENT: p + m if self.mr else p,
                                    contract.COMMAND: m},
@@ -189,21 +192,18 @@ class UioBankNode(Node):
             if self.last_step is not None and time_ns - self.last_step[0] > self.sample_time_ns:
                 self.bridge(time_ns, arguments)
             self.last_step = (time_ns, arguments)
-            if self.mr:
-                residuals = self.bank.step(*arguments)
-            elif len(self.publishers_) == 1:     # the one-node bank: one row, not split
-                self.publishers_[0].publish(self.residual_bytes.encode(
-                    time_ns, velocity=self.bank.step_flat(*arguments).tolist()))
-                continue
-            else:
-                residuals = self.bank.step(*arguments)
-            if len(self.publishers_) == 1:
-                self.publishers_[0].publish(self.residual_bytes.encode(
-                    time_ns, velocity=np.concatenate(residuals).tolist()))
-            else:
-                for publisher, residual in zip(self.publishers_, residuals, strict=True):
+            if not self.merged:      # the eight-node form: a message per observer
+                for publisher, residual in zip(self.publishers_, self.bank.step(*arguments),
+                                               strict=True):
                     publisher.publish(self.residual_bytes.encode(time_ns,
                                                                  velocity=residual.tolist()))
+                continue
+            # one row, not split and joined again; MR: the rows of the extended bank
+            row = (np.concatenate(self.bank.step(*arguments)) if self.mr
+                   else self.bank.step_flat(*arguments))
+            # then y_k and the known input u_k (MR: the load cells) it was computed from
+            self.publishers_[0].publish(self.residual_bytes.encode(time_ns, velocity=[
+                *row.tolist(), *arguments[0].tolist(), *arguments[1].tolist()]))
         if self.pairer.counters.skipped > before:
             self.warn_skipped()
 
