@@ -72,7 +72,7 @@ def _inputs(seconds: float):
             [command.encode(k * ts_ns, effort=u.tolist()) for k, u in enumerate(run.command)])
 
 
-def _inputs(on: dict, measurement: bytes, command: bytes) -> tuple:
+def _supervisor_input_calls(on: dict, measurement: bytes, command: bytes) -> tuple:
     """The calls of a supervisor's measurement and command subscriptions, those it has
     (none where the residuals carry y_k and u_k)."""
     from sil_common import contract
@@ -144,7 +144,7 @@ def measure(seconds: float, rounds: int) -> dict:
             sink = _sink_publishers(node, ('publisher', 'publish_diagnosis'))
             on = _subscription_callbacks(node)
             calls = [c for r, y, u in zip(residuals, measurements, commands, strict=True)
-                     for c in ((on[contract.RESIDUALS], r), *_inputs(on, y, u))]
+                     for c in ((on[contract.RESIDUALS], r), *_supervisor_input_calls(on, y, u))]
             return node, sink, calls
 
         def recorder():
@@ -168,7 +168,7 @@ def measure(seconds: float, rounds: int) -> dict:
             calls = [c for k, (r, y, u) in enumerate(zip(residuals, measurements, commands,
                                                          strict=True))
                      for c in ((on[contract.RESIDUALS], r),) * (k % 2 == 0)
-                     + _inputs(on, y, u)]
+                     + _supervisor_input_calls(on, y, u)]
             return node, sink, calls
 
         for name, make in (('controller', controller), ('uio_bank', bank),
