@@ -150,3 +150,17 @@ def test_node_publishes_the_batch_decisions(record, ros, excitation_input):
     executor.shutdown(timeout_sec=1.0)
     node.destroy_node()
     source.destroy_node()
+
+
+@pytest.mark.parametrize('residual_input', ['merged', 'split'])
+def test_an_unknown_excitation_input_is_a_one_line_error(residual_input):
+    """Checked whichever the residual input (the split form always reads the topics)."""
+    from ros_harness import ros_graph
+
+    from sil_common.parameters import ParameterError
+    with ros_graph('supervisor.excitation_input:=sometimes',
+                   f'supervisor.residual_input:={residual_input}'):
+        with pytest.raises(ParameterError) as error:
+            SupervisorNode()
+    assert str(error.value) == ("parameter supervisor.excitation_input: 'sometimes' is not "
+                                'one of residuals, topics')

@@ -109,8 +109,8 @@ class SupervisorNode(Node):
         # the excitation's inputs y_k and e_u (the commanded forces; MR: the load cells):
         # carried by the merged residuals, else their own topics (MR: e_u in the
         # measurement message itself)
-        self.carried_inputs = self.merged and get_str(
-            params, 'supervisor.excitation_input', EXCITATION_INPUTS) == 'residuals'
+        excitation_input = get_str(params, 'supervisor.excitation_input', EXCITATION_INPUTS)
+        self.carried_inputs = self.merged and excitation_input == 'residuals'
         self.n_inputs = (bank.bank if self.mr else bank).n_inputs     # u_k: m values
         self.input_topics = ([] if self.carried_inputs else [MEASUREMENT] if self.mr
                              else [MEASUREMENT, COMMAND])
