@@ -112,6 +112,10 @@ class SupervisorNode(Node):
         excitation_input = get_str(params, 'supervisor.excitation_input', EXCITATION_INPUTS)
         self.carried_inputs = self.merged and excitation_input == 'residuals'
         self.n_inputs = (bank.bank if self.mr else bank).n_inputs     # u_k: m values
+        # where the merged message's residuals, y_k and u_k end (set once, read per sample)
+        self.carried_ends = (self.n_observers * self.n_outputs,
+                             (self.n_observers + 1) * self.n_outputs,
+                             (self.n_observers + 1) * self.n_outputs + self.n_inputs)
         self.input_topics = ([] if self.carried_inputs else [MEASUREMENT] if self.mr
                              else [MEASUREMENT, COMMAND])
         self.topics = residual_topics + self.input_topics
@@ -251,20 +255,18 @@ class SupervisorNode(Node):
         """(residuals (n_obs, p), y_k, u_k) of one merged message with its inputs; of
         another size (e.g. a bag of an earlier version, without inputs): NaN, so the core
         says STALE, and a throttled warning that says what to set."""
-        n_residuals = self.n_observers * self.n_outputs
-        p = self.n_outputs
-        if flat.size == n_residuals + p + self.n_inputs:
-            return (flat[:n_residuals].reshape(self.n_observers, p),
-                    flat[n_residuals:n_residuals + p], flat[n_residuals + p:])
+        residuals_end, measurement_end, size = self.carried_ends
+        if flat.size == size:
+            return (flat[:residuals_end].reshape(self.n_observers, self.n_outputs),
+                    flat[residuals_end:measurement_end], flat[measurement_end:])
         self.wrong_layout += 1
         if self.layout_warnings.due():
-            expected = n_residuals + p + self.n_inputs
             hint = ('; residuals without their inputs (a bag of an earlier version?) need '
-                    'supervisor.excitation_input: topics') if flat.size == n_residuals else ''
+                    'supervisor.excitation_input: topics') if flat.size == residuals_end else ''
             self.get_logger().warning(
-                f'{contract.RESIDUALS}: {flat.size} values, expected {expected} '
-                f'({self.n_observers} x {p} residuals, {p} + {self.n_inputs} inputs){hint} '
-                f'({self.wrong_layout} samples STALE)')
+                f'{contract.RESIDUALS}: {flat.size} values, expected {size} '
+                f'({self.n_observers} x {self.n_outputs} residuals, {self.n_outputs} + '
+                f'{self.n_inputs} inputs){hint} ({self.wrong_layout} samples STALE)')
         nan = np.full(0, np.nan)
         return np.full((self.n_observers, 0), np.nan), nan, nan
 
