@@ -158,13 +158,12 @@ def _build_record(parts: dict, response: bool) -> BagRecord:
     # pair y_k with u_k by equal stamp (the graph's timing convention)
     time_ns, i_y, i_u = np.intersect1d(measurement.stamp_ns, command.stamp_ns,
                                        return_indices=True)
-    residuals = _residuals(parts, time_ns, measurement.velocity.shape[1])
+    from uio_bank.runtime import known_input
+    residuals, carried = _residuals(parts, time_ns, measurement.velocity.shape[1])
     notes = list(parts['notes'])
-    # MR dampers: the bank's known input is the load cells, else the commanded force
-    known_input = (measurement.effort[i_y] if measurement.effort.shape[1]
-                   else command.effort[i_u])
-    differing = _carried_input_mismatches(parts, time_ns, measurement.velocity[i_y],
-                                          known_input)
+    bank_input = known_input('mr' if measurement.effort.shape[1] else 'ideal',
+                             command.effort[i_u], measurement.effort[i_y])
+    differing = _differing_inputs(carried, measurement.velocity[i_y], bank_input)
     if differing:
         notes.append(f'{differing} samples of {contract.RESIDUALS} carry inputs other than '
                      f'the recorded {contract.MEASUREMENT} and its known input: the '
@@ -181,28 +180,26 @@ def _build_record(parts: dict, response: bool) -> BagRecord:
     return record
 
 
-def _carried_input_mismatches(parts: dict, time_ns: np.ndarray, measurement: np.ndarray,
-                              known_input: np.ndarray) -> int:
-    """Samples whose /uio/residuals carry a y_k or u_k other than the bag's own (0 when the
-    residuals carry none: a bag of an earlier version, or the eight-node form's)."""
-    merged = parts.get(contract.RESIDUALS)
-    if merged is None or not len(merged.stamp_ns):
+def _differing_inputs(carried, measurement: np.ndarray, bank_input: np.ndarray) -> int:
+    """Samples whose /uio/residuals carry a y_k or u_k other than the bag's own;
+    ``carried`` from :func:`_residuals` (None: the residuals carry none, as in a bag of an
+    earlier version or the eight-node form's)."""
+    if carried is None:
         return 0
-    n_obs, p, m = contract.residual_layout(merged.names)
-    if m is None or p != measurement.shape[1] or m != known_input.shape[1]:
+    i_t, carried = carried
+    expected = np.hstack([measurement[i_t], bank_input[i_t]])
+    if carried.shape != expected.shape:     # another building's inputs: not comparable
         return 0
-    _, i_t, i_r = np.intersect1d(time_ns, merged.stamp_ns, return_indices=True)
-    carried = merged.velocity[i_r, n_obs * p:]
-    expected = np.hstack([measurement[i_t], known_input[i_t]])
     # bit for bit: the bank publishes the very values it received
     return int(np.count_nonzero(np.any((carried != expected)
                                        & ~(np.isnan(carried) & np.isnan(expected)), axis=1)))
 
 
-def _residuals(parts: dict, time_ns: np.ndarray, p: int) -> np.ndarray:
-    """(N, n_obs, p) residuals as recorded, from /uio/residuals (with or without the
-    inputs carried after them) or, when the bag has none, from /uio/residual_1..N; NaN
-    where a sample is absent."""
+def _residuals(parts: dict, time_ns: np.ndarray, p: int):
+    """((N, n_obs, p) residuals as recorded, NaN where a sample is absent; the inputs
+    they carry as (indices into ``time_ns``, their rows (n, p + m)), or None): from
+    /uio/residuals (with or without the inputs after the residuals) or, when the bag has
+    none, from /uio/residual_1..N (no inputs)."""
     merged = parts.get(contract.RESIDUALS)
     if merged is not None and len(merged.stamp_ns):
         n_obs, n_out, _ = contract.residual_layout(merged.names)
@@ -211,8 +208,9 @@ def _residuals(parts: dict, time_ns: np.ndarray, p: int) -> np.ndarray:
                            f'observer, {contract.MEASUREMENT} {p}')
         residuals = np.full((len(time_ns), n_obs, p), np.nan)
         _, i_t, i_r = np.intersect1d(time_ns, merged.stamp_ns, return_indices=True)
-        residuals[i_t] = merged.velocity[i_r, :n_obs * p].reshape(-1, n_obs, p)
-        return residuals
+        rows, inputs = contract.residual_rows(merged.names, merged.velocity[i_r])
+        residuals[i_t] = rows
+        return residuals, (None if inputs is None else (i_t, inputs))
     split = sorted((observer_of_topic(t), t) for t in parts if isinstance(t, str)
                    and observer_of_topic(t))
     n_obs = split[-1][0] if split else 0
@@ -290,21 +288,22 @@ def analyze(record: BagRecord, params: Mapping[str, Any], bank=None) -> Analysis
     from fdi_evaluation.closed_loop import design, monitor_residuals, supervisor_config
     from fdi_supervisor.supervisor import supervise
     from uio_bank.extended import ExtendedDesign
+    from uio_bank.runtime import known_input
 
     bank = bank if bank is not None else design(params)
     # MR dampers (an ExtendedDesign): u and e_u = the load cells, the damper models on the
     # voltages (as the graph's nodes); ideal actuators: the commanded forces
-    known_input = (record.measured_force if isinstance(bank, ExtendedDesign)
-                   else record.command)
-    if known_input.shape != record.command.shape:
+    bank_input = known_input('mr' if isinstance(bank, ExtendedDesign) else 'ideal',
+                             record.command, record.measured_force)
+    if bank_input.shape != record.command.shape:
         raise ValueError(f'{record.path}: the parameters are of the MR building but the bag '
                          'has no load-cell forces (give the parameter file it was recorded '
                          'with)')
-    residuals = monitor_residuals(bank, record.measurement, known_input,
+    residuals = monitor_residuals(bank, record.measurement, bank_input,
                                   record.measured_force, record.voltage, record.time_ns,
                                   contract.sample_time_ns(get_float(params, 'sample_time_s')))
     diagnosis = supervise(supervisor_config(params, bank), record.time_ns, residuals,
-                          record.measurement, known_input)
+                          record.measurement, bank_input)
     recorded = record.residuals
     difference = np.full(recorded.shape[1], np.nan)
     for o in range(min(recorded.shape[1], residuals.shape[1])):
