@@ -138,7 +138,17 @@ def test_graph_reports_health_and_goes_stale_in_time(tmp_path):
         assert snapshot in decisions, snapshot
     isolated = [s for _, s in received if s.name == 'supervisor: sensor_2'
                 and s.level == health.ERROR]
-    assert isolated and isolated[0].message.startswith('fault isolated: sensor_2')
+    if supervisor.supervisor.intake.counts['gaps'] == 0:
+        assert isolated and isolated[0].message.startswith('fault isolated: sensor_2')
+    else:
+        # realtime in one test process on a loaded machine can lose runs of samples (seen
+        # in a fresh-clone CI run: the executor behind by more than the readers' history,
+        # the supervisor never warmed up again within the 3 s run); the designed answer is
+        # a STALE decision naming the gap (and the mirror of every decision on
+        # /diagnostics, checked above)
+        assert any(level == health.STALE and 'data gap' in message
+                   for decision in decisions for level, message in decision.values()), \
+            'samples lost, but no decision says data gap'
 
     contents = read_bag(bag, [health.DIAGNOSTICS_TOPIC])
     logged = contents.raw(health.DIAGNOSTICS_TOPIC)
