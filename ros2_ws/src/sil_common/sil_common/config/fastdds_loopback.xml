@@ -1,7 +1,8 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS profile of the SIL graph: every socket on the loopback interface, and two
-  timing settings for a quick start and stop (commented where they are set).
+  Fast DDS profile of the SIL graph: every socket on the loopback interface, two timing
+  settings for a quick start and stop, and two for fewer wake-ups of Fast DDS's threads
+  per sample (each commented where it is set).
 
   Loaded by scripts/env.sh (FASTRTPS_DEFAULT_PROFILES_FILE, the name Fast DDS 2.14 of the
   Jazzy wheels reads; FASTDDS_DEFAULT_PROFILES_FILE for Fast DDS 3). Opt out for a real
@@ -69,10 +70,32 @@
          the flush at exit (sil_common.ros.flush_publishers) waited 2.0 s for the last
          /building/fault_truth and 2.6 s for the last /fdi/diagnosis, topics of 10 Hz and
          less, in a 1 s run (docs/performance.md, "Start and stop") -->
+    <!-- ... and they hold back a resend asked for within 20 ms of the sample's sending
+         (Fast DDS: 0). A reliable writer starts a timer per reader at every sample it
+         sends, to end that hold; at 0 ms the timer fires at once, so its event thread
+         woke for every sample (1 100 wake-ups a second for one 1 kHz writer, measured).
+         At 20 ms the timer is still running at the next sample and fires once per
+         20 ms: 110 wake-ups a second. A lost sample is asked for after the readers'
+         20 ms below, when the hold is over, so this does not delay its resend. -->
     <data_writer profile_name="sil_writer" is_default_profile="true">
       <times>
         <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
+        <nackSupressionDuration><sec>0</sec><nanosec>20000000</nanosec></nackSupressionDuration>
       </times>
     </data_writer>
+    <!-- Reliable readers answer a writer's heartbeat after 20 ms instead of Fast DDS's 5 ms.
+         A writer whose history is full (keep-last 1000: from the second second of a run
+         on) sends a heartbeat with every sample, and each reader acknowledges at most
+         once per this delay: 200 acknowledgements a second per writer-reader pair at
+         5 ms, ten per-sample pairs in the graph, each a wake-up of the reader's event
+         thread and of the writer's reception thread. At 20 ms: 50. The price: a lost
+         sample is asked for again 15 ms later, and a wait for acknowledgement (replay's
+         windows, the flush at exit) lasts up to 15 ms longer (docs/performance.md,
+         "Fewer wake-ups of Fast DDS's threads") -->
+    <data_reader profile_name="sil_reader" is_default_profile="true">
+      <times>
+        <heartbeatResponseDelay><sec>0</sec><nanosec>20000000</nanosec></heartbeatResponseDelay>
+      </times>
+    </data_reader>
   </profiles>
 </dds>
