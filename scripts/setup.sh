@@ -32,6 +32,19 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
     || { echo "[setup] dependency install failed" >&2; exit 1; }
   echo "$want" > "$stamp"
 fi
+# The dependencies' bytecode, once per install. --no-compile above counts on Python
+# caching what it compiles on first import, but with PYTHONDONTWRITEBYTECODE set (this
+# machine sets it for every process) nothing is cached, and every node compiled its
+# imports again at every start: 0.8 s more CPU per node, two to three times the start-up
+# of a fresh clone's graph runs (docs/performance.md, "Bytecode").
+bytecode="$venv/.bytecode.sha256"
+if [ "$(cat "$bytecode" 2>/dev/null)" != "$want" ]; then
+  echo "[setup] compiling the dependencies' bytecode (once, ~15 s)"
+  "$venv/bin/python" -m compileall -q -j 0 \
+    "$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')" \
+    > /dev/null 2>&1 || true      # a package's own broken test files must not stop this
+  echo "$want" > "$bytecode"
+fi
 
 set +u; source "$venv/bin/activate"; set -u
 export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:+$AMENT_PREFIX_PATH:}$venv"
@@ -43,4 +56,6 @@ echo "[setup] colcon build"
 colcon --log-base log build --symlink-install --event-handlers console_cohesion- summary- \
   > "$root/ros2_ws/log/colcon-build.txt" 2>&1 \
   || { cat "$root/ros2_ws/log/colcon-build.txt" >&2; echo "[setup] colcon build failed" >&2; exit 1; }
+# the workspace's own bytecode too, for the same reason (only what changed; a second)
+python -m compileall -q -j 0 src > /dev/null 2>&1 || true      # build/ links to src/
 echo "[setup] ready: source scripts/env.sh"
