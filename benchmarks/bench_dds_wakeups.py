@@ -35,7 +35,6 @@ TOPIC = '/bench_dds_wakeups/measurement'
 WARM_SAMPLES = 2000          # the writer's history (1 000) is full well before
 TAIL_SAMPLES = 500           # published after the window, so every reader closes its own
 PER_SAMPLE_SETTINGS = ('nackSupressionDuration', 'heartbeatResponseDelay')
-PROFILE_NAME = 'fastdds_loopback.xml'   # sil_common.ros.LOOPBACK_PROFILE: env.sh's rules
 
 
 def thread_wakeups() -> dict[str, int]:
@@ -137,20 +136,22 @@ def writer(samples: int, readers: int) -> None:
 
 
 def profile_without_settings(shipped: Path, directory: Path) -> Path:
-    """The shipped profile minus its per-sample settings, under the profile's own name."""
+    """The shipped profile minus its per-sample settings, under the profile's own name
+    (the name env.sh and sil_common.ros recognise the profile by)."""
+    from sil_common.ros import LOOPBACK_PROFILE
     text = shipped.read_text()
     for setting in PER_SAMPLE_SETTINGS:
         text, found = re.subn(rf'\s*<{setting}>.*?</{setting}>', '', text, flags=re.S)
         if found != 1:
             sys.exit(f'bench_dds_wakeups: {shipped} sets <{setting}> {found} times, not once')
-    path = directory / PROFILE_NAME
+    path = directory / LOOPBACK_PROFILE
     path.write_text(text)
     return path
 
 
 def run(profile: Path, samples: int, readers: int) -> dict:
-    env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=str(profile),
-               FASTDDS_DEFAULT_PROFILES_FILE=str(profile))
+    from sil_common.ros import PROFILE_VARIABLES
+    env = dict(os.environ, **{name: str(profile) for name in PROFILE_VARIABLES})
     result = subprocess.run([sys.executable, __file__, '--writer', str(samples),
                              '--readers', str(readers)], capture_output=True, text=True,
                             env=env, timeout=300)
@@ -186,8 +187,9 @@ def main() -> None:
         return writer(args.writer, args.readers)
     if args.seconds <= 0 or args.readers < 1 or args.rounds < 1:
         parser.error('--seconds must be positive, --readers and --rounds at least 1')
-    shipped = Path(os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE', ''))
-    if shipped.name != PROFILE_NAME or not shipped.is_file():
+    from sil_common.ros import LOOPBACK_PROFILE, PROFILE_VARIABLES
+    shipped = Path(os.environ.get(PROFILE_VARIABLES[0], ''))
+    if shipped.name != LOOPBACK_PROFILE or not shipped.is_file():
         sys.exit('bench_dds_wakeups: the shipped profile is not loaded: source scripts/env.sh')
     samples = int(round(args.seconds * 1000))
     rows = []
