@@ -12,10 +12,11 @@ processes). Targets (docs/performance.md): realtime, every node its own process,
 recorder on: RTF >= 0.99, 0 samples missing, late commands <= 0.5 %, latency p99 <=
 20 ms; lockstep separate processes >= 1.5x, one process + recorder process >= 2.5x, one
 process without a bag >= 5x; eight-process bank lockstep >= 0.5x; node CPU <= 1.0 ms per
-sample. The separate-process rows run the default layouts: in lockstep the bank and the
-supervisor share one monitor process (``fdi_supervisor monitor``), in realtime they run in
-a process each; beside the main two, the other layout (``monitor process``,
-``separate bank, supervisor``).
+sample. The separate-process rows run the default layouts: the simulator and the
+controller in the control loop process (``lqr_controller control_loop``); in lockstep the
+bank and the supervisor share one monitor process (``fdi_supervisor monitor``), in
+realtime they run in a process each; beside the main two, the other layouts (``every node
+apart``, ``no loop process``, ``monitor process``, ``separate bank, supervisor``).
 Each one-process configuration (in-process deliveries through DDS, the default)
 is followed by itself with ``--local-bus`` (``local bus``: the nodes of the process hand
 each other the bytes). The eight-process bank (eight residual topics, the old contract's
@@ -133,6 +134,10 @@ def main() -> None:
     # the defaults first (lockstep: the monitors niced), then each scheduling and collector
     # lever beside them, side by side
     configurations = [('realtime, 1-node bank', ['--mode', 'realtime']),
+                      # the simulator and the controller a process each (the default before
+                      # the control loop process): every node its own process
+                      ('realtime, every node apart', ['--mode', 'realtime',
+                                                      '--no-loop-process']),
                       # the bank and the supervisor: a process each in realtime (the
                       # default), one monitor process in lockstep (the default); beside each,
                       # the other layout
@@ -142,6 +147,7 @@ def main() -> None:
                                                           '--monitor-nice', '10']),
                       ('realtime, no GC freeze', ['--mode', 'realtime', 'env:SIL_GC_FREEZE=0']),
                       ('lockstep, 1-node bank', ['--mode', 'lockstep']),
+                      ('lockstep, no loop process', ['--mode', 'lockstep', '--no-loop-process']),
                       ('lockstep, separate bank, supervisor', ['--mode', 'lockstep',
                                                                '--no-monitor-process']),
                       ('lockstep, FIFO loop', ['--mode', 'lockstep', '--rt-priority', '10']),
@@ -188,9 +194,11 @@ def main() -> None:
             for suffix, checkout in checkouts]
     print(f'\nwhole graph + recorder, El Centro {args.seconds:g} s, {os.cpu_count()} cores; '
           '[events]: every node on rclpy\'s EventsExecutor (SIL_EXECUTOR=events), the others '
-          'on sil_common.ros.SampleLoop')
+          'on sil_common.ros.SampleLoop; "dl p99": realtime, how late the simulator reached '
+          'its deadlines, p99 in ms (50 us bins)')
     print(f'{"configuration":<37} {"load":>4} {"RTF":>5} {"late cmds":>13} {"overruns":>8} '
-          f'{"p50 ms":>7} {"p99 ms":>7} {"CPU ms/sample":>13} {"running":>7}  every sample in bag')
+          f'{"p50 ms":>7} {"p99 ms":>7} {"dl p99":>6} {"CPU ms/sample":>13} {"running":>7}  '
+          'every sample in bag')
     for row in rows:
         if row.get('failed'):
             print(f'{row["label"]:<37} {row["load"]:4.1f} FAILED')
@@ -199,11 +207,14 @@ def main() -> None:
         per_sample = per_sample_ms(row.get('cpu_s'), row['samples'])
         running = per_sample_ms(row.get('running_cpu_s'), row['samples'])
         late = f'{row["late_commands"]:.0f} ({row["late_commands"] / row["samples"]:.1%})'
+        lateness = row.get('deadline_lateness_p99_ms')
+        lateness = '-' if lateness is None else f'{lateness:.2f}'
         if row.get('time_resets'):
             row['bag'] += f' [{row["time_resets"]} time resets: another graph in the domain?]'
         print(f'{row["label"]:<37} {row["load"]:4.1f} {row["real_time_factor"]:5.2f} '
               f'{late:>13} {row["overruns"]:8.0f} {p50 or float("nan"):7.2f} '
-              f'{p99 or float("nan"):7.2f} {per_sample:13.2f} {running:7.2f}  {row["bag"]}')
+              f'{p99 or float("nan"):7.2f} {lateness:>6} {per_sample:13.2f} {running:7.2f}  '
+              f'{row["bag"]}')
     for key, main_key, what in (
             ('cpu_s', 'main_thread_cpu_s', 'whole process life, start-up included'),
             ('running_cpu_s', 'running_main_thread_cpu_s',

@@ -3,19 +3,21 @@
 
     python scripts/run_sil.py [--scenario NAME|FILE] [--mode lockstep|realtime]
                               [--bank one|eight] [--[no-]monitor-process]
+                              [--[no-]loop-process]
                               [--single-process [--local-bus]] [--no-record]
                               [--foxglove [PORT]]
 
-Starts controller, the monitor process in lockstep (the one-node UIO bank and the
-supervisor, two nodes in one process: ``fdi_supervisor monitor``; in realtime or with
-``--no-monitor-process`` a process each, with ``--bank eight`` eight ``uio_observer``
-processes and the supervisor) and recorder
-with ``ros2 run`` where the ``ros2`` command exists, else the installed executables of the
-same names; all read one parameter file. The simulator starts last and
-waits until every subscriber is matched. Progress lines come from the simulator; at the
-end (or on Ctrl-C) everything is stopped, and a table of faults injected against faults
-diagnosed is printed with the bag's path. A node that dies stops the run with its name
-and exit status (exit code 1).
+Starts the control loop process (the simulator and the controller, two nodes in one
+process: ``lqr_controller control_loop``; with ``--no-loop-process`` a process each), the
+monitor process in lockstep (the one-node UIO bank and the supervisor, two nodes in one
+process: ``fdi_supervisor monitor``; in realtime or with ``--no-monitor-process`` a
+process each, with ``--bank eight`` eight ``uio_observer`` processes and the supervisor)
+and the recorder, with ``ros2 run`` where the ``ros2`` command exists, else the installed
+executables of the same names; all read one parameter file. The simulator starts last
+and waits until every subscriber is matched. Progress lines come from the simulator; at
+the end (or on Ctrl-C) everything is stopped, and a table of faults injected against
+faults diagnosed is printed with the bag's path. A node that dies stops the run with its
+name (its process's) and exit status (exit code 1).
 """
 
 from __future__ import annotations
@@ -58,7 +60,11 @@ def executable(package: str, name: str) -> list[str]:
 
 
 # the nodes the plant waits for in realtime: never niced (--monitor-nice)
-COMMAND_PATH = ('simulator', 'controller')
+COMMAND_PATH = ('simulator', 'controller', 'control_loop')
+# the process the run follows (its exit ends the run): the simulator, alone or with the
+# controller (--loop-process)
+PLANT_EXECUTABLES = {'simulator': ('building_sim', 'simulator'),
+                     'control_loop': ('lqr_controller', 'control_loop')}
 
 
 def lower_priority(pid: int, nice: int) -> None:
@@ -202,6 +208,15 @@ def main() -> int:
                              'default: a 10-minute realtime soak lost 8 153 residual samples '
                              'with it, none without (docs/performance.md "The monitor '
                              'process"). --no-monitor-process: a process each')
+    parser.add_argument('--loop-process', action=argparse.BooleanOptionalAction, default=None,
+                        help='the simulator and the controller, the control loop, in one '
+                             'process (lqr_controller control_loop; the default with separate '
+                             'processes): the measurement and the command go between them '
+                             'in-process, and in realtime the controller answers on the '
+                             "deadlines' own thread: no command late (27-70 %% of them "
+                             'apart), CPU per sample -0.1..-0.3 ms (docs/performance.md "The '
+                             'control loop in one process"). --no-loop-process: a process '
+                             'each')
     parser.add_argument('--params', type=Path, default=None, help='parameter file')
     parser.add_argument('--bag', type=Path, default=None,
                         help='bag directory to write (default bags/<scenario>_<time>)')
@@ -249,6 +264,10 @@ def main() -> int:
         if args.local_bus and not args.single_process:
             raise ValueError('--local-bus: only with --single-process (separate processes '
                              'have no local bus)')
+        if args.loop_process and args.single_process:
+            raise ValueError('--loop-process: with separate processes only (--single-process '
+                             'holds the simulator and the controller already)')
+        args.loop_process = not args.single_process and args.loop_process is not False
         if args.monitor_process and (args.single_process or args.bank == 'eight'):
             raise ValueError('--monitor-process: the one-node bank with separate processes '
                              'only (not with --single-process or --bank eight)')
@@ -337,9 +356,11 @@ def main() -> int:
                                       record and args.recorder_in_process))
 
     graph = Graph(log_dir, monitor_nice)
+    plant = 'control_loop' if args.loop_process else 'simulator'
     print(f'[run] scenario {scenario.name}: {scenario.description}')
     print(f'[run] mode {args.mode}, bank {args.bank}'
           + (' (with the supervisor: monitor process)' if args.monitor_process else '')
+          + (', simulator and controller: control loop process' if args.loop_process else '')
           + f', ROS_DOMAIN_ID '
           f'{os.environ.get("ROS_DOMAIN_ID", "0")}, logs in {log_dir}')
 
@@ -362,8 +383,9 @@ def main() -> int:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     children_before = before.ru_utime + before.ru_stime
     try:
-        graph.start('controller', priority + executable('lqr_controller', 'controller')
-                    + ros_args)
+        if not args.loop_process:
+            graph.start('controller', priority + executable('lqr_controller', 'controller')
+                        + ros_args)
         # the bank's first residuals wait for their readers: the supervisor and the
         # recorder - uio_bank.nodes.bank.HOLD_PARAMETER
         readers = 1 + (1 if record else 0)
@@ -385,9 +407,9 @@ def main() -> int:
             start_recorder(graph, bag, ros_args, recorded)
         if args.foxglove is not None:
             start_foxglove(graph, ros_args, args.foxglove)
-        graph.start('simulator', priority + executable('building_sim', 'simulator') + ros_args
+        graph.start(plant, priority + executable(*PLANT_EXECUTABLES[plant]) + ros_args
                     + [arg for item in sim_overrides for arg in ('-p', item)], echo=True)
-        simulator = graph.processes['simulator']
+        simulator = graph.processes[plant]
         # the nodes' CPU when the first sample arrives: start-up (imports, the bank's
         # design, discovery) is not CPU per sample (--stats: the watcher sees samples)
         cpu_at_start = main_thread_cpu_at_start = None
@@ -396,7 +418,7 @@ def main() -> int:
             if cpu_at_start is None and watcher.first_measurement_at is not None:
                 cpu_at_start = graph.cpu_seconds()
                 main_thread_cpu_at_start = graph.cpu_seconds(main_thread=True)
-            dead = [(n, c) for n, c in graph.dead() if n != 'simulator']
+            dead = [(n, c) for n, c in graph.dead() if n != plant]
             if dead:
                 graph.report_death(*dead[0])
                 exit_code = 1
@@ -405,7 +427,7 @@ def main() -> int:
             print('[run] interrupted: stopping every node')
             exit_code = 130
         elif simulator.returncode not in (None, 0):
-            graph.report_death('simulator', simulator.returncode)
+            graph.report_death(plant, simulator.returncode)
             exit_code = 1
         else:
             # let the last diagnoses arrive before the supervisor is stopped: until none
@@ -419,7 +441,7 @@ def main() -> int:
             # the simulator has exited and been reaped (the only child so far): its CPU
             # is what the reaped children used
             usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-            cpu['simulator'] = usage.ru_utime + usage.ru_stime - children_before
+            cpu[plant] = usage.ru_utime + usage.ru_stime - children_before
         if cpu_at_start is not None:
             running_cpu = {n: c - cpu_at_start[n] for n, c in cpu.items() if n in cpu_at_start}
             running_main_cpu = {n: c - main_thread_cpu_at_start[n]
@@ -434,10 +456,15 @@ def main() -> int:
         exit_code = 1
     print_summary(scenario, watcher, bag if record else None)
     if args.stats:
-        match = DONE.search((log_dir / 'simulator.log').read_text())
+        plant_log = (log_dir / f'{plant}.log').read_text()
+        match = DONE.search(plant_log)
         figures = {name: float(value) for name, value in
                    zip(('samples', 'simulated_s', 'wall_s', 'late_commands', 'overruns'),
                        match.groups(), strict=True)} if match else {}
+        lateness = LATENESS.search(plant_log)
+        if lateness:
+            figures['deadline_lateness_p50_ms'], figures['deadline_lateness_p99_ms'] = map(
+                float, lateness.groups())
         figures['cpu_s'] = cpu
         figures['main_thread_cpu_s'] = main_thread_cpu
         figures['running_cpu_s'] = running_cpu
@@ -462,6 +489,7 @@ MONITOR_NICE = 10
 
 DONE = re.compile(r'done: (\d+) samples, ([\d.]+) s simulated in ([\d.]+) s wall .*'
                   r'late commands (\d+), overruns (\d+)')
+LATENESS = re.compile(r'deadlines reached late by p50 ([\d.]+) ms, p99 ([\d.]+) ms')
 
 
 def write_stats(path: Path, figures: dict, watcher, exit_code: int) -> None:

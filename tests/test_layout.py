@@ -19,13 +19,16 @@ SRC = Path(__file__).resolve().parent.parent / 'ros2_ws' / 'src'
 ALLOWED = {
     'sil_common': set(),
     'building_sim': {'sil_common'},
-    'lqr_controller': {'sil_common'},
+    # building_sim: the control loop process holds the simulator node (below: that module only)
+    'lqr_controller': {'sil_common', 'building_sim'},
     'uio_bank': {'sil_common'},
     'fdi_supervisor': {'sil_common', 'uio_bank'},
     'sil_bag': {'sil_common'},
     'fdi_evaluation': {'sil_common', 'building_sim', 'lqr_controller', 'uio_bank',
                        'fdi_supervisor', 'sil_bag'},
 }
+# a package allowed only in some modules of the importer: (importer, imported) -> modules
+ONLY_IN = {('lqr_controller', 'building_sim'): {'lqr_controller.nodes.control_loop'}}
 # modules that may import rclpy: node shells, and the ROS part of the shared package
 ROS_MODULES = ('nodes', 'ros', 'ros_diagnostics')
 
@@ -60,6 +63,8 @@ def test_imports_point_down_the_data_flow(package):
             top = name.split('.')[0]
             if top in ALLOWED and top != package and top not in ALLOWED[package]:
                 wrong.append(f'{module} imports {name}')
+            elif module not in ONLY_IN.get((package, top), {module}):
+                wrong.append(f'{module} imports {name} (only {ONLY_IN[package, top]} may)')
     assert wrong == []
 
 

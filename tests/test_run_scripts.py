@@ -99,30 +99,39 @@ def assert_no_process_left(params: Path) -> None:
     assert processes_using(str(params)) == []
 
 
-def test_a_node_that_dies_stops_the_run(run_files):
-    run, params, _ = start_long_run(run_files)
+@pytest.mark.parametrize('options, program, name', [
+    ([], b'lqr_controller/control_loop', 'control_loop'),         # the default: the loop
+    (['--no-loop-process'], b'lqr_controller/controller', 'controller')],
+    ids=['control-loop', 'controller'])
+def test_a_node_that_dies_stops_the_run(run_files, options, program, name):
+    run, params, _ = start_long_run(run_files, *options)
     try:
-        controllers = [pid for pid in processes_using(str(params))
-                       if b'controller' in Path(f'/proc/{pid}/cmdline').read_bytes()]
-        assert controllers
-        os.kill(controllers[0], signal.SIGKILL)
+        killed = [pid for pid in processes_using(str(params))
+                  if program in Path(f'/proc/{pid}/cmdline').read_bytes()]
+        assert len(killed) == 1
+        os.kill(killed[0], signal.SIGKILL)
         output, _ = run.communicate(timeout=60)
     finally:
         if run.poll() is None:
             run.kill()
     assert run.returncode == 1
-    assert 'node controller died with exit status -9' in output
+    assert f'node {name} died with exit status -9' in output
     assert_no_process_left(params)
 
 
 def test_single_process_run_gives_the_same_samples_as_separate_processes(run_files, tmp_path):
-    """--single-process and the monitor process (the default): same topics, same results -
-    the recorded per-sample streams and decisions of a lockstep run are byte-identical to
-    those of the run with one process per node (--no-monitor-process)."""
+    """--single-process and the default (the monitor process and the control loop
+    process), and realtime with the control loop process: same topics, same results - the
+    recorded per-sample streams and decisions of a lockstep run are byte-identical to those
+    of the run with one process per node (--no-monitor-process --no-loop-process); so are
+    the realtime run's, whose controller answers every sample before its deadline, on the
+    deadlines' own thread (no command late: the plant steps with the very commands of
+    lockstep)."""
     params, scenario, _ = run_files(1.5)
     bags = {}
-    for name, options in (('separate', ['--no-monitor-process']), ('single', ['--single-process']),
-                          ('monitor', [])):
+    for name, options in (('separate', ['--no-monitor-process', '--no-loop-process']),
+                          ('single', ['--single-process']), ('monitor', []),
+                          ('realtime', ['--mode', 'realtime'])):
         bags[name] = tmp_path / f'bag_{name}'
         result = subprocess.run([sys.executable, str(RUN), '--scenario', str(scenario),
                                  '--params', str(params), '--bag', str(bags[name]), *options],
@@ -136,7 +145,7 @@ def test_single_process_run_gives_the_same_samples_as_separate_processes(run_fil
     from sil_bag.topics import per_sample_topics, stamp_ns_of_cdr
     recorded = {name: read_bag(bag) for name, bag in bags.items()}
     separate = recorded['separate']
-    for name in ('single', 'monitor'):
+    for name in ('single', 'monitor', 'realtime'):
         assert set(recorded[name].types) == set(separate.types), name
         for topic in per_sample_topics(8) & set(separate.types):
             by_stamp = [{stamp_ns_of_cdr(d): d for d in bag.raw(topic).data}
@@ -199,16 +208,18 @@ def test_echo_diagnosis_prints_changes_and_stops_cleanly():
     assert echo.returncode == 0 and 'Traceback' not in stderr, stderr
 
 
-@pytest.mark.parametrize('options', [[], ['--single-process'], ['--mode', 'realtime']],
-                         ids=['processes', 'one', 'realtime'])
+@pytest.mark.parametrize('options', [[], ['--single-process'], ['--mode', 'realtime'],
+                                     ['--mode', 'realtime', '--no-loop-process']],
+                         ids=['processes', 'one', 'realtime', 'realtime-apart'])
 def test_ctrl_c_stops_every_node_and_closes_the_bag(run_files, options):
     """One process too: rclpy's own signal handler used to shut its context down from
     another thread while a node published (a traceback, no exit status 130). Realtime too:
     the simulator's deadline thread published on its destroyed publishers (a traceback
-    echoed from the simulator at every Ctrl-C; it now ends first). Interrupted
-    after the first progress line (5 s simulated): interrupted at "all subscribers up", a
-    loaded machine had not yet scheduled the simulator's first sample when the recorder
-    closed its bag (CI of stop 22: an empty measurement topic)."""
+    echoed from the simulator at every Ctrl-C; it now ends first); with the control loop
+    process (the default) the deadlines run on its executor's thread and a stop ends them
+    there. Interrupted after the first progress line (5 s simulated): interrupted at "all
+    subscribers up", a loaded machine had not yet scheduled the simulator's first sample
+    when the recorder closed its bag (CI of stop 22: an empty measurement topic)."""
     run, params, bag = start_long_run(run_files, *options, until='progress: 5.0 of')
     try:
         run.send_signal(signal.SIGINT)
@@ -237,3 +248,12 @@ def test_the_monitor_process_with_another_layout_is_a_one_line_error(option):
     assert result.stderr.strip().splitlines() == [
         'error: --monitor-process: the one-node bank with separate processes only (not with '
         '--single-process or --bank eight)']
+
+
+def test_the_loop_process_with_one_process_is_a_one_line_error():
+    result = subprocess.run([sys.executable, str(RUN), '--loop-process', '--single-process',
+                             '--no-record'], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        'error: --loop-process: with separate processes only (--single-process holds the '
+        'simulator and the controller already)']

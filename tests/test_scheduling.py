@@ -44,7 +44,7 @@ def autogroup_nice(pid: int) -> int | None:
 def test_monitors_are_niced_and_the_command_path_is_not(run_sil, tmp_path):
     graph = run_sil.Graph(tmp_path, monitor_nice=7)
     try:
-        for name in ('uio_bank', 'recorder', 'controller', 'simulator'):
+        for name in ('uio_bank', 'recorder', *run_sil.COMMAND_PATH):
             graph.start(name, ['sleep', '30'])
         pids = {name: process.pid for name, process in graph.processes.items()}
         for pid in pids.values():

@@ -341,3 +341,37 @@ def test_bad_pacing_parameters_give_one_line_errors(overrides, message):
     with pytest.raises(ParameterError) as error:
         PacingSettings.from_parameters(load_parameters(overrides=overrides))
     assert message in str(error.value) and '\n' not in str(error.value)
+
+
+def test_realtime_lateness_histogram_and_percentiles_match_the_wake_ups():
+    """Each sleep oversleeps by a random amount (a few by more than a period, so the
+    deadlines after them are reached late without a sleep): the lateness histogram equals
+    the one of the times the deadlines were really reached (read off the clock at each
+    yield), its percentiles are the upper edges of the bins of the order statistics, and an
+    overrun is a deadline reached more than a period late, slept to or not."""
+    from building_sim.pacing import LATENESS_BIN_S, LATENESS_BINS
+    n = 3000
+    rng = np.random.default_rng(7)
+    oversleep = list(rng.exponential(0.15e-3, n))
+    for i in rng.choice(n, 12, replace=False):
+        oversleep[i] = 2.6e-3
+    clock = DrivenClock()
+    clock.deliver = lambda stamp, command: None
+
+    def sleep(seconds):
+        clock.sleep(seconds + oversleep.pop(0))
+
+    deadlines = RealtimeDeadlines(TS_S, 3, now=clock.now, sleep=sleep)
+    origin = clock.now()
+    reached = [clock.now() for _ in deadlines.commands(n)]
+    lateness = np.array(reached) - (origin + np.arange(1, n + 1) * TS_S)
+    bins = np.clip(np.floor(np.maximum(lateness, 0.0) / LATENESS_BIN_S), 0, LATENESS_BINS - 1)
+    expected = np.bincount(bins.astype(int), minlength=LATENESS_BINS)
+    assert deadlines.lateness_counts == expected.tolist()
+    assert (lateness > 2 * TS_S).sum() >= 12 and deadlines.overruns == (lateness > TS_S).sum()
+    ordered = np.sort(lateness)
+    for q in (50, 90, 99, 100):
+        value = ordered[int(np.ceil(q / 100 * n)) - 1]
+        edge = (np.floor(value / LATENESS_BIN_S) + 1) * LATENESS_BIN_S
+        assert deadlines.lateness_percentile_s(q) == pytest.approx(edge, rel=1e-12), q
+    assert RealtimeDeadlines(TS_S, 3).lateness_percentile_s(99) is None

@@ -21,6 +21,7 @@ setup(
     entry_points={
         'console_scripts': [
             'controller = lqr_controller.nodes.controller:main',
+            'control_loop = lqr_controller.nodes.control_loop:main',
         ],
     },
 )

@@ -192,6 +192,11 @@ class LockstepGate:
         return command
 
 
+# the realtime deadlines' lateness histogram: 50 us bins up to 0.1 s
+LATENESS_BIN_S = 50e-6
+LATENESS_BINS = 2001
+
+
 class RealtimeDeadlines:
     """Sleep-to-deadline at one sample per Ts, the latest command held (module docstring).
 
@@ -215,6 +220,9 @@ class RealtimeDeadlines:
         self.command_ns = -1                    # its stamp (-1: none yet)
         self.late_commands = 0
         self.overruns = 0
+        # how late each deadline was reached (wake-up and scheduling): a histogram of
+        # LATENESS_BIN_S bins, the last one open-ended (memory flat however long the run)
+        self.lateness_counts = [0] * LATENESS_BINS
 
     def hold(self, stamp_ns: int, command: np.ndarray) -> None:
         """A command arrived; kept if newer than the one held (stamps out of order dropped)."""
@@ -229,11 +237,15 @@ class RealtimeDeadlines:
 
     def _commands(self, origin_s: float, n_steps: int) -> Iterator[np.ndarray]:
         for k in range(1, n_steps + 1):
-            delay = origin_s + k * self.period_s - self.now()
+            deadline = origin_s + k * self.period_s
+            delay = deadline - self.now()
             if delay > 0:
                 self.sleep(delay)
-            elif delay < -self.period_s:
+                delay = deadline - self.now()
+            if delay < -self.period_s:
                 self.overruns += 1                # more than a period behind the wall clock
+            self.lateness_counts[min(int(-delay / LATENESS_BIN_S), LATENESS_BINS - 1)
+                                 if delay < 0 else 0] += 1
             if self.poll is not None:
                 self.poll()
             with self.lock:
@@ -241,6 +253,20 @@ class RealtimeDeadlines:
             if stamp != (k - 1) * self.sample_time_ns:
                 self.late_commands += 1           # the answer to k-1 is not here: hold the last
             yield command
+
+    def lateness_percentile_s(self, q: float) -> float | None:
+        """The q-th percentile (0..100) of how late the deadlines were reached, s (the upper
+        edge of its LATENESS_BIN_S bin; the open last bin: its lower edge); None before
+        the first deadline."""
+        total = sum(self.lateness_counts)
+        if not total:
+            return None
+        rank, seen = q / 100.0 * total, 0
+        for index, count in enumerate(self.lateness_counts):
+            seen += count
+            if seen >= rank and count:
+                return min(index + 1, LATENESS_BINS - 1) * LATENESS_BIN_S
+        return (LATENESS_BINS - 1) * LATENESS_BIN_S
 
 
 def _string_list(value) -> list[str]:

@@ -51,8 +51,10 @@ from sil_common import diagnostics as health
 from sil_common.arrays import all_finite
 from sil_common.parameters import get_str
 from sil_common.ros import (
+    SPIN_TIMEOUT_S,
     create_sample_publisher,
     create_sample_subscription,
+    local_bus_of,
     node_parameters,
     run_node,
     take_polled,
@@ -126,6 +128,8 @@ class SimulatorNode(Node):
         self.finished = False
         self.stopping = False           # close(): the deadline thread ends at its next step
         self.realtime_thread: threading.Thread | None = None
+        # realtime deadlines on the executor's thread (spin_here), not a thread of their own
+        self.deadlines_here = False
         self.exit_code = 0
         self.last_truth: dict[str, bool] = {}
         # /building/state effort at t_k: the force applied over [t_k-1, t_k) (zero at k = 0);
@@ -159,6 +163,11 @@ class SimulatorNode(Node):
     @property
     def overruns(self) -> int:
         return self.realtime.overruns if self.realtime is not None else 0
+
+    def deadline_lateness_ms(self, q: float) -> float | None:
+        """Realtime: the q-th percentile of how late the deadlines were reached, ms."""
+        value = self.realtime.lateness_percentile_s(q) if self.realtime is not None else None
+        return None if value is None else value * 1e3
 
     @property
     def ignored_messages(self) -> int:
@@ -217,7 +226,7 @@ class SimulatorNode(Node):
         self.get_logger().info('all subscribers up: starting')
         if self.gate is not None:
             self.publish_sample(self.sim.sample())
-        else:
+        elif not self.deadlines_here:      # else spin_here runs the deadlines
             self.realtime_thread = threading.Thread(target=self.realtime_loop, daemon=True)
             self.realtime_thread.start()
 
@@ -227,10 +236,13 @@ class SimulatorNode(Node):
         wall = time.monotonic() - self.wall_start if self.started else 0.0
         simulated = self.sim.time_s()
         factor = simulated / wall if wall > 0 else 0.0
+        lateness = [self.deadline_lateness_ms(q) for q in (50, 99)]
         self.get_logger().info(
             f'done: {self.sim.index} samples, {simulated:.3f} s simulated in {wall:.3f} s wall '
             f'(real-time factor {factor:.3f}); late commands {self.late_commands}, '
-            f'overruns {self.overruns}, ignored messages {self.ignored_messages}')
+            f'overruns {self.overruns}, ignored messages {self.ignored_messages}'
+            + ('' if lateness[0] is None else
+               f'; deadlines reached late by p50 {lateness[0]:.2f} ms, p99 {lateness[1]:.2f} ms'))
         self.finished_at = time.monotonic()
         self.finished = True
 
@@ -285,6 +297,41 @@ class SimulatorNode(Node):
             self.step(command)
             if self.finished:
                 return
+
+    def spin_here(self, executor, stop: list) -> int:
+        """The spin of a process whose executor also carries this node's command (the
+        control loop process, ``lqr_controller control_loop``: the controller answers by
+        the local bus on this thread). Realtime: the deadlines run on this thread, and the
+        wait between two of them is the executor's (its deliveries, timers and services),
+        so the measurement, the controller's answer and its use take no wake-up of another
+        thread. Lockstep: the executor alone. Until the run ends or a stop (``stop``
+        non-empty); the exit status."""
+        if self.realtime is not None:
+            self.deadlines_here = True
+            bus = local_bus_of(self.context)
+            self.realtime.sleep = lambda delay: self._spin_for(executor, delay, stop)
+            if bus is not None:
+                # at each deadline, also one reached late (no sleep before it): the
+                # deliveries still queued, the controller's answer among them
+                self.realtime.poll = lambda: bus.pending and executor.spin_once(timeout_sec=0.0)
+        while not stop and not self.finished:
+            if self.deadlines_here and self.started:
+                self.realtime_thread = threading.current_thread()    # close() does not join
+                self.realtime_loop()
+                break
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+        return self.exit_code
+
+    def _spin_for(self, executor, delay_s: float, stop: list) -> None:
+        """Spin ``executor`` for ``delay_s`` (the realtime deadlines' sleep, spin_here); a
+        stop ends the deadlines."""
+        end = time.monotonic() + delay_s
+        while not stop:
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            executor.spin_once(timeout_sec=left)
+        self.stopping = True
 
     def close(self) -> None:
         """A stop (Ctrl-C, SIGTERM) or the end, before the node is destroyed: the realtime
