@@ -27,7 +27,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / 'benchmarks'))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
-NODES = ('simulator', 'controller', 'monitor', 'uio_bank', 'supervisor', 'recorder')
+NODES = ('control_loop', 'simulator', 'controller', 'monitor', 'uio_bank', 'supervisor',
+         'recorder')
 
 
 def node_pids(run_pid: int) -> dict[str, int]:
@@ -94,7 +95,10 @@ def main() -> int:
     print(f'soak: {figures["simulated_s"]:.0f} s realtime, RTF {figures["real_time_factor"]:.3f}, '
           f'late commands {figures["late_commands"]:.0f} '
           f'({figures["late_commands"] / figures["samples"]:.2%}), '
-          f'latency p50/p99 {figures["latency_p50_ms"]:.1f}/{figures["latency_p99_ms"]:.1f} ms')
+          f'latency p50/p99 {figures["latency_p50_ms"]:.1f}/{figures["latency_p99_ms"]:.1f} ms'
+          + ('' if figures.get('deadline_lateness_p99_ms') is None else
+             f', deadlines reached late by p50/p99 {figures["deadline_lateness_p50_ms"]:.2f}/'
+             f'{figures["deadline_lateness_p99_ms"]:.2f} ms'))
     head_first, head_last = f'RSS at {first[0]:.0f} s (MB)', f'at {last[0]:.0f} s (MB)'
     print(f'{"node":<12} {head_first:>20} {head_last:>16} {"growth (MB)":>12}  (target < 20 MB)')
     worst = 0.0

@@ -22,7 +22,11 @@ time without DDS. The simulator node only forwards its topics here.
   received (``hold``, from the subscription's thread). A *late command*: at deadline k the
   latest command is not the answer to sample k-1 (the older one is held). An *overrun*:
   the loop reached deadline k more than one period after it (stepping and publishing took
-  too long); it then runs the missed deadlines back to back, never skipping a sample.
+  too long, or a sleep overslept); it then runs the missed deadlines back to back, never
+  skipping a sample. How late each deadline is reached is kept as a histogram
+  (``lateness_counts``, ``lateness_percentile_s``): the loop's jitter, the one timing
+  figure left when the controller answers on the loop's own thread (``sleep`` and
+  ``poll`` then spin that thread's executor: the simulator node's ``spin_here``).
 """
 
 from __future__ import annotations

@@ -10,7 +10,9 @@ publishes in the measurement's ``effort``). Parameters (``simulator.*`` in the p
 - ``mode``: ``lockstep`` (sample k+1 is computed only when every topic of
   ``lockstep_topics`` has delivered the message stamped t_k: as fast as the graph allows,
   bit-identical on every run) or ``realtime`` (1 kHz on the wall clock by a
-  sleep-to-deadline thread, the latest command held; late commands and overruns counted).
+  sleep-to-deadline thread, the latest command held; late commands, overruns and the
+  deadlines' lateness counted; in the control loop process, ``lqr_controller
+  control_loop``, the deadlines run on the executor's thread instead: :meth:`spin_here`).
 - ``lockstep_max_lag``: ``topic=samples`` entries (lockstep only): sample k+1 also waits
   until that topic's latest stamp is at most ``samples`` behind t_k. For streams that are
   not published every sample (/fdi/diagnosis: at least every 100 samples), this bounds a
