@@ -761,6 +761,8 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
                                  'simulated_s': simulator.sim.time_s(), 'wall_s': wall_s,
                                  'late_commands': simulator.late_commands,
                                  'overruns': simulator.overruns,
+                                 'deadline_lateness_p50_ms': simulator.deadline_lateness_ms(50),
+                                 'deadline_lateness_p99_ms': simulator.deadline_lateness_ms(99),
                                  'cpu_s': cpu, 'main_thread_cpu_s': main_thread_cpu,
                                  'running_cpu_s': running_cpu,
                                  'running_main_thread_cpu_s': running_main_cpu},

@@ -318,7 +318,6 @@ class SimulatorNode(Node):
                 self.realtime.poll = lambda: bus.pending and executor.spin_once(timeout_sec=0.0)
         while not stop and not self.finished:
             if self.deadlines_here and self.started:
-                self.realtime_thread = threading.current_thread()    # close() does not join
                 self.realtime_loop()
                 break
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
