@@ -17,13 +17,13 @@ controller in the control loop process (``lqr_controller control_loop``); in loc
 bank and the supervisor share one monitor process (``fdi_supervisor monitor``), in
 realtime they run in a process each; beside the main two, the other layouts (``every node
 apart``, ``no loop process``, ``monitor process``, ``separate bank, supervisor``).
-Each one-process configuration (in-process deliveries through DDS, the default)
-is followed by itself with ``--local-bus`` (``local bus``: the nodes of the process hand
-each other the bytes). The eight-process bank (eight residual topics, the old contract's
-deliveries per sample for the bank's output) runs in the same run as the reference, and
-so do the main configurations with every node on rclpy's EventsExecutor (``[events]``:
-the loop before sil_common.ros.SampleLoop). Each row has the 1-minute load average of the
-shared machine (mean of start and end).
+Each one-process configuration (the nodes of the process hand each other the bytes by
+the local bus, the default) is followed by itself with ``--no-local-bus`` (``DDS in
+process``: every delivery through DDS, the default before). The eight-process bank
+(eight residual topics, the old contract's deliveries per sample for the bank's output)
+runs in the same run as the reference, and so do the main configurations with every node
+on rclpy's EventsExecutor (``[events]``: the loop before sil_common.ros.SampleLoop).
+Each row has the 1-minute load average of the shared machine (mean of start and end).
 ``--foxglove``: realtime (twice) and lockstep without and with the live bridge (run_sil
 --foxglove), alternated, so its cost is read side by side.
 """
@@ -44,7 +44,7 @@ EVENTS = '[events]'          # marks a configuration run with SIL_EXECUTOR=event
 ENV = 'env:'                 # 'env:NAME=VALUE' in a configuration's options: its environment
 # rerun with the previous executor, side by side
 BEFORE = ('realtime, 1-node bank', 'lockstep, 1-node bank', 'lockstep, 1 proc, no bag')
-LOCAL_BUS = 'local bus'      # marks a one-process configuration run with --local-bus
+NO_LOCAL_BUS = 'DDS in process'    # marks a one-process configuration run with --no-local-bus
 
 
 
@@ -157,10 +157,11 @@ def main() -> None:
                                                          '--recorder-in-process']),
                       ('lockstep, 1 proc, no bag', ['--mode', 'lockstep', '--single-process',
                                                     '--no-record'])]
-    # each one-process configuration again right after itself with the local bus
-    # (--local-bus): side by side
+    # each one-process configuration again right after itself without the local bus
+    # (--no-local-bus): side by side
     configurations = [row for label, options in configurations for row in
-                      [(label, options)] + ([(f'{label}, {LOCAL_BUS}', options + ['--local-bus'])]
+                      [(label, options)] + ([(f'{label}, {NO_LOCAL_BUS}',
+                                                  options + ['--no-local-bus'])]
                                             if '--single-process' in options else [])]
     # the previous loop (rclpy's EventsExecutor in every node) in the same run, each right
     # after its counterpart (the shared machine's load drifts over a run)

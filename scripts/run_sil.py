@@ -4,7 +4,7 @@
     python scripts/run_sil.py [--scenario NAME|FILE] [--mode lockstep|realtime]
                               [--bank one|eight] [--[no-]monitor-process]
                               [--[no-]loop-process]
-                              [--single-process [--local-bus]] [--no-record]
+                              [--single-process [--no-local-bus]] [--no-record]
                               [--foxglove [PORT]]
 
 Starts the control loop process (the simulator and the controller, two nodes in one
@@ -227,11 +227,12 @@ def main() -> int:
     parser.add_argument('--recorder-in-process', action='store_true',
                         help='--single-process: the recorder too (slower: it shares the GIL; '
                              'for the benchmark)')
-    parser.add_argument('--local-bus', action='store_true',
+    parser.add_argument('--local-bus', action=argparse.BooleanOptionalAction, default=None,
                         help='--single-process: the in-process nodes hand each other the bytes '
                              'directly (sil_common.local_bus), DDS still carries every topic '
-                             'to other processes. Off by default: faster without a bag, slower '
-                             'with the recorder process under load (docs/performance.md)')
+                             'to other processes. On by default (20-27 %% faster, measured '
+                             'with and without the recorder, quiet and loaded: '
+                             'docs/performance.md); --no-local-bus: every delivery by DDS')
     parser.add_argument('--foxglove', nargs='?', type=int, const=8765, default=None,
                         metavar='PORT', help='also serve the live view on ws://127.0.0.1:PORT '
                         '(default 8765; Foxglove WebSocket: open docs/foxglove_layout.json)')
@@ -261,9 +262,9 @@ def main() -> int:
                   f'{", ".join(unknown)}', file=sys.stderr)
         if args.scenario is not None and not args.scenario.strip():
             raise ValueError('--scenario: empty name')
-        if args.local_bus and not args.single_process:
-            raise ValueError('--local-bus: only with --single-process (separate processes '
-                             'have no local bus)')
+        if args.local_bus is not None and not args.single_process:
+            raise ValueError(f'--{"" if args.local_bus else "no-"}local-bus: only with '
+                             '--single-process (separate processes have no local bus)')
         if args.loop_process and args.single_process:
             raise ValueError('--loop-process: with separate processes only (--single-process '
                              'holds the simulator and the controller already)')
@@ -351,9 +352,10 @@ def main() -> int:
                                   watcher_factory, print_summary, args.stats,
                                   recorder_in_process=args.recorder_in_process,
                                   graph=graph, ros_args=ros_args,
-                                  local_topics=None if not args.local_bus else in_process_topics(
-                                      n_observers, bank_nodes,
-                                      record and args.recorder_in_process))
+                                  local_topics=None if args.local_bus is False else
+                                  in_process_topics(n_observers, bank_nodes,
+                                                    record and args.recorder_in_process),
+                                  bus_requested=bool(args.local_bus))
 
     graph = Graph(log_dir, monitor_nice)
     plant = 'control_loop' if args.loop_process else 'simulator'
@@ -628,16 +630,17 @@ def start_foxglove(graph: Graph, ros_args: list[str], port: int) -> None:
 def run_single_process(params_file, sim_overrides, record, recorded, bag, scenario,
                        watcher_factory, print_summary, stats_path, *,
                        recorder_in_process: bool, graph: Graph, ros_args: list[str],
-                       local_topics: list[str] | None) -> int:
+                       local_topics: list[str] | None, bus_requested: bool = False) -> int:
     """Simulator, controller, bank and supervisor in this process on one SampleLoop:
     same topics, same results. The recorder runs as its own process unless
     ``recorder_in_process``: its bag writing (MCAP, zstd, in Python) would share this
     interpreter's GIL - measured 0.70-0.84x real time with it inside, 1.7x without.
 
-    ``local_topics`` (None: off, the default; ``--local-bus``): the local bus's topics. The nodes'
-    messages on them reach the other nodes of this process by the bus, without DDS, and
-    every other process by DDS as before (sil_common.local_bus, sil_common.ros). Not with
-    SIL_EXECUTOR=events, which does not drain it: off then, with a note."""
+    ``local_topics`` (the default; None: off, ``--no-local-bus``): the local bus's topics.
+    The nodes' messages on them reach the other nodes of this process by the bus, without
+    DDS, and every other process by DDS as before (sil_common.local_bus, sil_common.ros).
+    Not with SIL_EXECUTOR=events, which does not drain it: off then, with a note if the bus
+    was asked for (``bus_requested``, an explicit ``--local-bus``)."""
     import rclpy
 
     from building_sim.nodes.simulator import SimulatorNode
@@ -664,8 +667,9 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
     executor = make_executor()
     bus = None
     if local_topics is not None and not isinstance(executor, SampleLoop):
-        print('[run] note: the local bus needs SampleLoop (SIL_EXECUTOR); every delivery '
-              'goes through DDS')
+        if bus_requested:
+            print('[run] note: the local bus needs SampleLoop (SIL_EXECUTOR); every delivery '
+                  'goes through DDS')
     elif local_topics is not None:
         bus = attach_local_bus(local_topics)      # before the nodes: they look it up
     watcher = watcher_factory()

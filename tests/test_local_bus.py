@@ -2,7 +2,7 @@
 DDS (order, no recursion, bounded drain and queue, a subscriber that raises, unknown
 topics), the rclpy glue (entities through the bus only where the context has one, the
 DDS path kept, a wait ended by another thread's publish), and run_sil.py --single-process
-with the bus (--local-bus) against the same run without it, sample by sample."""
+with the bus (its default) against the same run without it (--no-local-bus), sample by sample."""
 
 from __future__ import annotations
 
@@ -391,7 +391,8 @@ def test_one_process_with_the_bus_equals_the_run_without_and_the_recorder_gets_i
     scenario = tmp_path / 'scenario.yaml'
     scenario.write_text(SCENARIO.format(duration=duration_s))
     bags, stats = {}, {}
-    for name, options in (('bus', ['--local-bus']), ('dds', [])):
+    # the bus is the one-process graph's default; --no-local-bus: every delivery by DDS
+    for name, options in (('bus', []), ('dds', ['--no-local-bus'])):
         bags[name], stats[name] = tmp_path / f'bag_{name}', tmp_path / f'{name}.json'
         result = subprocess.run(
             [sys.executable, str(RUN), '--single-process', '--scenario', str(scenario),
@@ -429,10 +430,11 @@ def test_one_process_with_the_bus_equals_the_run_without_and_the_recorder_gets_i
     assert figures['bus']['samples'] == figures['dds']['samples'] == samples
 
 
-def test_local_bus_without_single_process_is_a_one_line_error():
-    result = subprocess.run([sys.executable, str(RUN), '--local-bus', '--no-record'],
+@pytest.mark.parametrize('option', ['--local-bus', '--no-local-bus'])
+def test_local_bus_without_single_process_is_a_one_line_error(option):
+    result = subprocess.run([sys.executable, str(RUN), option, '--no-record'],
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [
-        'error: --local-bus: only with --single-process (separate processes have no '
+        f'error: {option}: only with --single-process (separate processes have no '
         'local bus)']
