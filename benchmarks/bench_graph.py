@@ -153,6 +153,7 @@ def main() -> None:
                       ('lockstep, FIFO loop', ['--mode', 'lockstep', '--rt-priority', '10']),
                       ('lockstep, no nice', ['--mode', 'lockstep', '--monitor-nice', '0']),
                       ('lockstep, one process', ['--mode', 'lockstep', '--single-process']),
+                      ('realtime, one process', ['--mode', 'realtime', '--single-process']),
                       ('lockstep, 1 proc + rec. in it', ['--mode', 'lockstep', '--single-process',
                                                          '--recorder-in-process']),
                       ('lockstep, 1 proc, no bag', ['--mode', 'lockstep', '--single-process',

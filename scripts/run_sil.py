@@ -632,7 +632,9 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
                        recorder_in_process: bool, graph: Graph, ros_args: list[str],
                        local_topics: list[str] | None, bus_requested: bool = False) -> int:
     """Simulator, controller, bank and supervisor in this process on one SampleLoop:
-    same topics, same results. The recorder runs as its own process unless
+    same topics, same results. In realtime the deadlines run on this thread too
+    (``SimulatorNode.spin_here``), so no command is late: a realtime run records the
+    lockstep run's bytes. The recorder runs as its own process unless
     ``recorder_in_process``: its bag writing (MCAP, zstd, in Python) would share this
     interpreter's GIL - measured 0.70-0.84x real time with it inside, 1.7x without.
 
@@ -662,8 +664,13 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
     # ("publisher's context is invalid") instead of a closed bag and exit status 130
     rclpy.init(args=ros_args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     interrupted: list[bool] = []
-    signal.signal(signal.SIGINT, lambda *_: interrupted.append(True))
-    signal.signal(signal.SIGTERM, lambda *_: interrupted.append(True))
+    stop: list[bool] = []     # ends the simulator's spin: a signal, or the recorder's end
+
+    def on_signal(*_):
+        interrupted.append(True)
+        stop.append(True)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     executor = make_executor()
     bus = None
     if local_topics is not None and not isinstance(executor, SampleLoop):
@@ -692,6 +699,7 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
           + ('the local bus' if bus is not None else 'DDS'))
     wall_s = 0.0
     exit_code = None
+    died: set[str] = set()      # the processes of the graph that died
 
     def recorder_died() -> bool:
         nonlocal exit_code
@@ -702,9 +710,11 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
             return True
         for name, code in graph.dead():
             graph.report_death(name, code)
+            died.add(name)
             exit_code = 1
             return True
         return False
+
     def cpu_now() -> tuple[dict[str, float], dict[str, float]]:
         """CPU seconds so far of this process and of the recorder process (if any): all
         threads, and the main (Python) thread alone (the rest is Fast DDS's threads)."""
@@ -715,16 +725,21 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
     main_thread_cpu: dict[str, float] = {}
     running_cpu: dict[str, float] = {}
     running_main_cpu: dict[str, float] = {}
+    # realtime: the deadlines run on this thread, between the executor's spins (as in the
+    # control loop process), not on a thread of their own that waits for the GIL: the
+    # controller answers by the local bus here, before the next deadline
+    simulator.run_deadlines_here(executor, stop)
     try:
         while not simulator.started and not recorder_died() and not interrupted:
             executor.spin_once(timeout_sec=0.1)
-        start = next_check = time.monotonic()
+        start = time.monotonic()
         cpu_at_start, main_cpu_at_start = cpu_now()
-        while not simulator.finished and exit_code is None and not interrupted:
-            executor.spin_once(timeout_sec=0.1)
-            if time.monotonic() > next_check:      # the recorder process: alive?
-                next_check += 0.5
-                recorder_died()
+        # the recorder process, alive? A timer: the spin is the simulator's from here
+        alive_check = watcher.create_timer(
+            0.5, lambda: stop.append(True) if recorder_died() else None)
+        if exit_code is None and not interrupted:
+            simulator.spin_here(executor, stop)
+        watcher.destroy_timer(alive_check)
         wall_s = time.monotonic() - start
         # --stats: CPU per sample of the run itself (bench_graph's "running"; start-up out)
         cpu, main_thread_cpu = cpu_now()
@@ -746,7 +761,9 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
                 close = getattr(node, 'close', None)
                 if close is not None and close() and not exit_code:   # the recorder's status
                     exit_code = 1
-                if not recorder_in_process:    # the recorder process acknowledges what it got
+                # the recorder process acknowledges what it got (a dead one never does:
+                # waiting for it took 5 s per node, 20 s to stop a run)
+                if not recorder_in_process and 'recorder' not in died:
                     flush_publishers(node)
                 node.destroy_node()
             executor.shutdown(timeout_sec=1.0)

@@ -384,6 +384,8 @@ faults:
 
 def test_one_process_with_the_bus_equals_the_run_without_and_the_recorder_gets_it_all(
         tmp_path):
+    """The one-process graph (the bus by default), the same without the bus, and in
+    realtime: the same bytes on every per-sample topic, the same decisions."""
     from sil_bag.reader import read_bag
     from sil_bag.topics import per_sample_topics, stamp_ns_of_cdr
     duration_s, sample_ns = 1.2, 1_000_000
@@ -391,33 +393,42 @@ def test_one_process_with_the_bus_equals_the_run_without_and_the_recorder_gets_i
     scenario = tmp_path / 'scenario.yaml'
     scenario.write_text(SCENARIO.format(duration=duration_s))
     bags, stats = {}, {}
-    # the bus is the one-process graph's default; --no-local-bus: every delivery by DDS
-    for name, options in (('bus', []), ('dds', ['--no-local-bus'])):
+    # the bus is the one-process graph's default; --no-local-bus: every delivery by DDS.
+    # Realtime too: its deadlines run on the process's thread, where the controller
+    # answers by the bus before the next one, so no command is late and the plant steps
+    # with the very commands of lockstep: the same bytes
+    runs = (('bus', []), ('dds', ['--no-local-bus']), ('realtime', ['--mode', 'realtime']))
+    names = [name for name, _ in runs]
+    for name, options in runs:
         bags[name], stats[name] = tmp_path / f'bag_{name}', tmp_path / f'{name}.json'
         result = subprocess.run(
             [sys.executable, str(RUN), '--single-process', '--scenario', str(scenario),
              '--bag', str(bags[name]), '--stats', str(stats[name]), *options],
             capture_output=True, text=True, timeout=300)
         assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-        said = 'the local bus' if name == 'bus' else 'DDS'
+        said = 'DDS' if name == 'dds' else 'the local bus'
         assert f'in-process deliveries by {said}' in result.stdout
     recorded = {name: read_bag(bag) for name, bag in bags.items()}
-    assert set(recorded['bus'].types) == set(recorded['dds'].types)
+    for name in ('dds', 'realtime'):
+        assert set(recorded[name].types) == set(recorded['bus'].types), name
     expected_stamps = [k * sample_ns for k in range(samples)]
     sample_streams = (per_sample_topics(8) | {contract.FAULT_TRUTH}) & set(recorded['bus'].types)
     assert contract.MEASUREMENT in sample_streams and contract.RESIDUALS in sample_streams
     for topic in sorted(sample_streams):
-        streams = [recorded[name].raw(topic).data for name in ('bus', 'dds')]
+        streams = {name: recorded[name].raw(topic).data for name in names}
         if topic != contract.FAULT_TRUTH:      # published on change and every 100th
             # the recorder, another process, got every sample once over DDS
-            assert sorted(stamp_ns_of_cdr(d) for d in streams[0]) == expected_stamps, topic
-        by_stamp = [{stamp_ns_of_cdr(d): bytes(d) for d in s} for s in streams]
-        assert len(by_stamp[0]) == len(streams[0]), topic
-        assert by_stamp[0] == by_stamp[1], topic
+            assert sorted(stamp_ns_of_cdr(d) for d in streams['bus']) == expected_stamps, topic
+        by_stamp = {name: {stamp_ns_of_cdr(d): bytes(d) for d in s}
+                    for name, s in streams.items()}
+        assert len(by_stamp['bus']) == len(streams['bus']), topic
+        for name in ('dds', 'realtime'):
+            assert by_stamp[name] == by_stamp['bus'], (name, topic)
     # the diagnosis: the same decisions, byte for byte and in order
     decided = {name: bag_decisions(bag) for name, bag in recorded.items()}
-    assert assert_same_decisions(recorded['bus'], recorded['dds']) >= (
-        samples // contract.DIAGNOSIS_PERIOD_SAMPLES)
+    for name in ('dds', 'realtime'):
+        assert assert_same_decisions(recorded['bus'], recorded[name]) >= (
+            samples // contract.DIAGNOSIS_PERIOD_SAMPLES), name
     # the watcher, its diagnosis by the bus: the first ERROR per component that the bag has
     first_error = {}
     for data, statuses in decided['bus']:
@@ -426,8 +437,10 @@ def test_one_process_with_the_bus_equals_the_run_without_and_the_recorder_gets_i
                 first_error[component] = stamp_ns_of_cdr(data) / 1e9
     figures = {name: json.loads(path.read_text()) for name, path in stats.items()}
     assert 'sensor_2' in first_error
-    assert figures['bus']['isolated'] == figures['dds']['isolated'] == first_error
-    assert figures['bus']['samples'] == figures['dds']['samples'] == samples
+    for name in names:
+        assert figures[name]['isolated'] == first_error, name
+        assert figures[name]['samples'] == samples, name
+    assert figures['realtime']['late_commands'] == 0
 
 
 @pytest.mark.parametrize('option', ['--local-bus', '--no-local-bus'])

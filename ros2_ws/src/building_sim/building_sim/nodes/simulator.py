@@ -308,20 +308,28 @@ class SimulatorNode(Node):
         so the measurement, the controller's answer and its use take no wake-up of another
         thread. Lockstep: the executor alone. Until the run ends or a stop (``stop``
         non-empty); the exit status."""
-        if self.realtime is not None:
-            self.deadlines_here = True
-            bus = local_bus_of(self.context)
-            self.realtime.sleep = lambda delay: self._spin_for(executor, delay, stop)
-            if bus is not None:
-                # at each deadline, also one reached late (no sleep before it): the
-                # deliveries still queued, the controller's answer among them
-                self.realtime.poll = lambda: bus.pending and executor.spin_once(timeout_sec=0.0)
+        self.run_deadlines_here(executor, stop)
         while not stop and not self.finished:
             if self.deadlines_here and self.started:
                 self.realtime_loop()
                 break
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         return self.exit_code
+
+    def run_deadlines_here(self, executor, stop: list) -> None:
+        """Realtime: the deadlines will run on the thread that calls :meth:`spin_here`
+        (``executor``'s), not on a thread of their own. Call it before the start (the
+        start makes that thread otherwise) when the process spins ``executor`` itself
+        until the start, as ``run_sil.py --single-process`` does; lockstep: nothing."""
+        if self.realtime is None:
+            return
+        self.deadlines_here = True
+        bus = local_bus_of(self.context)
+        self.realtime.sleep = lambda delay: self._spin_for(executor, delay, stop)
+        if bus is not None:
+            # at each deadline, also one reached late (no sleep before it): the
+            # deliveries still queued, the controller's answer among them
+            self.realtime.poll = lambda: bus.pending and executor.spin_once(timeout_sec=0.0)
 
     def _spin_for(self, executor, delay_s: float, stop: list) -> None:
         """Spin ``executor`` for ``delay_s`` (the realtime deadlines' sleep, spin_here); a
