@@ -740,7 +740,8 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None,
     loop (``stop`` becomes non-empty on a signal) and returns the exit status. The
     executor is :func:`make_executor`'s (``batch_period_s``: see :class:`SampleLoop`). At
     the end the node's ``close()`` runs if it has one (a non-zero int it returns is the
-    exit status), and its publishers are flushed (:func:`flush_publishers`).
+    exit status), and its publishers are flushed (:func:`flush_publishers`) unless its
+    ``flush_on_stop`` is False (a node that publishes nothing a reader needs after a stop).
     """
     return run_nodes([factory], args, done=None if done is None else lambda nodes: done(nodes[0]),
                      spin=None if spin is None else (
@@ -809,7 +810,7 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
                 close = getattr(node, 'close', None)
                 if close is not None:
                     status = close() or status
-                late = flush_publishers(node)
+                late = flush_publishers(node) if getattr(node, 'flush_on_stop', True) else []
                 if late:
                     print(f'warning: {node.get_name()}: not every subscriber acknowledged the '
                           f'last samples of {", ".join(late)} within {ACK_TIMEOUT_S:g} s',

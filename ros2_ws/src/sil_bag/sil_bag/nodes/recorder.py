@@ -61,6 +61,11 @@ BATCH_PERIOD_S = 0.01
 
 
 class Recorder(Node):
+    # what it publishes (its progress, its health) nobody needs after a stop: no wait for
+    # acknowledgements at exit (sil_common.ros.run_nodes), which a dead reader never gives
+    # - after the control loop process died, 5 s for the simulator's progress reader
+    flush_on_stop = False
+
     def __init__(self, output: Path, topics: list[str] | None, overwrite: bool,
                  await_publishers: bool = False):
         """``topics``: contract topic names to record, None for every one but /clock.
