@@ -162,3 +162,29 @@ def test_realtime_mode_publishes_every_sample_in_order_and_counts_late_commands(
         assert simulator.late_commands == late
         for node in (collector, simulator, controller):
             node.destroy_node()
+
+
+def test_deadlines_on_the_executor_s_thread_stop_even_when_every_deadline_is_late(tmp_path):
+    """spin_here's deadlines (the control loop process, one process in realtime) see a stop
+    at every deadline, not only in the wait before one: a loop that is always behind never
+    waits, and a stop (Ctrl-C, the recorder's death) went unseen until the run's end."""
+    path = tmp_path / 'long.yaml'
+    path.write_text('duration_s: 2.0\nground_motion: {kind: elcentro}\n')
+    with ros_graph(f'simulator.scenario:={path}', 'simulator.mode:=realtime'):
+        simulator = SimulatorNode()
+        stop: list[bool] = []
+        simulator.run_deadlines_here(executor=None, stop=stop)    # no bus: never spun
+        clock = [0.0]
+
+        def now() -> float:          # every deadline reached 2 ms late: never a wait
+            clock[0] += 2e-3
+            if clock[0] > 0.02:      # ~10 deadlines in: the stop
+                stop.append(True)
+            return clock[0]
+        simulator.realtime.now = now
+        simulator.realtime.sleep = lambda _: pytest.fail('a late deadline waited')
+        simulator.start()
+        simulator.realtime_loop()
+        assert simulator.stopping and not simulator.finished
+        assert 5 <= simulator.sim.index <= 15 < simulator.sim.n_samples
+        simulator.destroy_node()

@@ -326,10 +326,18 @@ class SimulatorNode(Node):
         self.deadlines_here = True
         bus = local_bus_of(self.context)
         self.realtime.sleep = lambda delay: self._spin_for(executor, delay, stop)
-        if bus is not None:
-            # at each deadline, also one reached late (no sleep before it): the
-            # deliveries still queued, the controller's answer among them
-            self.realtime.poll = lambda: bus.pending and executor.spin_once(timeout_sec=0.0)
+
+        def poll() -> None:
+            # at each deadline, also one reached late (no sleep before it)
+            if stop:
+                # a stop while the loop is behind: no sleep would see it, and a run that
+                # never caught up (one process on a loaded machine) went on to its end
+                self.stopping = True
+            elif bus is not None and bus.pending:
+                # the deliveries still queued, the controller's answer among them (and
+                # the executor's timers that are due)
+                executor.spin_once(timeout_sec=0.0)
+        self.realtime.poll = poll
 
     def _spin_for(self, executor, delay_s: float, stop: list) -> None:
         """Spin ``executor`` for ``delay_s`` (the realtime deadlines' sleep, spin_here); a
