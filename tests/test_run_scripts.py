@@ -1,58 +1,23 @@
-"""The run script as a user runs it: every node its own process, diagnosis, clean stop."""
+"""The run script as a user runs it: every node its own process, diagnosis, the same bytes
+in every layout (its clean stops: tests/test_run_stops.py)."""
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 from ros_harness import assert_same_decisions
+from run_script_support import ROOT, RUN, make_run_files, processes_using
 
 from sil_common import contract
-from sil_common.parameters import default_parameter_file
-
-ROOT = Path(__file__).resolve().parent.parent
-RUN = ROOT / 'scripts' / 'run_sil.py'
-SCENARIO = """\
-description: short run with the paper's sensor fault, on sensor 2 (the robust bank does not tell
-  sensor_1 from actuator_1)
-duration_s: {duration}
-ground_motion: {{kind: none}}
-sensor_noise: {{std_m_s: 1.0e-4, seed: 21}}
-faults:
-  - {{component: sensor_2, kind: bias, start_s: 1.0, magnitude: 4.0}}
-"""
-
-
-def processes_using(marker: str) -> list[int]:
-    """PIDs whose command line mentions ``marker`` (our private copy of the params file)."""
-    found = []
-    for entry in Path('/proc').iterdir():
-        if not entry.name.isdigit() or int(entry.name) == os.getpid():
-            continue
-        try:
-            cmdline = (entry / 'cmdline').read_bytes().replace(b'\0', b' ').decode()
-        except OSError:
-            continue
-        if marker in cmdline:
-            found.append(int(entry.name))
-    return found
 
 
 @pytest.fixture
 def run_files(tmp_path):
-    params = tmp_path / 'run_params.yaml'      # a private path: finds our processes in /proc
-    params.write_bytes(default_parameter_file().read_bytes())
-
-    def make(duration: float) -> tuple[Path, Path, Path]:
-        scenario = tmp_path / 'scenario.yaml'
-        scenario.write_text(SCENARIO.format(duration=duration))
-        return params, scenario, tmp_path / 'bag'
-    return make
+    return make_run_files(tmp_path)
 
 
 def test_run_script_diagnoses_records_and_leaves_nothing_behind(run_files):
@@ -76,55 +41,6 @@ def test_run_script_diagnoses_records_and_leaves_nothing_behind(run_files):
     diagnoses = read_diagnostics(recorded.raw('/fdi/diagnosis'))
     levels = [statuses['sensor_2'].level for _, statuses in diagnoses if 'sensor_2' in statuses]
     assert 2 in levels                                     # ERROR on sensor_2 is in the bag
-
-
-def start_long_run(run_files, *options: str, until: str = 'all subscribers up'
-                   ) -> tuple[subprocess.Popen, Path, Path]:
-    """A 60 s run script, returned once it has printed a line with ``until`` (default: its
-    simulator is running): (process, params, bag)."""
-    params, scenario, bag = run_files(60.0)
-    run = subprocess.Popen([sys.executable, str(RUN), '--scenario', str(scenario), '--params',
-                            str(params), '--bag', str(bag), *options], stdout=subprocess.PIPE,
-                           stderr=subprocess.STDOUT, text=True)
-    for line in run.stdout:
-        if until in line:
-            break
-    return run, params, bag
-
-
-def assert_no_process_left(params: Path) -> None:
-    deadline = time.monotonic() + 5
-    while processes_using(str(params)) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert processes_using(str(params)) == []
-
-
-@pytest.mark.parametrize('options, program, name', [
-    ([], b'lqr_controller/control_loop', 'control_loop'),         # the default: the loop
-    (['--no-loop-process'], b'lqr_controller/controller', 'controller'),
-    # one process in realtime: its deadlines hold the thread, a timer sees the recorder go
-    (['--single-process', '--mode', 'realtime'], b'sil_bag/recorder', 'recorder')],
-    ids=['control-loop', 'controller', 'one-realtime-recorder'])
-def test_a_node_that_dies_stops_the_run(run_files, options, program, name):
-    run, params, _ = start_long_run(run_files, *options)
-    try:
-        killed = [pid for pid in processes_using(str(params))
-                  if program in Path(f'/proc/{pid}/cmdline').read_bytes()]
-        assert len(killed) == 1
-        os.kill(killed[0], signal.SIGKILL)
-        killed_at = time.monotonic()
-        output, _ = run.communicate(timeout=60)
-        stopped_s = time.monotonic() - killed_at
-    finally:
-        if run.poll() is None:
-            run.kill()
-    assert run.returncode == 1
-    assert f'node {name} died with exit status -9' in output
-    if name == 'recorder':
-        # no wait for a dead recorder's acknowledgements (5 s per node: 20 s before;
-        # 0.6 s measured now, the bound far from both)
-        assert stopped_s < 12.0, (stopped_s, output[-2000:])
-    assert_no_process_left(params)
 
 
 def test_single_process_run_gives_the_same_samples_as_separate_processes(run_files, tmp_path):
@@ -214,40 +130,6 @@ def test_echo_diagnosis_prints_changes_and_stops_cleanly():
                        ['t=', '0.002', 's', 'fdi=ERROR', 'sensor_1=ERROR']], lines
     assert '    sensor_1: bias from 0.002 s' in lines, lines
     assert echo.returncode == 0 and 'Traceback' not in stderr, stderr
-
-
-@pytest.mark.parametrize('options', [[], ['--single-process'], ['--mode', 'realtime'],
-                                     ['--mode', 'realtime', '--no-loop-process'],
-                                     ['--single-process', '--mode', 'realtime']],
-                         ids=['processes', 'one', 'realtime', 'realtime-apart', 'one-realtime'])
-def test_ctrl_c_stops_every_node_and_closes_the_bag(run_files, options):
-    """One process too: rclpy's own signal handler used to shut its context down from
-    another thread while a node published (a traceback, no exit status 130). Realtime
-    too: the simulator's deadline thread published on its destroyed publishers (a
-    traceback echoed from the simulator at every Ctrl-C; it now ends first); with the
-    control loop process (the default) and in one process the deadlines run on its
-    executor's thread and a stop ends them there. Interrupted after the first progress
-    line (5 s simulated): interrupted at "all subscribers up", a loaded machine had not
-    yet scheduled the simulator's first sample when the recorder closed its bag (CI of
-    stop 22: an empty measurement topic)."""
-    run, params, bag = start_long_run(run_files, *options, until='progress: 5.0 of')
-    try:
-        run.send_signal(signal.SIGINT)
-        output, _ = run.communicate(timeout=60)
-    finally:
-        if run.poll() is None:
-            run.kill()
-    assert run.returncode == 130, output
-    assert 'Traceback' not in output, output
-    said = ('[run] interrupted' if '--single-process' in options
-            else '[run] interrupted: stopping every node')
-    assert said in output, output
-    assert f'bag: {bag}' in output
-    assert_no_process_left(params)
-    from sil_bag.reader import read_bag
-    recorded = read_bag(bag)                     # closed properly: metadata and summary
-    assert (bag / 'metadata.yaml').is_file() and not recorded.notes, recorded.notes
-    assert len(recorded.raw('/building/measurement')) > 0
 
 
 @pytest.mark.parametrize('option', [['--single-process'], ['--bank', 'eight']])
