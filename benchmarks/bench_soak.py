@@ -3,7 +3,9 @@
 
     python benchmarks/bench_soak.py [--seconds 600] [--sample-every 30]
 
-Runs scripts/run_sil.py in realtime mode (every node its own process, recorder on) on a
+Runs scripts/run_sil.py in realtime mode (its default layout, recorder on; options after
+``--`` go to run_sil.py, e.g. ``-- --single-process``: then the run script's own process,
+which holds the nodes, is followed as ``one process``) on a
 fault-free El Centro-excited scenario of --seconds (the record repeats: a ground motion of
 the record's 40 s scaled to 1 m/s^2, then free vibration and noise), reads the resident
 memory (RSS) of every node process from /proc every --sample-every seconds, and prints
@@ -29,6 +31,7 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 NODES = ('control_loop', 'simulator', 'controller', 'monitor', 'uio_bank', 'supervisor',
          'recorder')
+ONE_PROCESS = 'one process'     # -- --single-process: the run script holds the nodes
 
 
 def node_pids(run_pid: int) -> dict[str, int]:
@@ -83,6 +86,8 @@ def main() -> int:
         time.sleep(1.0)
         if time.monotonic() - start >= args.sample_every * (len(samples) + 1):
             pids = node_pids(run.pid)
+            if '--single-process' in args.run_options:
+                pids[ONE_PROCESS] = run.pid
             samples.append((time.monotonic() - start,
                             {n: rss_mb(p) for n, p in pids.items() if rss_mb(p)}))
     output = run.stdout.read()
@@ -102,7 +107,7 @@ def main() -> int:
     head_first, head_last = f'RSS at {first[0]:.0f} s (MB)', f'at {last[0]:.0f} s (MB)'
     print(f'{"node":<12} {head_first:>20} {head_last:>16} {"growth (MB)":>12}  (target < 20 MB)')
     worst = 0.0
-    for name in NODES:
+    for name in (ONE_PROCESS, *NODES):
         if name in first[1] and name in last[1]:
             growth = last[1][name] - first[1][name]
             worst = max(worst, growth)
