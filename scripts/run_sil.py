@@ -230,7 +230,7 @@ def main() -> int:
     parser.add_argument('--local-bus', action=argparse.BooleanOptionalAction, default=None,
                         help='--single-process: the in-process nodes hand each other the bytes '
                              'directly (sil_common.local_bus), DDS still carries every topic '
-                             'to other processes. On by default (19-29 %% faster, measured '
+                             'to other processes. On by default (15-29 %% faster, measured '
                              'with and without the recorder, quiet and loaded: '
                              'docs/performance.md); --no-local-bus: every delivery by DDS')
     parser.add_argument('--foxglove', nargs='?', type=int, const=8765, default=None,
