@@ -39,8 +39,9 @@ fi
 # of a fresh clone's graph runs (docs/performance.md, "Bytecode").
 bytecode="$venv/.bytecode.sha256"
 if [ "$(cat "$bytecode" 2>/dev/null)" != "$want" ]; then
-  echo "[setup] compiling the dependencies' bytecode (once, ~15 s)"
-  "$venv/bin/python" -m compileall -q -j 0 \
+  echo "[setup] compiling the dependencies' bytecode (once, ~12 s)"
+  # not their own test suites (1 575 of 6 573 files; nothing here imports them): 16 -> 12 s
+  "$venv/bin/python" -m compileall -q -j 0 -x '/tests?/' \
     "$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')" \
     > /dev/null 2>&1 || true      # a package's own broken test files must not stop this
   echo "$want" > "$bytecode"
