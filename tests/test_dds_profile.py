@@ -31,8 +31,10 @@ def test_the_profile_cuts_the_wakeups_of_a_1_khz_writer():
     assert defaults['writer']['dds.ev wake-ups'] > 0.6, defaults
     assert shipped['writer']['dds.ev wake-ups'] < 0.3, shipped
     # the writer's reception thread, woken by the reader's acknowledgements: 0.17 per
-    # sample at a 5 ms heartbeat response (one per 5 ms), 0.05 at 20 ms
-    assert (shipped['writer']['dds.shm wake-ups'] * 2
+    # sample at a 5 ms heartbeat response (one per 5 ms), 0.05 at 20 ms; under load
+    # (a fresh-clone CI at load 4.9) 0.169 against 0.085, so the margin is 1.5x, not 2x:
+    # a profile that did not apply would give about the same count as the defaults
+    assert (shipped['writer']['dds.shm wake-ups'] * 1.5
             < defaults['writer']['dds.shm wake-ups']), (shipped, defaults)
     # the reader's event thread, which sends those acknowledgements
     assert (shipped['readers'][0]['dds.ev wake-ups'] * 2
