@@ -330,8 +330,9 @@ class SimulatorNode(Node):
         def poll() -> None:
             # at each deadline, also one reached late (no sleep before it)
             if stop:
-                # a stop while the loop is behind: no sleep would see it, and a run that
-                # never caught up (one process on a loaded machine) went on to its end
+                # the one place a stop ends the deadlines: a loop that is behind never
+                # sleeps, and a run that never caught up (one process on a loaded
+                # machine) went on to its end when only the sleep looked
                 self.stopping = True
             elif bus is not None and bus.pending:
                 # the deliveries still queued, the controller's answer among them (and
@@ -340,15 +341,14 @@ class SimulatorNode(Node):
         self.realtime.poll = poll
 
     def _spin_for(self, executor, delay_s: float, stop: list) -> None:
-        """Spin ``executor`` for ``delay_s`` (the realtime deadlines' sleep, spin_here); a
-        stop ends the deadlines."""
+        """Spin ``executor`` for ``delay_s`` (the realtime deadlines' sleep, spin_here), or
+        less on a stop (the poll that follows each sleep ends the deadlines then)."""
         end = time.monotonic() + delay_s
         while not stop:
             left = end - time.monotonic()
             if left <= 0:
                 return
             executor.spin_once(timeout_sec=left)
-        self.stopping = True
 
     def close(self) -> None:
         """A stop (Ctrl-C, SIGTERM) or the end, before the node is destroyed: the realtime
