@@ -154,11 +154,18 @@ class Graph:
 
     def stop(self, names=None) -> None:
         """SIGINT (clean close: the recorder finishes its bag), then SIGTERM, then SIGKILL;
-        every node (``names`` None): the recorder first, so that it takes in what is still
-        on its way while the writers, whose histories hold it, are up."""
-        if names is None and 'recorder' in self.processes:
-            self.stop(['recorder'])
-            names = [n for n in self.processes if n != 'recorder']
+        every node (``names`` None) in the data's order: the plant first (the source of
+        every new sample; it flushes what it published to its readers, all up), then the
+        recorder, then the rest. The recorder's drain ends 0.3 s after the last message of
+        a new sample, the monitors' last ones included; stopped while the plant still ran,
+        it drained to its 5 s bound (a Ctrl-C took 5.3-6 s)."""
+        if names is None:
+            first = [n for n in PLANT_EXECUTABLES if n in self.processes]
+            if 'recorder' in self.processes:
+                first.append('recorder')
+            for name in first:
+                self.stop([name])
+            names = [n for n in self.processes if n not in first]
         targets = [self.processes[n] for n in (names or self.processes)]
         for sig, wait_s in ((signal.SIGINT, STOP_TIMEOUT_S), (signal.SIGTERM, 3.0),
                             (signal.SIGKILL, 3.0)):
