@@ -81,3 +81,8 @@ def test_ctrl_c_stops_every_node_and_closes_the_bag(run_files, options):
     recorded = read_bag(bag)                     # closed properly: metadata and summary
     assert (bag / 'metadata.yaml').is_file() and not recorded.notes, recorded.notes
     assert len(recorded.raw('/building/measurement')) > 0
+    # the plant stopped before the recorder: its drain ended with the data, not at its
+    # 5 s bound with samples still coming (a Ctrl-C took 5.3-6 s so)
+    recorder_log = (bag.parent / f'{bag.name}_logs' / 'recorder.log').read_text()
+    assert 'bag closed' in recorder_log, recorder_log[-2000:]
+    assert 'new samples still came' not in recorder_log, recorder_log[-2000:]

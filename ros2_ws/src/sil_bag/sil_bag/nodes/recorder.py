@@ -106,6 +106,7 @@ class Recorder(Node):
         self.create_timer(BATCH_PERIOD_S, self.write_batch,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.stop_requested_at: float | None = None
+        self.drain_cut = False      # the stop's drain ended at DRAIN_MAX_S, samples still coming
         self.last_message_at = time.monotonic()
         self.latest_stamp_ns: dict[str, int] = {}
         self.undecodable = 0
@@ -131,8 +132,11 @@ class Recorder(Node):
         if self.stop_requested_at is None:
             return False
         now = time.monotonic()
-        return (now - self.last_message_at > DRAIN_IDLE_S
-                or now - self.stop_requested_at > DRAIN_MAX_S)
+        if now - self.last_message_at > DRAIN_IDLE_S:
+            return True
+        # new samples still coming (the plant runs on): the bag ends here anyway
+        self.drain_cut = now - self.stop_requested_at > DRAIN_MAX_S
+        return self.drain_cut
 
     def bag_health(self, stat):
         written_bytes = sum(p.stat().st_size for p in self.writer.path.glob('*.mcap'))
@@ -233,6 +237,10 @@ class Recorder(Node):
             status = 1
         for line in self.gaps.report():
             print('  ' + line)
+        if self.drain_cut:
+            print(f'note: recorder: new samples still came {DRAIN_MAX_S:g} s after the stop '
+                  'was asked; the bag ends there (stop the plant first for a bag that ends '
+                  'with the run)', flush=True)
         missing = self.gaps.total_missing()
         if not any(g.count for g in self.gaps.topics.values()):
             print('gaps: no per-sample message received', flush=True)
