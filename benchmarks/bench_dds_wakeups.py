@@ -2,6 +2,7 @@
 """Wake-ups of Fast DDS's threads per sample: one reliable 1 kHz writer, readers elsewhere.
 
     python benchmarks/bench_dds_wakeups.py [--seconds 4] [--readers 1] [--rounds 2] [--json]
+    python benchmarks/bench_dds_wakeups.py --depths 1000 100 10 [--seconds 4] [--rounds 2]
 
 A writer process publishes a /building/measurement-sized JointState (CDR bytes) at 1 kHz
 (sleep to deadline) with the graph's SAMPLE_QOS (reliable, keep last 1 000, transient
@@ -16,6 +17,10 @@ Two profiles, alternated in each of ``--rounds``: the shipped one
 its two per-sample settings (the writers' nackSupressionDuration, the readers'
 heartbeatResponseDelay: Fast DDS's 0 and 5 ms). docs/performance.md "Fewer wake-ups of
 Fast DDS's threads".
+
+``--depths N ...``: instead, the shipped profile with the per-sample QoS at each history
+depth N (the contract's is 1 000), alternated in each round: the issue's "QoS depth"
+lever, measured (docs/performance.md "The history depth").
 """
 
 from __future__ import annotations
@@ -35,6 +40,20 @@ TOPIC = '/bench_dds_wakeups/measurement'
 WARM_SAMPLES = 2000          # the writer's history (1 000) is full well before
 TAIL_SAMPLES = 500           # published after the window, so every reader closes its own
 PER_SAMPLE_SETTINGS = ('nackSupressionDuration', 'heartbeatResponseDelay')
+DEPTH_VARIABLE = 'BENCH_DDS_WAKEUPS_DEPTH'     # the writer's and readers' history depth
+
+
+def sample_qos():
+    """SAMPLE_QOS, at the depth of $BENCH_DDS_WAKEUPS_DEPTH where --depths set it."""
+    import copy
+
+    from sil_common.ros import SAMPLE_QOS
+    depth = os.environ.get(DEPTH_VARIABLE)
+    if depth is None:
+        return SAMPLE_QOS
+    qos = copy.copy(SAMPLE_QOS)
+    qos.depth = int(depth)
+    return qos
 
 
 def thread_wakeups() -> dict[str, int]:
@@ -64,7 +83,7 @@ def reader(samples: int) -> None:
     import rclpy
     from sensor_msgs.msg import JointState
 
-    from sil_common.ros import SAMPLE_QOS, SampleLoop
+    from sil_common.ros import SampleLoop
 
     rclpy.init()
     node = rclpy.create_node(f'bench_dds_wakeups_reader_{os.getpid()}')
@@ -79,7 +98,7 @@ def reader(samples: int) -> None:
             state['result'] = {'wakeups': difference(thread_wakeups(), wakeups),
                                'cpu_s': time.process_time() - cpu}
 
-    node.create_subscription(JointState, TOPIC, on_message, SAMPLE_QOS, raw=True)
+    node.create_subscription(JointState, TOPIC, on_message, sample_qos(), raw=True)
     loop = SampleLoop()
     loop.add_node(node)
     deadline = time.monotonic() + 120.0
@@ -97,11 +116,9 @@ def writer(samples: int, readers: int) -> None:
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
-    from sil_common.ros import SAMPLE_QOS
-
     rclpy.init()
     node = rclpy.create_node('bench_dds_wakeups_writer')
-    publisher = node.create_publisher(JointState, TOPIC, SAMPLE_QOS)
+    publisher = node.create_publisher(JointState, TOPIC, sample_qos())
     children = [subprocess.Popen([sys.executable, __file__, '--reader', str(samples)],
                                  stdout=subprocess.PIPE, text=True) for _ in range(readers)]
     wait_until = time.monotonic() + 30.0
@@ -149,9 +166,11 @@ def profile_without_settings(shipped: Path, directory: Path) -> Path:
     return path
 
 
-def run(profile: Path, samples: int, readers: int) -> dict:
+def run(profile: Path, samples: int, readers: int, depth: int | None = None) -> dict:
     from sil_common.ros import PROFILE_VARIABLES
     env = dict(os.environ, **{name: str(profile) for name in PROFILE_VARIABLES})
+    if depth is not None:
+        env[DEPTH_VARIABLE] = str(depth)
     result = subprocess.run([sys.executable, __file__, '--writer', str(samples),
                              '--readers', str(readers)], capture_output=True, text=True,
                             env=env, timeout=300)
@@ -178,6 +197,8 @@ def main() -> None:
     parser.add_argument('--readers', type=int, default=1)
     parser.add_argument('--rounds', type=int, default=2)
     parser.add_argument('--json', action='store_true', help='print the figures as JSON')
+    parser.add_argument('--depths', type=int, nargs='+', default=None, metavar='N',
+                        help='compare these history depths (shipped profile) instead')
     parser.add_argument('--writer', type=int, help=argparse.SUPPRESS)
     parser.add_argument('--reader', type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -187,6 +208,8 @@ def main() -> None:
         return writer(args.writer, args.readers)
     if args.seconds <= 0 or args.readers < 1 or args.rounds < 1:
         parser.error('--seconds must be positive, --readers and --rounds at least 1')
+    if args.depths is not None and min(args.depths) < 1:
+        parser.error('--depths must be at least 1')
     from sil_common.ros import LOOPBACK_PROFILE, PROFILE_VARIABLES
     shipped = Path(os.environ.get(PROFILE_VARIABLES[0], ''))
     if shipped.name != LOOPBACK_PROFILE or not shipped.is_file():
@@ -195,13 +218,15 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as directory:
         defaults = profile_without_settings(shipped, Path(directory))
+        runs = ([('shipped profile', shipped, None),
+                 ('Fast DDS per-sample defaults', defaults, None)] if args.depths is None
+                else [(f'depth {depth}', shipped, depth) for depth in args.depths])
         for round_ in range(1, args.rounds + 1):
-            for label, profile in (('shipped profile', shipped),
-                                   ('Fast DDS per-sample defaults', defaults)):
+            for label, profile, depth in runs:
                 load = os.getloadavg()[0]
                 print(f'[bench] round {round_}: {label} (load {load:.1f})', file=sys.stderr,
                       flush=True)
-                figures = run(profile, samples, args.readers)
+                figures = run(profile, samples, args.readers, depth)
                 rows.append({'label': label, 'round': round_, 'load': load,
                              'rate_hz': figures['writer']['rate_hz'],
                              'writer': per_sample(figures['writer'], samples),
