@@ -132,3 +132,34 @@ def test_a_late_name_is_refused_after_the_isolation_window():
     fdi = diagnosis.status_names.index('fdi')
     onset = np.searchsorted(diagnosis.time_ns, 3_000_000_000)
     assert (diagnosis.levels[onset:, fdi] >= 1).any()      # still detected
+
+
+def test_one_sample_gives_the_record_path_s_bits():
+    """The supervisor's step takes the rule on Python floats (one sample): the same bits
+    as the array path of a record, for usable and unusable observers, thresholds switched
+    off (+inf), ratios below and above 1 / lambda, and non-finite ratios (array path)."""
+    rng = np.random.default_rng(3)
+    n_obs = 8
+    usable = np.ones(n_obs, dtype=bool)
+    usable[[2, 5]] = False
+    compared = scaled = 0
+    for trial in range(400):
+        threshold = rng.uniform(1e-5, 1e-3, n_obs)
+        evaluation = threshold * rng.choice([0.1, 1.0, 50.0, 900.0], n_obs) \
+            * rng.uniform(0.5, 1.5, n_obs)
+        if trial % 3 == 0:
+            threshold[rng.integers(n_obs)] = np.inf       # a quiet row switched off
+        if trial % 50 == 7:
+            threshold[2] = 0.0                             # unusable: its 0/0 is masked
+            evaluation[2] = 0.0
+        if trial % 50 == 11:
+            threshold[0] = 0.0                             # usable, J/0: the array path
+        for ratio in (0.0, 0.01, 0.2):
+            with np.errstate(divide='ignore', invalid='ignore'):
+                one = leakage_threshold(threshold, evaluation, usable, ratio)
+                record = leakage_threshold(threshold[None], evaluation[None], usable, ratio)[0]
+            assert one.shape == (n_obs,)
+            assert np.array_equal(one, record, equal_nan=True), (trial, ratio)
+            compared += 1
+            scaled += int(not np.array_equal(one, threshold, equal_nan=True))
+    assert compared == 1200 and scaled > 100     # the rule raised many thresholds

@@ -246,7 +246,15 @@ def leakage_threshold(threshold: np.ndarray, evaluation: np.ndarray, usable: np.
     alarm, and with it detection, is unchanged (J/Th' = J/Th for it while lambda < 1)."""
     if not leakage_ratio > 0:
         return threshold
-    exceedance = np.where(usable, evaluation / threshold, 0.0).max(axis=-1, keepdims=True)
+    ratio = evaluation / threshold
+    if ratio.ndim == 1:
+        # one sample (the supervisor's step): the same operations on Python floats, where
+        # numpy's per-call cost was most of the time; non-finite ratios take the array path
+        candidates = [r if ok else 0.0
+                      for r, ok in zip(ratio.tolist(), usable.tolist(), strict=True)]
+        if all(map(math.isfinite, candidates)):
+            return threshold * max(1.0, leakage_ratio * max(candidates))
+    exceedance = np.where(usable, ratio, 0.0).max(axis=-1, keepdims=True)
     return threshold * np.maximum(1.0, leakage_ratio * exceedance)
 
 
