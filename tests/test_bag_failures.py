@@ -267,8 +267,9 @@ def test_replay_and_recover_warn_about_the_corrupt_chunk(corrupt_bag, tmp_path, 
 
 
 def test_full_queue_drops_and_counts_instead_of_growing(tmp_path):
+    """The live writer (the recorder's)."""
     writer = BagWriter(tmp_path / 'bag', {MEASUREMENT: 'sensor_msgs/msg/JointState'},
-                       max_queue=100)
+                       max_queue=100, wait_when_full=False)
     release = __import__('threading').Event()
     original = writer._writer.write
     writer._writer.write = lambda *a: (release.wait(), original(*a))   # a stalled disk
@@ -280,6 +281,43 @@ def test_full_queue_drops_and_counts_instead_of_growing(tmp_path):
     release.set()
     writer.close()
     assert len(read_bag(tmp_path / 'bag').raw(MEASUREMENT)) == results.count(True)
+
+
+def test_an_offline_writer_waits_for_room_and_loses_nothing(tmp_path):
+    """The default (a simulated bag, recover, a copy): a full queue makes ``write`` wait
+    for the writing thread, nothing is dropped; a write error ends the wait at once."""
+    import threading
+    writer = BagWriter(tmp_path / 'bag', {MEASUREMENT: 'sensor_msgs/msg/JointState'},
+                       max_queue=100)
+    release = threading.Event()
+    original = writer._writer.write
+    writer._writer.write = lambda *a: (release.wait(), original(*a))   # a stalled disk
+    from sil_common import cdr
+    messages = [cdr.encode_joint_state(k * SAMPLE_TIME_NS, contract.story_names(3),
+                                       velocity=[float(k), 0.0, 0.0]) for k in range(500)]
+    results = []
+    producer = threading.Thread(target=lambda: results.extend(
+        writer.write(MEASUREMENT, k * SAMPLE_TIME_NS, m) for k, m in enumerate(messages)))
+    producer.start()
+    time.sleep(0.5)
+    assert producer.is_alive() and writer.backlog() <= 100    # waiting, not dropping
+    release.set()
+    producer.join(30)
+    writer.close()
+    assert results == [True] * 500 and not writer.dropped
+    assert read_bag(tmp_path / 'bag').raw(MEASUREMENT).data == messages   # all, in order
+
+    failing = BagWriter(tmp_path / 'full', {MEASUREMENT: 'sensor_msgs/msg/JointState'},
+                        max_queue=10)
+    failing._writer.write = lambda *a: (time.sleep(0.2), (_ for _ in ()).throw(
+        OSError(28, 'No space left on device')))
+    started = time.monotonic()
+    accepted = sum(failing.write(MEASUREMENT, k * SAMPLE_TIME_NS, messages[k])
+                   for k in range(100))
+    assert accepted < 100 and time.monotonic() - started < 10
+    assert 'No space left on device' in failing.failure
+    with pytest.raises(BagWriteError):
+        failing.close()
 
 
 def test_recorder_exits_1_naming_what_it_dropped(tmp_path, capfd):

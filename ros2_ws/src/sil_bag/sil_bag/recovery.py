@@ -27,6 +27,5 @@ def recover_bag(path: Path | str, output: Path | str | None = None, *,
     with BagWriter(target, bag.types, overwrite=overwrite,
                    custom_data={'recovered_from': str(bag.mcap_path)}) as writer:
         for log_time_ns, topic, data in iter_time_ordered(bag):
-            writer.write(topic, log_time_ns, data)
-            count += 1
+            count += writer.write(topic, log_time_ns, data)    # False only after a write error
     return target, count, bag.notes

@@ -8,8 +8,10 @@ Every chunk carries the CRC32 of its uncompressed records (rosbags writes 0, i.e
 :func:`_write_chunk_crcs` fills it in), so readers can tell a corrupt chunk.
 
 Writing runs on its own thread behind a bounded queue: the subscription callbacks only
-append bytes, so compressing a chunk or a slow disk never stalls the executor; what does
-not fit in the queue is dropped and counted. The first write error (a full disk) stops
+append bytes, so compressing a chunk or a slow disk never stalls the executor. When the
+queue is full, a live writer (the recorder: ``wait_when_full=False``) drops what does not
+fit and counts it; an offline writer (the default: a simulated bag, ``recover``, a copy)
+waits for room, since nothing is lost by waiting there. The first write error (a full disk) stops
 the writing: :attr:`BagWriter.failure` says so at once, and :meth:`BagWriter.close`
 truncates the file to its last complete record (readable by every reader of the project,
 ``recover`` closes it) and raises :class:`BagWriteError` with one line naming the path,
@@ -159,11 +161,16 @@ class BagWriter:
     ``write(topic, log_time_ns, data)`` may be called from any thread and only enqueues
     (False: not queued - dropped, counted in ``dropped``, or writing has failed);
     ``close()`` drains the queue, writes the summary and ``metadata.yaml``.
+    ``wait_when_full``: with the queue full (``max_queue`` messages), ``write`` waits until
+    the writing thread has made room (True, the default: an offline writer, which loses
+    nothing so) or drops and counts (False: a live recorder, whose callbacks must never
+    block the executor). A simulated 40 s bag written without waiting had lost about half
+    of its samples on a loaded machine (20 752 of 40 000 measurements), silently.
     """
 
     def __init__(self, path: Path | str, topics: Mapping[str, str], *, overwrite: bool = False,
                  qos_depth: int = SAMPLE_QOS_DEPTH, custom_data: Mapping[str, str] | None = None,
-                 max_queue: int = MAX_QUEUE_MESSAGES):
+                 max_queue: int = MAX_QUEUE_MESSAGES, wait_when_full: bool = True):
         self.path = Path(path)
         prepare_bag_path(self.path, overwrite)
         typestore = jazzy_typestore()
@@ -183,9 +190,11 @@ class BagWriter:
                                                offered_qos_profiles=[offered_qos(topic, qos_depth)])
             for topic, msgtype in topics.items()}
         self.max_queue = int(max_queue)
+        self.wait_when_full = wait_when_full
         self._queue: queue.SimpleQueue = queue.SimpleQueue()   # lists of messages
         self._queued = 0                          # messages in the queue
         self._count_lock = threading.Lock()
+        self._room = threading.Condition(self._count_lock)    # the writing thread took some
         self.dropped: Counter[str] = Counter()   # topic -> messages the full queue refused
         self.failure: str | None = None          # one line, set at the first write error
         self.written = 0
@@ -202,11 +211,20 @@ class BagWriter:
         rest dropped and counted as ``write`` does."""
         if self.failure is not None or not items:
             return 0
-        room = self.max_queue - self._queued
-        if room < len(items):
-            for topic, _, _ in items[max(room, 0):]:
-                self.dropped[topic] += 1
-            items = items[:max(room, 0)]
+        if self.wait_when_full:
+            with self._room:
+                # a batch larger than the whole queue goes in once the queue is empty
+                while (self._queued and self._queued + len(items) > self.max_queue
+                       and self.failure is None and self._thread.is_alive()):
+                    self._room.wait(FLUSH_PERIOD_S)
+            if self.failure is not None:
+                return 0
+        else:
+            room = self.max_queue - self._queued
+            if room < len(items):
+                for topic, _, _ in items[max(room, 0):]:
+                    self.dropped[topic] += 1
+                items = items[:max(room, 0)]
         if items:
             with self._count_lock:
                 self._queued += len(items)
@@ -233,8 +251,9 @@ class BagWriter:
                     writer.write(connections[topic], log_time_ns, data)
                     self.written += 1
                 if item:
-                    with self._count_lock:
+                    with self._room:
                         self._queued -= len(item)
+                        self._room.notify_all()
                 now = time.monotonic()
                 if now >= next_flush:
                     # rosbags' MCAP storage writes a chunk to its file object only when the
@@ -243,6 +262,8 @@ class BagWriter:
                     next_flush = now + FLUSH_PERIOD_S
         except BaseException as error:  # the thread must not die silently
             self.failure = f'{self.path}: writing failed: {_cause(error)}'
+            with self._room:
+                self._room.notify_all()     # a write waiting for room: it fails at once
 
     def close(self) -> None:
         """Write everything queued, the MCAP summary and metadata.yaml. Idempotent.

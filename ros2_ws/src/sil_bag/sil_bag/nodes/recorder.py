@@ -86,8 +86,10 @@ class Recorder(Node):
         # the streams the progress follows (progress_stamp_ns), fixed with the topics
         self.paced_streams = [gaps for topic, gaps in self.gaps.topics.items()
                               if topic == contract.MEASUREMENT or is_residual_topic(topic)]
+        # live: what the full queue cannot take is dropped and counted (the exit status
+        # and a line say so), never a callback blocked behind the disk
         self.writer = BagWriter(output, topics, overwrite=overwrite,
-                                qos_depth=SAMPLE_QOS.depth)
+                                qos_depth=SAMPLE_QOS.depth, wait_when_full=False)
         self.readers = {}
         for topic, msgtype in topics.items():
             qos = DIAGNOSTICS_READER_QOS if topic == health.DIAGNOSTICS_TOPIC else SAMPLE_QOS
