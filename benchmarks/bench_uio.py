@@ -3,9 +3,11 @@
     python benchmarks/bench_uio.py [--seconds 40] [--bank paper|robust]
 
 Prints, side by side: design time; ResidualBank.step and run_bank in us/sample and as a
-multiple of real time (Ts = 1 ms; target: batch >= 1000x); the node callback (message in
--> pair -> step -> 8 JointState published, no subscriber) and the node end to end over
-DDS in this process (feeder -> node -> collector), in us/sample (target well under 1 ms).
+multiple of real time (Ts = 1 ms; target: batch >= 1000x); the node callback (the CDR
+bytes of a measurement and a command in, as its raw subscriptions take them -> pair ->
+step -> the one /uio/residuals message published, no subscriber) and the node end to end
+over DDS in this process (feeder -> node -> collector of /uio/residuals), in us/sample
+(target well under 1 ms).
 """
 
 from __future__ import annotations
@@ -40,12 +42,13 @@ def best_of(function, repeats: int) -> float:
 
 def node_costs(params_file: Path, kind: str, y: np.ndarray, u: np.ndarray, samples: int):
     import rclpy
+    from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests'))
     from ros_harness import Collector, spin_until
 
-    from sil_common import contract
+    from sil_common import cdr, contract
     from sil_common.ros import SAMPLE_QOS, make_executor
     from uio_bank.nodes.bank import UioBankNode
     rclpy.init(args=['--ros-args', '--params-file', str(params_file), '-p', f'uio.bank:={kind}'])
@@ -56,21 +59,25 @@ def node_costs(params_file: Path, kind: str, y: np.ndarray, u: np.ndarray, sampl
                         for k in range(samples)]
         commands = [contract.joint_state(k * ts_ns, dampers, effort=u[k])
                     for k in range(samples)]
-        # 1. callback cost, messages handed over directly
+        # 1. callback cost: the CDR bytes handed to the node's raw-subscription callback
         node = UioBankNode()
+        measurement_bytes = [serialize_message(m) for m in measurements]
+        command_bytes = [serialize_message(c) for c in commands]
+        if cdr.joint_state_arrays(measurement_bytes[0], ('velocity',))[2] is not None:
+            raise RuntimeError('bench_uio: the measurement bytes do not decode')
         start = time.perf_counter()
-        for m, c in zip(measurements, commands, strict=True):
-            node.on_sample(m, m.velocity, True)
-            node.on_sample(c, c.effort, False)
+        for m, c in zip(measurement_bytes, command_bytes, strict=True):
+            node.on_bytes(m, 'velocity', True)
+            node.on_bytes(c, 'effort', False)
         callback_us = (time.perf_counter() - start) / samples * 1e6
         node.destroy_node()
-        # 2. end to end over DDS: feeder -> node -> collector of all eight residuals
+        # 2. end to end over DDS: feeder -> node -> collector of the one residuals topic
         executor = make_executor()
         node = UioBankNode()
         feeder = rclpy.create_node('bench_uio_feeder')
         pub_y = feeder.create_publisher(JointState, contract.MEASUREMENT, SAMPLE_QOS)
         pub_u = feeder.create_publisher(JointState, contract.COMMAND, SAMPLE_QOS)
-        topics = [contract.residual_topic(i) for i in range(1, 9)]
+        topics = [contract.RESIDUALS]
         collector = Collector({t: JointState for t in topics}, 'bench_uio_collector')
         for n in (node, feeder, collector):
             executor.add_node(n)
