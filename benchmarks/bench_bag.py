@@ -3,10 +3,11 @@
 
     python benchmarks/bench_bag.py [--rates 1000 2000 3000] [--seconds 5] [--skip-recorder]
 
-1. Recorder: a publisher (this process) sends every contract topic (15 per sample) at a
-   given sample rate on a sleep-to-deadline loop to a recorder subprocess; the recorder's
-   own gap count by stamp says whether anything was lost. Printed: offered and achieved
-   rates, messages/s, missing samples, recorder CPU.
+1. Recorder: a publisher (this process) sends every topic the recorder records (the
+   contract's, /clock aside; the count is printed) at a given sample rate on a
+   sleep-to-deadline loop to a recorder subprocess; the recorder's own gap count by stamp
+   says whether anything was lost. Printed: offered and achieved rates, messages/s,
+   missing samples, recorder CPU.
 2. Analysis: a 40 s closed-loop bag of El Centro with a sensor fault (offline cores) is
    written, then read and analysed; printed: write, read (file / decode) and
    recompute times side by side.
@@ -37,6 +38,20 @@ def cpu_seconds(pid: int) -> float:
 
 
 def bench_recorder(rate: int, seconds: float, workdir: Path) -> dict:
+    bag = workdir / f'recorder_{rate}'
+    recorder = subprocess.Popen(
+        [sys.executable, '-m', 'sil_bag.nodes.recorder', '-o', str(bag)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED='1'))
+    try:
+        return _offer(recorder, bag, rate, seconds)
+    finally:
+        if recorder.poll() is None:        # the benchmark failed: no recorder left behind
+            recorder.kill()
+            recorder.wait()
+
+
+def _offer(recorder: subprocess.Popen, bag: Path, rate: int, seconds: float) -> dict:
     import rclpy
     from rclpy.duration import Duration
 
@@ -45,11 +60,6 @@ def bench_recorder(rate: int, seconds: float, workdir: Path) -> dict:
     from sil_common import contract
     from sil_common.ros import SAMPLE_QOS, make_executor
 
-    bag = workdir / f'recorder_{rate}'
-    recorder = subprocess.Popen(
-        [sys.executable, '-m', 'sil_bag.nodes.recorder', '-o', str(bag)],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        env=dict(os.environ, PYTHONUNBUFFERED='1'))
     types = contract_topics(contract.n_observers(3, 3))   # what the recorder records
     node = rclpy.create_node('bench_publisher')
     executor = make_executor()
@@ -61,7 +71,8 @@ def bench_recorder(rate: int, seconds: float, workdir: Path) -> dict:
         executor.spin_once(timeout_sec=0.05)
         if time.monotonic() > deadline:
             raise RuntimeError('recorder did not subscribe')
-    template = contract_messages(0, 1_000_000)  # content fixed, stamps change per sample
+    # content fixed, stamps change per sample; the recorded topics only (not /clock)
+    template = {t: m for t, m in contract_messages(0, 1_000_000).items() if t in types}
     period_ns = 1_000_000_000 // rate
     n_samples = int(seconds * rate)
     cpu_before = cpu_seconds(recorder.pid)
@@ -73,10 +84,7 @@ def bench_recorder(rate: int, seconds: float, workdir: Path) -> dict:
             time.sleep(pause)
         stamp = contract.ns_to_stamp(k * period_ns)
         for topic, message in template.items():
-            if topic == contract.CLOCK:
-                message.clock = stamp
-            else:
-                message.header.stamp = stamp
+            message.header.stamp = stamp
             publishers[topic].publish(message)
     elapsed = time.monotonic() - start
     for publisher in publishers.values():
@@ -88,7 +96,7 @@ def bench_recorder(rate: int, seconds: float, workdir: Path) -> dict:
     node.destroy_node()
     gaps = re.search(r'gaps: (none|(\d+) samples missing)', output)
     missing = 0 if gaps and gaps.group(1) == 'none' else int(gaps.group(2)) if gaps else -1
-    return {'rate': rate, 'achieved': n_samples / elapsed,
+    return {'rate': rate, 'achieved': n_samples / elapsed, 'topics': len(template),
             'messages_per_s': n_samples * len(template) / elapsed, 'missing': missing,
             'cpu_share': cpu / elapsed, 'bag_mb': (bag / f'{bag.name}.mcap').stat().st_size / 1e6}
 
@@ -132,7 +140,7 @@ def bench_analysis(workdir: Path) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--rates', type=int, nargs='+', default=[1000, 2000, 3000],
-                        help='sample rates (samples/s, 15 messages each)')
+                        help='sample rates (samples/s, a message of every recorded topic each)')
     parser.add_argument('--seconds', type=float, default=5.0)
     parser.add_argument('--skip-recorder', action='store_true')
     parser.add_argument('--skip-analysis', action='store_true')
@@ -146,8 +154,8 @@ def main() -> int:
                 rows = [bench_recorder(rate, options.seconds, workdir) for rate in options.rates]
             finally:
                 rclpy.shutdown()
-            print(f'\nrecorder, {options.seconds:g} s per rate, 15 topics per sample '
-                  f'(recorder as its own process; {os.cpu_count()} cores)')
+            print(f'\nrecorder, {options.seconds:g} s per rate, {rows[0]["topics"]} topics per '
+                  f'sample (recorder as its own process; {os.cpu_count()} cores)')
             print(f'{"offered (samples/s)":>20} {"achieved":>9} {"messages/s":>11} '
                   f'{"missing":>8} {"recorder CPU":>13} {"MB/s":>6}')
             for r in rows:
@@ -158,7 +166,9 @@ def main() -> int:
             if lossless:
                 best = max(lossless, key=lambda r: r['messages_per_s'])
                 print(f'sustained without loss: {best["messages_per_s"]:.0f} messages/s '
-                      f'({best["achieved"]:.0f} samples/s; the graph needs 15000 at 1 kHz)')
+                      f'({best["achieved"]:.0f} samples/s of {best["topics"]} topics; the graph '
+                      'of the one-node bank sends ~5 000 at 1 kHz: 5 per-sample topics, the '
+                      'diagnosis and the fault truth at 10 Hz)')
         if not options.skip_analysis:
             a = bench_analysis(workdir)
             print(f'\noffline analysis of a 40 s, 1 kHz closed-loop bag ({a["samples"]} samples, '
