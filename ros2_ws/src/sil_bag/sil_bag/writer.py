@@ -11,11 +11,11 @@ Writing runs on its own thread behind a bounded queue: the subscription callback
 append bytes, so compressing a chunk or a slow disk never stalls the executor. When the
 queue is full, a live writer (the recorder: ``wait_when_full=False``) drops what does not
 fit and counts it; an offline writer (the default: a simulated bag, ``recover``, a copy)
-waits for room, since nothing is lost by waiting there. The first write error (a full disk) stops
-the writing: :attr:`BagWriter.failure` says so at once, and :meth:`BagWriter.close`
-truncates the file to its last complete record (readable by every reader of the project,
-``recover`` closes it) and raises :class:`BagWriteError` with one line naming the path,
-the cause and what the bag still holds.
+waits for room, since nothing is lost by waiting there. The first write error (a full
+disk) stops the writing: :attr:`BagWriter.failure` says so at once, and
+:meth:`BagWriter.close` truncates the file to its last complete record (readable by every
+reader of the project, ``recover`` closes it) and raises :class:`BagWriteError` with one
+line naming the path, the cause and what the bag still holds.
 """
 
 from __future__ import annotations
@@ -207,8 +207,8 @@ class BagWriter:
 
     def write_many(self, items: list[tuple[str, int, bytes]]) -> int:
         """``write`` for a batch of ``(topic, log_time_ns, data)``, queued as one item (one
-        wake-up of the writing thread instead of one per message); the number queued, the
-        rest dropped and counted as ``write`` does."""
+        wake-up of the writing thread instead of one per message); the number queued
+        (with ``wait_when_full`` False the rest dropped and counted as ``write`` does)."""
         if self.failure is not None or not items:
             return 0
         if self.wait_when_full:
