@@ -161,12 +161,9 @@ NODES = [('simulator', 'building_sim.nodes.simulator', 'SimulatorNode'),
 
 def node_start_cpu_s(checkout: Path, module: str, class_name: str) -> float | str:
     """CPU seconds of one node's start in a fresh interpreter of ``checkout``, or why not."""
-    env = {key: os.environ[key] for key in ('HOME', 'TERM', 'ROS_DOMAIN_ID', 'LANG')
-           if key in os.environ}
-    env['PATH'] = '/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin'
     run = subprocess.run(['bash', '-c', f'source {checkout}/scripts/env.sh && python -c '
                           '"$0" "$@"', NODE_START, module, class_name],
-                         capture_output=True, text=True, env=env, timeout=120)
+                         capture_output=True, text=True, env=_clean_env(), timeout=120)
     try:
         return float(run.stdout.split()[-1])
     except (ValueError, IndexError):
