@@ -240,6 +240,11 @@ def main() -> int:
                              'to other processes. On by default (15-29 %% faster, measured '
                              'with and without the recorder, quiet and loaded: '
                              'docs/performance.md); --no-local-bus: every delivery by DDS')
+    parser.add_argument('--compiled', action='store_true',
+                        help='the supervisor evaluates with its compiled (numba) twins '
+                             '(supervisor.compiled_evaluation: true): the same diagnoses, '
+                             'numbers equal to rounding, ~60 us less CPU per sample, numba\'s '
+                             'import at start (docs/performance.md)')
     parser.add_argument('--foxglove', nargs='?', type=int, const=8765, default=None,
                         metavar='PORT', help='also serve the live view on ws://127.0.0.1:PORT '
                         '(default 8765; Foxglove WebSocket: open docs/foxglove_layout.json)')
@@ -351,6 +356,8 @@ def main() -> int:
     # --stats: the watcher listens to the measurement too (simulator_overrides counts it)
     watcher_factory = functools.partial(DiagnosisWatcher, measure_latency=bool(args.stats))
     ros_args = ['--ros-args', '--params-file', str(params_file)]
+    if args.compiled:       # every node gets it; the supervisor reads it
+        ros_args += ['-p', 'supervisor.compiled_evaluation:=true']
     if args.single_process:
         graph = Graph(log_dir, monitor_nice)
         if args.foxglove is not None:
@@ -663,13 +670,14 @@ def run_single_process(params_file, sim_overrides, record, recorded, bag, scenar
         make_executor,
     )
     from uio_bank.nodes.bank import UioBankNode
-    ros_args = ['--ros-args', '--params-file', str(params_file)]
-    for item in sim_overrides:
-        ros_args += ['-p', item]
+    # this process's nodes: the graph's arguments (parameter file, --compiled) and the
+    # simulator's overrides
+    process_args = ros_args + [arg for item in sim_overrides for arg in ('-p', item)]
     # Ctrl-C is taken here, between two spins of the main thread: rclpy's own handler shut
     # the context down from its signal thread while a node published, a traceback
     # ("publisher's context is invalid") instead of a closed bag and exit status 130
-    rclpy.init(args=ros_args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    rclpy.init(args=process_args,
+               signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     interrupted: list[bool] = []
     stop: list[bool] = []     # ends the simulator's spin: a signal, or the recorder's end
 

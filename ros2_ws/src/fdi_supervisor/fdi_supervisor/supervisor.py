@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -140,6 +140,8 @@ class SupervisorConfig:
     gap_warmup_samples: int | None = None   # warm-up after a gap; None: warmup_samples
     ending_faults: tuple[str, ...] | None = None   # faults whose episodes end; None: all
     uncertainty: UncertaintyThreshold | None = None   # Th_i part matched to the model error
+    # evaluate with the numba twins of fdi_supervisor.compiled (same numbers to rounding)
+    compiled_evaluation: bool = False
 
     @property
     def components(self) -> list[str]:
@@ -201,7 +203,12 @@ class SupervisorConfig:
             where = (f'{path}: {error.argument}' if error.argument in CALIBRATED
                      else f'parameter supervisor.{error.argument}')
             raise ParameterError(f'{where}: {error.problem}') from None
-        return with_uncertainty_threshold(config, params, bank)
+        compiled = params.get('supervisor.compiled_evaluation', False)
+        if not isinstance(compiled, bool):
+            raise ParameterError(f'parameter supervisor.compiled_evaluation: expected true or '
+                                 f'false, got {compiled!r}')
+        return replace(with_uncertainty_threshold(config, params, bank),
+                       compiled_evaluation=compiled)
 
 
 # supervisor.* settings that make_supervisor_config takes (the adapter reads each once)
@@ -513,12 +520,29 @@ class SampleIntake:
         return None, (r, y, u)
 
 
+def compiled_evaluators():
+    """(evaluator class, uncertainty evaluator class) of ``compiled_evaluation``: the numba
+    twins (fdi_supervisor.compiled), imported only when asked for (numba costs a process
+    ~1.5 s to import)."""
+    try:
+        from fdi_supervisor.compiled import (
+            CompiledResidualEvaluator,
+            CompiledUncertaintyEvaluator,
+        )
+    except ImportError as error:
+        raise ParameterError(f'parameter supervisor.compiled_evaluation: needs numba '
+                             f'(pip install numba): {error}') from None
+    return CompiledResidualEvaluator, CompiledUncertaintyEvaluator
+
+
 class Supervisor:
     """Per-sample supervisor: :meth:`step` -> :class:`Diagnosis`."""
 
     def __init__(self, config: SupervisorConfig):
         self.config = c = config
-        self.evaluator = ResidualEvaluator(c.evaluation)
+        evaluator, uncertainty = (compiled_evaluators() if c.compiled_evaluation
+                                  else (ResidualEvaluator, UncertaintyEvaluator))
+        self.evaluator = evaluator(c.evaluation)
         self.isolator = Isolator(c.structure, c.fault_names, c.evaluation.usable,
                                  sample_time_ns=c.sample_time_ns,
                                  confirm_time_ns=c.confirm_time_ns,
@@ -544,7 +568,7 @@ class Supervisor:
         self._not_evaluated.flags.writeable = False
         self._cache: dict[Any, tuple[ComponentStatus, ...]] = {}
         self._statistic: np.ndarray | None = None     # CUSUM S_i of the last sample
-        self.uncertainty = None if c.uncertainty is None else UncertaintyEvaluator(c.uncertainty)
+        self.uncertainty = None if c.uncertainty is None else uncertainty(c.uncertainty)
         self._uncertainty_part = None
         self._moving = False        # above the tracking level (last sample decided)
 
