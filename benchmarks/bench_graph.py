@@ -23,6 +23,8 @@ process``: every delivery through DDS, the default before). The eight-process ba
 (eight residual topics, the old contract's deliveries per sample for the bank's output)
 runs in the same run as the reference, and so do the main configurations with every node
 on rclpy's EventsExecutor (``[events]``: the loop before sil_common.ros.SampleLoop).
+The main configurations and the one-process ones are each followed by themselves with the
+supervisor's compiled evaluation (``compiled``: run_sil --compiled, fdi_supervisor.compiled).
 Each row has the 1-minute load average of the shared machine (mean of start and end).
 ``--foxglove``: realtime (twice) and lockstep without and with the live bridge (run_sil
 --foxglove), alternated, so its cost is read side by side.
@@ -45,6 +47,9 @@ ENV = 'env:'                 # 'env:NAME=VALUE' in a configuration's options: it
 # rerun with the previous executor, side by side
 BEFORE = ('realtime, 1-node bank', 'lockstep, 1-node bank', 'lockstep, 1 proc, no bag')
 NO_LOCAL_BUS = 'DDS in process'    # marks a one-process configuration run with --no-local-bus
+COMPILED = 'compiled'      # marks a configuration run with --compiled (run_sil)
+WITH_COMPILED = ('realtime, 1-node bank', 'lockstep, 1-node bank', 'lockstep, one process',
+                 'lockstep, 1 proc, no bag')
 
 
 
@@ -164,6 +169,11 @@ def main() -> None:
                       [(label, options)] + ([(f'{label}, {NO_LOCAL_BUS}',
                                                   options + ['--no-local-bus'])]
                                             if '--single-process' in options else [])]
+    # the supervisor's compiled evaluation (run_sil --compiled) right after its Python
+    # counterpart, where the targets are
+    configurations = [row for label, options in configurations for row in
+                      [(label, options)] + ([(f'{label}, {COMPILED}', options + ['--compiled'])]
+                                            if label in WITH_COMPILED else [])]
     # the previous loop (rclpy's EventsExecutor in every node) in the same run, each right
     # after its counterpart (the shared machine's load drifts over a run)
     configurations = [row for label, options in configurations for row in

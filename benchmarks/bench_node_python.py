@@ -9,11 +9,12 @@ called directly with the CDR bytes of an offline El Centro run (closed_loop.simu
 the controller gets the measurements, the bank measurements and commands, the supervisor
 the bank's published residuals (and the measurements and commands, if it subscribes to
 them: a checkout before the residuals carried y_k, u_k), the recorder every one of these
-streams; 'supervisor, lossy' the same with every other residual message lost
-(its skipped-messages warning path, as when overloaded). Printed: main-thread CPU
-(time.thread_time) per sample of each node's callbacks, best of --rounds, and a sha256 of
-every byte each node published (two checkouts that print the same digests published the
-same bytes).
+streams; 'supervisor, compiled' the supervisor with its compiled evaluation
+(supervisor.compiled_evaluation); 'supervisor, lossy' the Python one with every other
+residual message lost (its skipped-messages warning path, as when overloaded). Printed:
+main-thread CPU (time.thread_time) per sample of each node's callbacks, best of --rounds,
+and a sha256 of every byte each node published (two checkouts that print the same digests
+published the same bytes).
 
 ``--baseline DIR``: also run the same benchmark with the checkout DIR (its
 scripts/env.sh, built with its scripts/setup.sh), alternated with this one (A B A B),
@@ -32,7 +33,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-NODES = ('controller', 'uio_bank', 'supervisor', 'recorder', 'supervisor, lossy')
+NODES = ('controller', 'uio_bank', 'supervisor', 'supervisor, compiled', 'recorder',
+         'supervisor, lossy')
 
 
 class BytesSink:
@@ -119,6 +121,8 @@ def measure(seconds: float, rounds: int) -> dict:
     rclpy.init(args=['--ros-args', '--params-file', str(default_parameter_file())])
     results = {}
     try:
+        from rclpy.parameter import Parameter
+
         from fdi_supervisor.nodes.supervisor import SupervisorNode
         from lqr_controller.nodes.controller import ControllerNode
         from sil_bag.nodes.recorder import Recorder
@@ -139,8 +143,11 @@ def measure(seconds: float, rounds: int) -> dict:
                      for c in ((on[contract.MEASUREMENT], y), (on[contract.COMMAND], u))]
             return node, sink, calls
 
-        def supervisor():
-            node = SupervisorNode()
+        def supervisor(compiled: bool = False):
+            # compiled: the supervisor's compiled evaluation (a checkout without it ignores
+            # the parameter: its Python supervisor again)
+            node = SupervisorNode(parameter_overrides=[Parameter(
+                'supervisor.compiled_evaluation', Parameter.Type.BOOL, True)] if compiled else [])
             sink = _sink_publishers(node, ('publisher', 'publish_diagnosis'))
             on = _subscription_callbacks(node)
             calls = [c for r, y, u in zip(residuals, measurements, commands, strict=True)
@@ -172,7 +179,9 @@ def measure(seconds: float, rounds: int) -> dict:
             return node, sink, calls
 
         for name, make in (('controller', controller), ('uio_bank', bank),
-                           ('supervisor', supervisor), ('recorder', recorder),
+                           ('supervisor', supervisor),
+                           ('supervisor, compiled', lambda: supervisor(compiled=True)),
+                           ('recorder', recorder),
                            ('supervisor, lossy', lossy_supervisor)):
             best = float('inf')
             for _ in range(rounds):
@@ -231,10 +240,10 @@ def main() -> int:
                     best[label][node] = value
     print(f'\nnode Python per sample (main-thread CPU, us, best of runs), El Centro '
           f'{args.seconds:g} s, no DDS; digest of the bytes published')
-    header = f'{"node":<18}' + ''.join(f'{label:>12}' for label in checkouts)
+    header = f'{"node":<24}' + ''.join(f'{label:>12}' for label in checkouts)
     print(header + ('      ratio  same bytes' if args.baseline else '   digest'))
     for node in NODES:
-        line = f'{node:<18}' + ''.join(f'{best[label][node][0]:12.1f}' for label in checkouts)
+        line = f'{node:<24}' + ''.join(f'{best[label][node][0]:12.1f}' for label in checkouts)
         if args.baseline:
             this, base = best['this'][node], best['baseline'][node]
             same = 'yes' if this[1:] == base[1:] else f'NO ({this[1]} vs {base[1]})'
@@ -242,9 +251,12 @@ def main() -> int:
         else:
             line += f'   {best["this"][node][1]} ({best["this"][node][2]} messages)'
         print(line)
-    total = {label: sum(best[label][n][0] for n in NODES[:4]) for label in checkouts}
-    print(f'{"sum (healthy)":<18}' + ''.join(f'{total[label]:12.1f}' for label in checkouts)
-          + (f'  {total["baseline"] / total["this"]:8.2f}x' if args.baseline else ''))
+    for supervisor in ('supervisor', 'supervisor, compiled'):
+        healthy = ('controller', 'uio_bank', supervisor, 'recorder')
+        total = {label: sum(best[label][n][0] for n in healthy) for label in checkouts}
+        print(f'{"sum (" + supervisor.replace("supervisor", "healthy") + ")":<24}'
+              + ''.join(f'{total[label]:12.1f}' for label in checkouts)
+              + (f'  {total["baseline"] / total["this"]:8.2f}x' if args.baseline else ''))
     return 0
 
 
