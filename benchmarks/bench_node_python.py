@@ -9,8 +9,8 @@ called directly with the CDR bytes of an offline El Centro run (closed_loop.simu
 the controller gets the measurements, the bank measurements and commands, the supervisor
 the bank's published residuals (and the measurements and commands, if it subscribes to
 them: a checkout before the residuals carried y_k, u_k), the recorder every one of these
-streams; 'supervisor, compiled' the supervisor with its compiled evaluation
-(supervisor.compiled_evaluation); 'supervisor, lossy' the Python one with every other
+streams; ', compiled' the node with its core's compiled twin (compiled_cores; the
+bank's residuals feed both supervisors); 'supervisor, lossy' the Python one with every other
 residual message lost (its skipped-messages warning path, as when overloaded). Printed:
 main-thread CPU (time.thread_time) per sample of each node's callbacks, best of --rounds,
 and a sha256 of every byte each node published (two checkouts that print the same digests
@@ -33,8 +33,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-NODES = ('controller', 'uio_bank', 'supervisor', 'supervisor, compiled', 'recorder',
-         'supervisor, lossy')
+NODES = ('controller', 'controller, compiled', 'uio_bank', 'uio_bank, compiled', 'supervisor',
+         'supervisor, compiled', 'recorder', 'supervisor, lossy')
 
 
 class BytesSink:
@@ -129,14 +129,20 @@ def measure(seconds: float, rounds: int) -> dict:
         from uio_bank.nodes.bank import UioBankNode
         residuals = []
 
-        def controller():
-            node = ControllerNode()
+        def compiled_cores(on: bool) -> dict:
+            # a node's compiled twin (compiled_cores; a checkout without it ignores the
+            # parameter: its Python node again)
+            return {'parameter_overrides': [Parameter('compiled_cores', Parameter.Type.BOOL,
+                                                      True)]} if on else {}
+
+        def controller(compiled: bool = False):
+            node = ControllerNode(**compiled_cores(compiled))
             sink = _sink_publishers(node, ('publisher', 'publish_command'))
             on = _subscription_callbacks(node)[contract.MEASUREMENT]
             return node, sink, [(on, d) for d in measurements]
 
-        def bank():
-            node = UioBankNode()
+        def bank(compiled: bool = False):
+            node = UioBankNode(**compiled_cores(compiled))
             sink = _sink_publishers(node, ('publishers_', 'publish_residuals'))
             on = _subscription_callbacks(node)
             calls = [c for y, u in zip(measurements, commands, strict=True)
@@ -144,10 +150,7 @@ def measure(seconds: float, rounds: int) -> dict:
             return node, sink, calls
 
         def supervisor(compiled: bool = False):
-            # compiled: the supervisor's compiled evaluation (a checkout without it ignores
-            # the parameter: its Python supervisor again)
-            node = SupervisorNode(parameter_overrides=[Parameter(
-                'supervisor.compiled_evaluation', Parameter.Type.BOOL, True)] if compiled else [])
+            node = SupervisorNode(**compiled_cores(compiled))
             sink = _sink_publishers(node, ('publisher', 'publish_diagnosis'))
             on = _subscription_callbacks(node)
             calls = [c for r, y, u in zip(residuals, measurements, commands, strict=True)
@@ -178,7 +181,9 @@ def measure(seconds: float, rounds: int) -> dict:
                      + _supervisor_input_calls(on, y, u)]
             return node, sink, calls
 
-        for name, make in (('controller', controller), ('uio_bank', bank),
+        for name, make in (('controller', controller),
+                           ('controller, compiled', lambda: controller(compiled=True)),
+                           ('uio_bank', bank), ('uio_bank, compiled', lambda: bank(compiled=True)),
                            ('supervisor', supervisor),
                            ('supervisor, compiled', lambda: supervisor(compiled=True)),
                            ('recorder', recorder),
@@ -251,10 +256,11 @@ def main() -> int:
         else:
             line += f'   {best["this"][node][1]} ({best["this"][node][2]} messages)'
         print(line)
-    for supervisor in ('supervisor', 'supervisor, compiled'):
-        healthy = ('controller', 'uio_bank', supervisor, 'recorder')
-        total = {label: sum(best[label][n][0] for n in healthy) for label in checkouts}
-        print(f'{"sum (" + supervisor.replace("supervisor", "healthy") + ")":<24}'
+    for twins in ('', ', compiled'):
+        healthy = [f'{node}{twins}' for node in ('controller', 'uio_bank', 'supervisor')]
+        total = {label: sum(best[label][n][0] for n in healthy + ['recorder'])
+                 for label in checkouts}
+        print(f'{"sum (healthy" + twins + ")":<24}'
               + ''.join(f'{total[label]:12.1f}' for label in checkouts)
               + (f'  {total["baseline"] / total["this"]:8.2f}x' if args.baseline else ''))
     return 0

@@ -241,10 +241,11 @@ def main() -> int:
                              'with and without the recorder, quiet and loaded: '
                              'docs/performance.md); --no-local-bus: every delivery by DDS')
     parser.add_argument('--compiled', action='store_true',
-                        help='the supervisor evaluates with its compiled (numba) twins '
-                             '(supervisor.compiled_evaluation: true): the same diagnoses, '
-                             'numbers equal to rounding, ~60 us less CPU per sample, numba\'s '
-                             'import at start (docs/performance.md)')
+                        help='the per-sample cores run their compiled (numba) twins '
+                             '(compiled_cores: true; the LQR estimator, the bank, the '
+                             'supervisor\'s evaluation): the same diagnoses, numbers equal to '
+                             'rounding, ~90 us less CPU per sample, numba\'s import at start '
+                             '(docs/performance.md "Compiled cores")')
     parser.add_argument('--foxglove', nargs='?', type=int, const=8765, default=None,
                         metavar='PORT', help='also serve the live view on ws://127.0.0.1:PORT '
                         '(default 8765; Foxglove WebSocket: open docs/foxglove_layout.json)')
@@ -356,8 +357,8 @@ def main() -> int:
     # --stats: the watcher listens to the measurement too (simulator_overrides counts it)
     watcher_factory = functools.partial(DiagnosisWatcher, measure_latency=bool(args.stats))
     ros_args = ['--ros-args', '--params-file', str(params_file)]
-    if args.compiled:       # every node gets it; the supervisor reads it
-        ros_args += ['-p', 'supervisor.compiled_evaluation:=true']
+    if args.compiled:       # every node gets it, each core reads it
+        ros_args += ['-p', 'compiled_cores:=true']
     if args.single_process:
         graph = Graph(log_dir, monitor_nice)
         if args.foxglove is not None:

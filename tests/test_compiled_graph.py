@@ -1,8 +1,10 @@
-"""The graph with the supervisor's compiled evaluation (run_sil.py --compiled): the switch
-reaches the supervisor in the default layout (its monitor process) and in one process, both
-record the same samples, and every diagnosis the node published is, to the bit, what the
-supervisor core with the same config (``supervisor.compiled_evaluation: true``) decides on
-the recorded residual messages. The message carries J_i and Th_i to six digits, which
+"""The graph with the compiled cores (run_sil.py --compiled): the switch reaches the
+controller, the bank and the supervisor in the default layout (the control loop and the
+monitor processes) and in one process; both record the same samples, and the plant and
+command streams are, to the bit, the offline chain's with the same switch
+(fdi_evaluation.simulated_bag). Every diagnosis the node published is, to the bit, what the
+supervisor core with the same config (``compiled_cores: true``) decides on the recorded
+residual messages. The message carries J_i and Th_i to six digits, which
 rounding does not reach: the Python core gives these bytes as well on this run (checked),
 so the switch is seen in the node's log line, and the unrounded comparison with the Python
 evaluation is tests/test_compiled_supervisor.py's."""
@@ -12,7 +14,9 @@ from __future__ import annotations
 import pytest
 from ros_harness import bag_decisions, record_graph
 
+from building_sim.scenario import load_scenario
 from fdi_evaluation import closed_loop
+from fdi_evaluation.simulated_bag import write_simulated_bag
 from fdi_supervisor.nodes.supervisor import to_bytes
 from fdi_supervisor.supervisor import Supervisor
 from sil_bag.reader import read_bag, read_joint_states
@@ -29,13 +33,15 @@ sensor_noise: {std_m_s: 1.0e-4, seed: 11}
 faults:
   - {component: actuator_2, kind: additive, start_s: 1.2, magnitude: 2.0e+4}
 """
-SAID = 'evaluation: compiled (numba, supervisor.compiled_evaluation)'
+SAID = ('estimator: compiled (numba, compiled_cores)', 'step compiled (numba, compiled_cores)',
+        'evaluation: compiled (numba, compiled_cores)')     # controller, bank, supervisor
+EXACT = [contract.MEASUREMENT, contract.COMMAND, contract.STATE, contract.GROUND_ACCELERATION]
 
 
 def offline_bytes(bag) -> dict[int, bytes]:
     """stamp -> the /fdi/diagnosis bytes of the compiled supervisor core stepped over the
     bag's /uio/residuals (residuals, then the y_k and u_k they carry)."""
-    params = dict(load_parameters(), **{'supervisor.compiled_evaluation': True})
+    params = dict(load_parameters(), compiled_cores=True)
     supervisor = Supervisor(closed_loop.supervisor_config(params, closed_loop.design(params)))
     n_obs, p = supervisor.config.evaluation.n_observers, 3
     residuals = read_joint_states(bag.raw(contract.RESIDUALS))
@@ -58,13 +64,20 @@ def test_the_compiled_graph_publishes_what_the_compiled_core_decides(tmp_path):
         logs = ''.join(f.read_text() for f in bags[name].with_name(
             bags[name].name + '_logs').glob('*.log'))
         outputs[name] = run.stdout + run.stderr + logs
-        assert SAID in outputs[name], name
+        for said in SAID:
+            assert said in outputs[name], (name, said)
         assert 'actuator_2' in run.stdout and 'isolated' in run.stdout, run.stdout[-2000:]
     recorded = {name: read_bag(bag) for name, bag in bags.items()}
     for topic in sorted(per_sample_topics(8) & set(recorded['default'].types)):
         streams = [{stamp_ns_of_cdr(d): bytes(d) for d in bag.raw(topic).data}
                    for bag in recorded.values()]
         assert len(streams[0]) == 2000 and streams[0] == streams[1], topic
+    offline = read_bag(write_simulated_bag(tmp_path / 'offline', dict(
+        load_parameters(), compiled_cores=True), load_scenario(scenario)))
+    for topic in EXACT:
+        assert len(offline.raw(topic)) == 2000
+        for name, bag in recorded.items():
+            assert bag.raw(topic).data == offline.raw(topic).data, (name, topic)
     expected = offline_bytes(recorded['default'])
     for name, bag in recorded.items():
         decisions = bag_decisions(bag)

@@ -1,8 +1,8 @@
-"""The supervisor's compiled evaluation (``supervisor.compiled_evaluation``,
-fdi_supervisor.compiled) against the Python evaluation it stands in for: the twins sample
-by sample (the same bits where the module says so, rounding elsewhere), the supervisor's
-diagnoses on shortened shipped scenarios, ideal and MR building, records with bad samples,
-and the parameter's errors. The graph with ``--compiled``: tests/test_compiled_graph.py."""
+"""The supervisor's compiled evaluation (``compiled_cores``, fdi_supervisor.compiled) against
+the Python evaluation it stands in for: the twins sample by sample (the same bits where the
+module says so, rounding elsewhere), the supervisor's diagnoses on shortened shipped
+scenarios, ideal and MR building, records with bad samples, and the parameter's errors. The
+graph with ``--compiled``: tests/test_compiled_graph.py."""
 
 import dataclasses
 import sys
@@ -156,10 +156,18 @@ def test_bad_samples_take_the_same_paths(config):
 def test_a_non_boolean_switch_is_a_one_line_parameter_error(params, value):
     bank = closed_loop.design(params)
     with pytest.raises(ParameterError) as error:
-        SupervisorConfig.from_parameters(dict(params, **{'supervisor.compiled_evaluation':
-                                                         value}), bank)
-    assert str(error.value) == ('parameter supervisor.compiled_evaluation: expected true or '
-                                f'false, got {value!r}')
+        SupervisorConfig.from_parameters(dict(params, compiled_cores=value), bank)
+    assert str(error.value) == f'parameter compiled_cores: expected true or false, got {value!r}'
+
+
+def test_the_switch_of_the_parameters_reaches_the_config(params):
+    bank = closed_loop.design(params)
+    assert not SupervisorConfig.from_parameters(params, bank).compiled_evaluation
+    config = SupervisorConfig.from_parameters(dict(params, compiled_cores=True), bank)
+    assert config.compiled_evaluation
+    supervisor = Supervisor(config)
+    assert isinstance(supervisor.evaluator, compiled.CompiledResidualEvaluator)
+    assert isinstance(supervisor.uncertainty, compiled.CompiledUncertaintyEvaluator)
 
 
 def test_without_numba_the_switch_is_a_one_line_parameter_error(config, monkeypatch):
@@ -167,8 +175,8 @@ def test_without_numba_the_switch_is_a_one_line_parameter_error(config, monkeypa
     monkeypatch.delitem(sys.modules, 'fdi_supervisor.compiled')
     with pytest.raises(ParameterError) as error:
         Supervisor(compiled_config(config))
-    assert str(error.value).startswith('parameter supervisor.compiled_evaluation: needs numba '
-                                       '(pip install numba): ')
+    assert str(error.value).startswith('parameter compiled_cores: needs numba (pip install '
+                                       'numba): ')
     assert '\n' not in str(error.value)
     # the Python evaluation needs no numba
     assert isinstance(Supervisor(config).evaluator, ResidualEvaluator)

@@ -1,7 +1,7 @@
 """Compiled (numba) twins of the supervisor's per-sample evaluation (opt-in).
 
-``supervisor.compiled_evaluation: true`` (``SupervisorConfig.compiled_evaluation``; the run
-script's ``--compiled``) makes :class:`~fdi_supervisor.supervisor.Supervisor` evaluate with
+``compiled_cores: true`` (``SupervisorConfig.compiled_evaluation``; the run script's
+``--compiled``) makes :class:`~fdi_supervisor.supervisor.Supervisor` evaluate with
 :class:`CompiledResidualEvaluator` and :class:`CompiledUncertaintyEvaluator` instead of
 ``evaluation.ResidualEvaluator`` and ``uncertainty.UncertaintyEvaluator``: the same
 methods, the same state, the same recursions, each per-sample method one call of a numba

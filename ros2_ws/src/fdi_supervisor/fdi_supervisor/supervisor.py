@@ -69,7 +69,13 @@ from fdi_supervisor.uncertainty import (
     with_uncertainty_threshold,
 )
 from sil_common.contract import MODEL_MISMATCH
-from sil_common.parameters import ParameterError, get_float, get_str
+from sil_common.parameters import (
+    ParameterError,
+    compiled_cores,
+    get_float,
+    get_str,
+    import_compiled,
+)
 from sil_common.stamps import max_bridged_samples
 
 # diagnostic_msgs/DiagnosticStatus levels (bytes in the message), without importing ROS.
@@ -140,7 +146,7 @@ class SupervisorConfig:
     gap_warmup_samples: int | None = None   # warm-up after a gap; None: warmup_samples
     ending_faults: tuple[str, ...] | None = None   # faults whose episodes end; None: all
     uncertainty: UncertaintyThreshold | None = None   # Th_i part matched to the model error
-    # evaluate with the numba twins of fdi_supervisor.compiled (same numbers to rounding)
+    # evaluate with the numba twins of fdi_supervisor.compiled (``compiled_cores``)
     compiled_evaluation: bool = False
 
     @property
@@ -203,12 +209,8 @@ class SupervisorConfig:
             where = (f'{path}: {error.argument}' if error.argument in CALIBRATED
                      else f'parameter supervisor.{error.argument}')
             raise ParameterError(f'{where}: {error.problem}') from None
-        compiled = params.get('supervisor.compiled_evaluation', False)
-        if not isinstance(compiled, bool):
-            raise ParameterError(f'parameter supervisor.compiled_evaluation: expected true or '
-                                 f'false, got {compiled!r}')
         return replace(with_uncertainty_threshold(config, params, bank),
-                       compiled_evaluation=compiled)
+                       compiled_evaluation=compiled_cores(params))
 
 
 # supervisor.* settings that make_supervisor_config takes (the adapter reads each once)
@@ -522,17 +524,9 @@ class SampleIntake:
 
 def compiled_evaluators():
     """(evaluator class, uncertainty evaluator class) of ``compiled_evaluation``: the numba
-    twins (fdi_supervisor.compiled), imported only when asked for (numba costs a process
-    ~1.5 s to import)."""
-    try:
-        from fdi_supervisor.compiled import (
-            CompiledResidualEvaluator,
-            CompiledUncertaintyEvaluator,
-        )
-    except ImportError as error:
-        raise ParameterError(f'parameter supervisor.compiled_evaluation: needs numba '
-                             f'(pip install numba): {error}') from None
-    return CompiledResidualEvaluator, CompiledUncertaintyEvaluator
+    twins of fdi_supervisor.compiled."""
+    twins = import_compiled('fdi_supervisor.compiled')
+    return twins.CompiledResidualEvaluator, twins.CompiledUncertaintyEvaluator
 
 
 class Supervisor:

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from lqr_controller.lqr import LqrController, LqrDesign
+from lqr_controller.lqr import LqrController, LqrDesign, lqr_controller
 from sil_common.model import DiscreteModel
 from sil_common.parameters import ParameterError, get_float
 
@@ -61,7 +61,8 @@ class ClippedOptimalController:
     @classmethod
     def from_parameters(cls, params: Mapping[str, Any], model: DiscreteModel,
                         voltage_max_V: float) -> ClippedOptimalController:
-        return cls(LqrController(clipped_optimal_design(params, model), model), voltage_max_V)
+        return cls(lqr_controller(clipped_optimal_design(params, model), model, params),
+                   voltage_max_V)
 
     def reset(self) -> None:
         self.lqr.reset()

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from sil_common.model import DiscreteModel
-from sil_common.parameters import ParameterError, get_float
+from sil_common.parameters import ParameterError, compiled_cores, get_float, import_compiled
 
 
 def dlqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray
@@ -84,7 +84,8 @@ class LqrController:
 
     @classmethod
     def from_parameters(cls, params: Mapping[str, Any], model: DiscreteModel) -> LqrController:
-        return cls(LqrDesign.from_parameters(params, model), model)
+        """The controller of the parameters (:func:`lqr_controller`)."""
+        return lqr_controller(LqrDesign.from_parameters(params, model), model, params)
 
     def reset(self) -> None:
         self.state_estimate = np.zeros(self.model.n_states)
@@ -107,3 +108,12 @@ class LqrController:
         force = command if applied_force is None else applied_force
         self._predicted = model.A @ self.state_estimate + model.B @ force
         return command
+
+
+def lqr_controller(design: LqrDesign, model: DiscreteModel,
+                   params: Mapping[str, Any]) -> LqrController:
+    """An :class:`LqrController` of ``design``; with the parameters' ``compiled_cores`` its
+    compiled twin (lqr_controller.compiled)."""
+    if compiled_cores(params):
+        return import_compiled('lqr_controller.compiled').CompiledLqrController(design, model)
+    return LqrController(design, model)

@@ -129,6 +129,34 @@ def get_str(params: Mapping[str, Any], key: str, choices: tuple[str, ...] | None
     return value
 
 
+def get_bool(params: Mapping[str, Any], key: str, default: bool = False) -> bool:
+    """``params[key]`` as true or false (``default`` when the file lacks it)."""
+    value = params.get(key, default)
+    if not isinstance(value, bool):
+        raise ParameterError(f'parameter {key}: expected true or false, got {value!r}')
+    return value
+
+
+# the switch of the compiled (numba) twins of the per-sample cores (docs/performance.md)
+COMPILED_CORES = 'compiled_cores'
+
+
+def compiled_cores(params: Mapping[str, Any]) -> bool:
+    """Whether the cores run their compiled twins (``compiled_cores``, default false)."""
+    return get_bool(params, COMPILED_CORES)
+
+
+def import_compiled(module: str):
+    """The module of a core's compiled twins, imported only when asked for (numba costs a
+    process ~1.5 s to import); without numba a :class:`ParameterError` in one line."""
+    import importlib
+    try:
+        return importlib.import_module(module)
+    except ImportError as error:
+        raise ParameterError(f'parameter {COMPILED_CORES}: needs numba (pip install numba): '
+                             f'{error}') from None
+
+
 def _require(params: Mapping[str, Any], key: str) -> Any:
     if key not in params:
         raise ParameterError(f'parameter {key} is missing')

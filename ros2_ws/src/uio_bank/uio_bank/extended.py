@@ -235,11 +235,12 @@ class ExtendedResiduals:
     (n_obs + m, p) (bank rows m/s, damper rows N in column 0). The bank runs on u = f_k
     (uio_bank.runtime.known_input); the supervisor then takes (residuals, y_k, f_k)."""
 
-    def __init__(self, design: ExtendedDesign):
+    def __init__(self, design: ExtendedDesign, *, compiled: bool = False):
+        """``compiled`` (``compiled_cores``): the bank's compiled twin (uio_bank.compiled)."""
         from uio_bank.damper_residual import DamperResidual
-        from uio_bank.runtime import ResidualBank
+        from uio_bank.runtime import residual_bank
         self.design = design
-        self.bank = ResidualBank(design.bank)
+        self.bank = residual_bank(design.bank, compiled=compiled)
         self.damper = DamperResidual(design.damper)
 
     def reset(self) -> None:

@@ -22,6 +22,7 @@ import numpy as np
 from scipy.linalg import block_diag, schur
 
 from sil_common.arrays import all_finite, gap_inputs
+from sil_common.parameters import import_compiled
 from uio_bank.bank import BankDesign
 
 
@@ -73,6 +74,14 @@ class ResidualBank:
     def step_flat(self, y, u) -> np.ndarray:
         """:meth:`step`'s residuals as one array, observer after observer (n_obs * p): the
         one-node bank's /uio/residuals row without splitting and joining it again."""
+        w = self.inputs(y, u)
+        residual = self._C @ self._state + self._D @ w
+        self._state = self._A @ self._state + self._B @ w
+        return residual
+
+    def inputs(self, y, u) -> np.ndarray:
+        """w_k = [y_k; u_k] of a step (the bank's own buffer), or ValueError on wrong
+        lengths or non-finite values."""
         w = self._w
         p = self.n_outputs
         try:
@@ -83,9 +92,16 @@ class ResidualBank:
                              f'got {np.shape(y)} and {np.shape(u)}') from None
         if not all_finite(w):
             raise ValueError('step got a non-finite measurement or command')
-        residual = self._C @ self._state + self._D @ w
-        self._state = self._A @ self._state + self._B @ w
-        return residual
+        return w
+
+
+def residual_bank(bank: BankDesign, observers: tuple[int, ...] | None = None, *,
+                  compiled: bool = False) -> ResidualBank:
+    """The :class:`ResidualBank` of ``bank`` (``observers``: as there); ``compiled``
+    (``compiled_cores``): its compiled twin, uio_bank.compiled."""
+    if compiled:
+        return import_compiled('uio_bank.compiled').CompiledResidualBank(bank, observers)
+    return ResidualBank(bank, observers)
 
 
 def fill_gaps(time_ns, sample_time_ns: int, *records):

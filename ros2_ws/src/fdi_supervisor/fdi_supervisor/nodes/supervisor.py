@@ -94,7 +94,7 @@ class SupervisorNode(Node):
         self.supervisor = Supervisor(SupervisorConfig.from_parameters(
             params, bank, params_file_dirs(sys.argv)))
         if self.supervisor.config.compiled_evaluation:
-            self.get_logger().info('evaluation: compiled (numba, supervisor.compiled_evaluation)')
+            self.get_logger().info('evaluation: compiled (numba, compiled_cores)')
         self.stale_timeout_s = get_float(params, 'supervisor.stale_timeout_s')
         self.n_observers, self.n_outputs = len(bank.usable), bank.n_outputs
         self.merged = get_str(params, 'supervisor.residual_input', RESIDUAL_INPUTS) == 'merged'

@@ -20,7 +20,7 @@ from sil_common import cdr, contract
 from sil_common import diagnostics as health
 from sil_common.arrays import all_finite
 from sil_common.model import load_model
-from sil_common.parameters import get_float
+from sil_common.parameters import compiled_cores, get_float
 from sil_common.ros import (
     Throttle,
     create_sample_publisher,
@@ -36,11 +36,14 @@ NOT_FINITE = 'is not finite'
 
 class ControllerNode(Node):
 
-    def __init__(self):
-        super().__init__('controller', automatically_declare_parameters_from_overrides=True)
+    def __init__(self, **kwargs):
+        super().__init__('controller', automatically_declare_parameters_from_overrides=True,
+                         **kwargs)
         params = node_parameters(self)
         _, model = load_model(params)
         self.law = CommandLaw.from_parameters(params, model)
+        if compiled_cores(params) and self.law.lqr is not None:
+            self.get_logger().info('estimator: compiled (numba, compiled_cores)')
         self.model = model
         self.command_bytes = contract.command_encoder(model.n_inputs, self.law.voltages)
         # the load cells (MR dampers) come in the measurement's effort

@@ -8,6 +8,11 @@
 /**:
   ros__parameters:
     sample_time_s: 0.001            # Ts of the discretisation and of every topic (1 kHz)
+    # the per-sample cores' compiled (numba) twins: the LQR estimator, the bank's step, the
+    # supervisor's evaluation (docs/performance.md "Compiled cores"); the same numbers to
+    # rounding, the same diagnoses, ~90 us less CPU per sample; costs numba's import
+    # (~1.5 s) at start. The offline chain honours it too
+    compiled_cores: false
     building:
       story_mass_kg: [6.0e+3, 6.0e+3, 6.0e+3]          # diagonal of M (eq. 3)
       stiffness_N_per_m: [3.4e+6, -1.8e+6, 0.0,         # K (eq. 3)
@@ -127,10 +132,6 @@
       uncertainty_tracking_time_constant_s: 2.0   # > 0: RLS of delta (forgetting), 0: no tracking
       uncertainty_tracking_prior_std: 0.05  # the nominal model trusted to this (1 sigma) until data say otherwise
       uncertainty_tracking_level_m_s: 5.0e-4  # learn only while e_y is above this (at rest: ~1.7e-4, the noise)
-      # evaluate J_i, e_y, e_u and the uncertainty part with the compiled (numba) twins of
-      # fdi_supervisor.compiled: ~90 -> ~10 us per sample, the same numbers to rounding (the
-      # same diagnoses on every shipped scenario); costs numba's import (~1.5 s at start)
-      compiled_evaluation: false
       stale_timeout_s: 0.5           # node: no complete sample this long (wall clock) -> STALE
       residual_input: merged         # node: /uio/residuals (merged) or /uio/residual_1..N (split)
       excitation_input: residuals    # node, merged only: y_k, u_k from /uio/residuals (residuals) or their own topics (topics)

@@ -35,7 +35,7 @@ from sil_common import cdr, contract
 from sil_common import diagnostics as health
 from sil_common.mr_damper import ACTUATORS
 from sil_common.pairing import StampPairer
-from sil_common.parameters import ParameterError, get_str
+from sil_common.parameters import ParameterError, compiled_cores, get_str
 from sil_common.ros import (
     HeldPublisher,
     Throttle,
@@ -47,7 +47,7 @@ from sil_common.ros import (
 from sil_common.ros_diagnostics import node_updater
 from uio_bank.bank import bank_from_parameters
 from uio_bank.extended import ExtendedResiduals, extended_from_parameters
-from uio_bank.runtime import ResidualBank
+from uio_bank.runtime import residual_bank
 
 # node-only parameter (run_sil sets it): subscribers to wait for before the first residual
 HOLD_PARAMETER = 'hold_until_subscribers'
@@ -56,8 +56,10 @@ HOLD_POLL_S = 0.05          # how often a hold checks its readers while nothing 
 
 class UioBankNode(Node):
 
-    def __init__(self, node_name: str = 'uio_bank', observers: tuple[int, ...] | None = None):
-        super().__init__(node_name, automatically_declare_parameters_from_overrides=True)
+    def __init__(self, node_name: str = 'uio_bank', observers: tuple[int, ...] | None = None,
+                 **kwargs):
+        super().__init__(node_name, automatically_declare_parameters_from_overrides=True,
+                         **kwargs)
         params = node_parameters(self)
         self.design = bank_from_parameters(params)
         model = self.design.model
@@ -69,11 +71,12 @@ class UioBankNode(Node):
                                      'only: with MR dampers (building.actuator: mr) run the '
                                      'one-node bank (uio_bank)')
             self.extended = extended_from_parameters(params, self.design)
-            self.bank = ExtendedResiduals(self.extended)
+            self.bank = ExtendedResiduals(self.extended, compiled=compiled_cores(params))
             n_residuals = self.extended.n_observers
         else:
-            self.bank = ResidualBank(self.design, observers if observers is not None
-                                     else self.selected_observers(params))
+            self.bank = residual_bank(self.design, observers if observers is not None
+                                      else self.selected_observers(params),
+                                      compiled=compiled_cores(params))
             n_residuals = len(self.bank.observers)
         self.merged = observers is None and self.selected_observers(params) is None
         if self.merged:
@@ -134,7 +137,9 @@ class UioBankNode(Node):
                     f'{n_residuals}' if self.mr
                     else f'{self.design.kind} bank, observers {list(self.bank.observers)}')
         self.get_logger().info(observed + (f'; blind (residual identically zero): {blind}'
-                                           if blind else ''))
+                                           if blind else '')
+                               + ('; step compiled (numba, compiled_cores)'
+                                  if compiled_cores(params) else ''))
 
     def selected_observers(self, params) -> tuple[int, ...] | None:
         return None
