@@ -180,3 +180,22 @@ def test_without_numba_the_switch_is_a_one_line_parameter_error(config, monkeypa
     assert '\n' not in str(error.value)
     # the Python evaluation needs no numba
     assert isinstance(Supervisor(config).evaluator, ResidualEvaluator)
+
+
+def test_the_twins_refuse_wrong_sizes_as_the_python_evaluators_do(config):
+    """The kernels do not check their indices: a wrong size must be an error before them."""
+    n_obs = config.evaluation.n_observers
+    python = ResidualEvaluator(config.evaluation)
+    twin = compiled.CompiledResidualEvaluator(config.evaluation)
+    for residuals in (np.zeros((n_obs + 1, 3)), np.zeros((n_obs, 4))):
+        with pytest.raises(ValueError):
+            python.step(residuals, [0.0] * 3, [0.0] * 3)
+        with pytest.raises(ValueError, match='expected an array of shape'):
+            twin.step(residuals, [0.0] * 3, [0.0] * 3)
+    python = UncertaintyEvaluator(config.uncertainty)
+    twin = compiled.CompiledUncertaintyEvaluator(config.uncertainty)
+    for call, argument in (('correct', np.zeros((n_obs, 4))), ('step', np.zeros(4))):
+        with pytest.raises(ValueError):
+            getattr(python, call)(argument)
+        with pytest.raises(ValueError, match='expected an array of shape'):
+            getattr(twin, call)(argument)

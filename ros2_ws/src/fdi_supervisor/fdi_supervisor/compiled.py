@@ -44,6 +44,15 @@ def csr(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return pointer, columns.astype(np.int64), np.ascontiguousarray(matrix[rows, columns])
 
 
+def _checked(values, shape: tuple[int, ...]) -> np.ndarray:
+    """``values`` as a float array of ``shape``, else ValueError: the kernels do not check
+    their indices, numpy's products refuse a wrong size in the Python step."""
+    values = np.asarray(values, dtype=float)
+    if values.shape != shape:
+        raise ValueError(f'expected an array of shape {shape}, got {values.shape}')
+    return values
+
+
 def _residual_kinds(n_observers: int, n_outputs: int) -> tuple[np.ndarray, np.ndarray]:
     """Zero (n_obs, p) residuals as an array and as a read-only one (numba compiles one
     version of a kernel for each)."""
@@ -126,10 +135,11 @@ class CompiledResidualEvaluator(ResidualEvaluator):
         self._excitation = np.zeros(2)      # output, input energy (the EWMAs' states)
 
     def step(self, residuals, measurement, command):
+        residuals = _checked(residuals, self._fused_rows.shape[1:])
         evaluation, e_y, e_u = evaluation_step(
-            np.asarray(residuals, dtype=float), np.asarray(measurement, dtype=float),
-            np.asarray(command, dtype=float), self._plain_rows, self._fused_rows,
-            self._ranks, self._delay, self._energy, self._excitation, self._pole, self._gain)
+            residuals, np.asarray(measurement, dtype=float), np.asarray(command, dtype=float),
+            self._plain_rows, self._fused_rows, self._ranks, self._delay, self._energy,
+            self._excitation, self._pole, self._gain)
         return evaluation, e_y, e_u
 
 
@@ -291,7 +301,9 @@ class CompiledUncertaintyEvaluator(UncertaintyEvaluator):
     def correct(self, residuals):
         if not self._tracking:
             return residuals
-        corrected = uncertainty_correct(np.asarray(residuals, dtype=float), self._state,
+        n_obs = self.constants.n_observers
+        residuals = _checked(residuals, (n_obs, self._block.shape[1] // n_obs))
+        corrected = uncertainty_correct(residuals, self._state,
                                         *self._s_csr, self._split, self.estimate,
                                         self._block, self._output, self._target)
         self._ready[:] = 1
@@ -308,7 +320,7 @@ class CompiledUncertaintyEvaluator(UncertaintyEvaluator):
     def step(self, measurement):
         # the whitened rows are the first of the stacked output (stacked_output), so the
         # one buffer serves correct() and step()
-        return uncertainty_step(np.asarray(measurement, dtype=float), self._state,
+        return uncertainty_step(_checked(measurement, self._input_matrix.shape[1:]), self._state,
                                 self._following, *self._a_csr, self._input_matrix,
                                 *self._w_csr, self._output, self._ready, self._row_sum,
                                 self._window, self._slot, self._scale, self._bounds)
