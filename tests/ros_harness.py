@@ -147,3 +147,14 @@ def sample_decisions(graph_bag, offline_bag):
             graph.append((stamp, statuses))
         after_watchdog = False
     return graph, offline
+
+
+def damper_fault_scenario(duration_s: float, purpose: str) -> str:
+    """The YAML of a short El Centro run (1 m/s^2) with a 20 kN force on damper 2 from 1.2 s:
+    what the graph-against-offline comparisons run (``purpose`` goes in its description)."""
+    return (f'description: El Centro with a damper 2 force of 20 kN from 1.2 s ({purpose})\n'
+            f'duration_s: {duration_s}\n'
+            'ground_motion: {kind: elcentro, peak_m_s2: 1.0}\n'
+            'sensor_noise: {std_m_s: 1.0e-4, seed: 11}\n'
+            'faults:\n'
+            '  - {component: actuator_2, kind: additive, start_s: 1.2, magnitude: 2.0e+4}\n')

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_harness import bag_statuses, record_graph, sample_decisions
+from ros_harness import bag_statuses, damper_fault_scenario, record_graph, sample_decisions
 
 from building_sim.scenario import load_scenario
 from fdi_evaluation.simulated_bag import write_simulated_bag
@@ -20,14 +20,7 @@ from sil_common import contract
 from sil_common.parameters import load_parameters
 
 ROOT = Path(__file__).resolve().parent.parent
-SCENARIO = """\
-description: El Centro with a damper 2 force of 20 kN from 1.2 s (contract test)
-duration_s: 2.5
-ground_motion: {kind: elcentro, peak_m_s2: 1.0}
-sensor_noise: {std_m_s: 1.0e-4, seed: 11}
-faults:
-  - {component: actuator_2, kind: additive, start_s: 1.2, magnitude: 2.0e+4}
-"""
+SCENARIO = damper_fault_scenario(2.5, 'contract test')
 EXACT = [contract.MEASUREMENT, contract.COMMAND, contract.STATE,
          contract.GROUND_ACCELERATION]
 

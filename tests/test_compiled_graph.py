@@ -12,7 +12,7 @@ evaluation is tests/test_compiled_supervisor.py's."""
 from __future__ import annotations
 
 import pytest
-from ros_harness import bag_decisions, record_graph
+from ros_harness import bag_decisions, damper_fault_scenario, record_graph
 
 from building_sim.scenario import load_scenario
 from fdi_evaluation import closed_loop
@@ -25,14 +25,7 @@ from sil_common import contract
 from sil_common.parameters import load_parameters
 
 pytest.importorskip('numba')
-SCENARIO = """\
-description: El Centro with a damper 2 force of 20 kN from 1.2 s (compiled evaluation)
-duration_s: 2.0
-ground_motion: {kind: elcentro, peak_m_s2: 1.0}
-sensor_noise: {std_m_s: 1.0e-4, seed: 11}
-faults:
-  - {component: actuator_2, kind: additive, start_s: 1.2, magnitude: 2.0e+4}
-"""
+SCENARIO = damper_fault_scenario(2.0, 'compiled cores')
 SAID = ('estimator: compiled (numba, compiled_cores)', 'step compiled (numba, compiled_cores)',
         'evaluation: compiled (numba, compiled_cores)')     # controller, bank, supervisor
 EXACT = [contract.MEASUREMENT, contract.COMMAND, contract.STATE, contract.GROUND_ACCELERATION]

@@ -4,7 +4,8 @@ Each kernel runs the same recursion as a per-sample core, over a whole record, o
 arrays prepared by :mod:`fdi_evaluation.fast_chain`:
 
 * :func:`closed_loop_kernel` - ``BuildingSimulator.sample/advance`` with its
-  ``FaultInjector`` and ``LqrController.step`` (current-estimate Kalman filter + LQR);
+  ``FaultInjector`` and ``LqrController.step`` (current-estimate Kalman filter + LQR: the
+  compiled controller's own ``lqr_controller.compiled.lqr_update``, inlined);
 * :func:`bank_kernel` - ``ResidualBank.step`` of every observer;
 * :func:`evaluation_kernel` - ``ResidualEvaluator.step`` (whitened window energy J_i,
   excitation EWMAs e_y, e_u) and the supervisor's unheld threshold and alarms;
@@ -30,6 +31,8 @@ from functools import lru_cache
 
 import numpy as np
 from numba import njit
+
+from lqr_controller.compiled import lqr_update
 
 # Fault operations of the kernels (see fast_chain.fault_table): what a fault does to
 # the signal of its component while it is active.
@@ -104,32 +107,10 @@ def closed_loop_kernel(n_x: int, n_y: int, n_u: int):
                 y[i] = total + noise[k, i]
             _apply_faults(y, k, sensor_kind, sensor_index, sensor_active, sensor_value,
                           last_y, y_stuck_set, y_stuck)
-            # controller: current estimate, command, prediction
-            for i in range(n_y):
-                total = 0.0
-                for j in range(n_x):
-                    total += model_C[i, j] * predicted[j]
-                innovation[i] = y[i] - total
-            for i in range(n_x):
-                total = 0.0
-                for j in range(n_y):
-                    total += L[i, j] * innovation[j]
-                estimate[i] = predicted[i] + total
-            for i in range(n_u):
-                total = 0.0
-                for j in range(n_x):
-                    total += K[i, j] * estimate[j]
-                u[i] = -total
-                if force_limit_N > 0:
-                    u[i] = min(max(u[i], -force_limit_N), force_limit_N)
-            for i in range(n_x):
-                total = 0.0
-                for j in range(n_x):
-                    total += model_A[i, j] * estimate[j]
-                total_u = 0.0
-                for j in range(n_u):
-                    total_u += model_B[i, j] * u[j]
-                predicted[i] = total + total_u
+            # controller: current estimate, command, prediction (the compiled LQR step's
+            # own recursion, inlined)
+            lqr_update(y, u, False, model_C, L, K, model_A, model_B, force_limit_N,
+                       predicted, estimate, innovation, u)
             # actuate and advance the plant
             for i in range(n_u):
                 force[i] = u[i]

@@ -33,15 +33,7 @@ from numba import njit
 
 from fdi_supervisor.evaluation import ResidualEvaluator
 from fdi_supervisor.uncertainty import UncertaintyEvaluator, gap_inputs
-
-
-def csr(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(pointer, index, value) of a dense (rows, columns) matrix's nonzeros, row by row:
-    the uncertainty response's matrices are ~10 % full."""
-    matrix = np.asarray(matrix, dtype=float)
-    rows, columns = np.nonzero(matrix)
-    pointer = np.searchsorted(rows, np.arange(matrix.shape[0] + 1)).astype(np.int64)
-    return pointer, columns.astype(np.int64), np.ascontiguousarray(matrix[rows, columns])
+from sil_common.arrays import csr_arrays
 
 
 def _checked(values, shape: tuple[int, ...]) -> np.ndarray:
@@ -242,15 +234,15 @@ class CompiledUncertaintyEvaluator(UncertaintyEvaluator):
 
     def __init__(self, constants):
         c = constants
-        self._a_csr = csr(c.system.A)
+        self._a_csr = csr_arrays(c.system.A)
         self._input_matrix = np.ascontiguousarray(c.system.B, dtype=float)
-        self._w_csr = csr(c.whitened_output)
+        self._w_csr = csr_arrays(c.whitened_output)
         super().__init__(constants)
         self._row_sum = np.ascontiguousarray(self._sum, dtype=float)
         self._scale = np.ascontiguousarray(self._scale, dtype=float)
         self._bounds = np.ascontiguousarray(c.bounds, dtype=float)
         if self._tracking:
-            self._s_csr = csr(self._stacked)
+            self._s_csr = csr_arrays(self._stacked)
             self._output = np.zeros(self._stacked.shape[0])
             self._target = np.zeros(c.whitening_block.shape[0])
             self._block = np.ascontiguousarray(c.whitening_block, dtype=float)

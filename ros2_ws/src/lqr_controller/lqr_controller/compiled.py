@@ -17,14 +17,18 @@ from numba import njit
 from lqr_controller.lqr import LqrController
 
 
-@njit(cache=True)
-def lqr_step(measurement, applied_force, use_applied, C, L, K, A, B, force_limit_N, predicted,
-             estimate):
-    """``LqrController.step``: the command (a new array); ``estimate`` x_hat_k and
-    ``predicted`` x_pred_{k+1} updated in place (the force of the prediction:
-    ``applied_force`` if ``use_applied``, else the command)."""
-    n_x, n_y, n_u = predicted.size, measurement.size, K.shape[0]
-    innovation = np.empty(n_y)
+@njit(inline='always')
+def lqr_update(measurement, applied_force, use_applied, C, L, K, A, B, force_limit_N,
+               predicted, estimate, innovation, command):
+    """``LqrController.step`` in place: ``estimate`` <- x_hat_k = x_pred + L (y_k - C
+    x_pred), ``command`` <- u_k = -K x_hat_k (clipped to the force limit if > 0; a NaN stays
+    NaN, as with np.clip), ``predicted`` <- A x_hat_k + B f (f: ``applied_force`` if
+    ``use_applied``, else the command); ``innovation``: scratch. Inlined into its callers:
+    the per-sample :func:`lqr_step` and the compiled offline chain's closed loop
+    (fdi_evaluation.fast_kernels), one recursion for both. numba's disk cache of a caller
+    in another file does not see an edit here: after one, touch fast_kernels.py (or remove
+    its ``__pycache__/*.nbi``)."""
+    n_x, n_y, n_u = predicted.size, measurement.size, command.size
     for i in range(n_y):
         total = 0.0
         for j in range(n_x):
@@ -35,13 +39,12 @@ def lqr_step(measurement, applied_force, use_applied, C, L, K, A, B, force_limit
         for j in range(n_y):
             total += L[i, j] * innovation[j]
         estimate[i] = predicted[i] + total
-    command = np.empty(n_u)
     for i in range(n_u):
         total = 0.0
         for j in range(n_x):
             total += K[i, j] * estimate[j]
         value = -total
-        if force_limit_N > 0:       # as np.clip: a NaN stays NaN
+        if force_limit_N > 0:
             if value > force_limit_N:
                 value = force_limit_N
             elif value < -force_limit_N:
@@ -56,6 +59,15 @@ def lqr_step(measurement, applied_force, use_applied, C, L, K, A, B, force_limit
         for j in range(n_u):
             driven += B[i, j] * force[j]
         predicted[i] = total + driven
+
+
+@njit(cache=True)
+def lqr_step(measurement, applied_force, use_applied, C, L, K, A, B, force_limit_N, predicted,
+             estimate):
+    """One :func:`lqr_update`: the command (a new array)."""
+    command = np.empty(K.shape[0])
+    lqr_update(measurement, applied_force, use_applied, C, L, K, A, B, force_limit_N,
+               predicted, estimate, np.empty(measurement.size), command)
     return command
 
 

@@ -1,5 +1,6 @@
-"""Checks on the few values of one sample (a measurement, a command, a residual row), and
-the values a node puts in for lost samples."""
+"""Checks on the few values of one sample (a measurement, a command, a residual row), the
+values a node puts in for lost samples, and the row-by-row nonzeros the compiled cores'
+loops take."""
 
 from __future__ import annotations
 
@@ -28,3 +29,14 @@ def gap_inputs(before, after, missing: int) -> np.ndarray:
     before = np.asarray(before, dtype=float)
     fraction = np.arange(1, missing + 1)[:, None] / (missing + 1)
     return before + fraction * (np.asarray(after, dtype=float) - before)
+
+
+def csr_arrays(matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(pointer, index, value) of a dense (rows, columns) matrix's nonzeros, row by row
+    (compressed sparse rows: row r's are ``pointer[r]:pointer[r + 1]``), for the compiled
+    twins' loops (the stacked observers' and the uncertainty response's matrices are
+    10-30 % full)."""
+    matrix = np.asarray(matrix, dtype=float)
+    rows, columns = np.nonzero(matrix)
+    pointer = np.searchsorted(rows, np.arange(matrix.shape[0] + 1)).astype(np.int64)
+    return pointer, columns.astype(np.int64), np.ascontiguousarray(matrix[rows, columns])

@@ -14,48 +14,32 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from sil_common.arrays import csr_arrays
 from uio_bank.runtime import ResidualBank
 
 
-def csr(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(pointer, index, value) of a dense matrix's nonzeros, row by row."""
-    matrix = np.asarray(matrix, dtype=float)
-    rows, columns = np.nonzero(matrix)
-    pointer = np.searchsorted(rows, np.arange(matrix.shape[0] + 1)).astype(np.int64)
-    return pointer, columns.astype(np.int64), np.ascontiguousarray(matrix[rows, columns])
-
-
 @njit(cache=True)
-def _csr_times(pointer, index, value, vector, out):
-    for r in range(pointer.size - 1):
+def _two_products(first_pointer, first_index, first_value, first, second_pointer, second_index,
+                  second_value, second, out):
+    """out = M first + N second, M and N as CSR, each row's terms summed in order."""
+    for r in range(out.size):
         total = 0.0
-        for q in range(pointer[r], pointer[r + 1]):
-            total += value[q] * vector[index[q]]
+        for q in range(first_pointer[r], first_pointer[r + 1]):
+            total += first_value[q] * first[first_index[q]]
+        for q in range(second_pointer[r], second_pointer[r + 1]):
+            total += second_value[q] * second[second_index[q]]
         out[r] = total
 
 
 @njit(cache=True)
 def bank_step(w, a_pointer, a_index, a_value, b_pointer, b_index, b_value, c_pointer, c_index,
               c_value, d_pointer, d_index, d_value, state, following):
-    """One ``ResidualBank.step_flat``: the residuals (a new array); ``state`` advanced in
+    """One ``ResidualBank.step_flat``: r = C xi + D w (a new array); xi <- A xi + B w in
     place (``following``: its scratch)."""
     residual = np.empty(c_pointer.size - 1)
-    for r in range(residual.size):
-        total = 0.0
-        for q in range(c_pointer[r], c_pointer[r + 1]):
-            total += c_value[q] * state[c_index[q]]
-        for q in range(d_pointer[r], d_pointer[r + 1]):
-            total += d_value[q] * w[d_index[q]]
-        residual[r] = total
-    for r in range(state.size):
-        total = 0.0
-        for q in range(a_pointer[r], a_pointer[r + 1]):
-            total += a_value[q] * state[a_index[q]]
-        for q in range(b_pointer[r], b_pointer[r + 1]):
-            total += b_value[q] * w[b_index[q]]
-        following[r] = total
-    for r in range(state.size):
-        state[r] = following[r]
+    _two_products(c_pointer, c_index, c_value, state, d_pointer, d_index, d_value, w, residual)
+    _two_products(a_pointer, a_index, a_value, state, b_pointer, b_index, b_value, w, following)
+    state[:] = following
     return residual
 
 
@@ -65,7 +49,8 @@ class CompiledResidualBank(ResidualBank):
 
     def __init__(self, bank, observers=None):
         super().__init__(bank, observers)
-        self._matrices = (*csr(self._A), *csr(self._B), *csr(self._C), *csr(self._D))
+        self._matrices = tuple(array for matrix in (self._A, self._B, self._C, self._D)
+                               for array in csr_arrays(matrix))
         self._following = np.zeros(self.order)
         # load (or compile) the kernel now, on a scratch state: not at the first sample
         bank_step(np.zeros_like(self._w), *self._matrices, np.zeros(self.order),
