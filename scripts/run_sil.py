@@ -243,8 +243,9 @@ def main() -> int:
     parser.add_argument('--compiled', action='store_true',
                         help='the per-sample cores run their compiled (numba) twins '
                              '(compiled_cores: true; the LQR estimator, the bank, the '
-                             'supervisor\'s evaluation): the same diagnoses, numbers equal to '
-                             'rounding, ~90 us less CPU per sample, numba\'s import at start '
+                             'supervisor\'s evaluation, the MR damper model): the same '
+                             'diagnoses, numbers equal to rounding, ~100 us less CPU per '
+                             'sample (MR plant: ~130 us more), numba\'s import at start '
                              '(docs/performance.md "Compiled cores")')
     parser.add_argument('--foxglove', nargs='?', type=int, const=8765, default=None,
                         metavar='PORT', help='also serve the live view on ws://127.0.0.1:PORT '

@@ -124,3 +124,64 @@ def test_a_non_boolean_switch_is_a_one_line_error(params, value):
     with pytest.raises(ParameterError, match=f'^parameter compiled_cores: expected true or '
                                              f'false, got {value!r}$'):
         LqrController.from_parameters(dict(params, compiled_cores=value), model)
+
+
+@pytest.mark.parametrize('exponent', [None, 1.5])      # the published n = 2; a general n
+def test_the_damper_model_twin_agrees_to_rounding(params, exponent):
+    """sil_common.compiled's advance and damper_force against sil_common.mr_damper's over
+    random states, motions and voltages of the shipped dampers: healthy, degraded field
+    (per damper and one scalar), a NaN kept as NaN."""
+    import dataclasses
+
+    from sil_common import compiled as damper_twins
+    from sil_common import mr_damper
+    p = mr_damper.DamperSettings.from_parameters(params).parameters   # with its preload x0
+    assert p.x0 != 0
+    if exponent is not None:
+        p = dataclasses.replace(p, n=exponent)
+    rng = np.random.default_rng(7)
+    pairs = []
+    for trial in range(400):
+        state = mr_damper.MrDamperState(rng.uniform(-1, 1, 3) * p.z_max_m,
+                                        rng.normal(0, 0.01, 3), rng.uniform(0, 2.25, 3))
+        x0, x1 = rng.normal(0, 0.01, 3), rng.normal(0, 0.01, 3)
+        v0, v1 = rng.normal(0, 0.1, 3), rng.normal(0, 0.1, 3)
+        voltage = rng.uniform(0, 2.25, 3)
+        scale = (1.0, np.array([1.0, 0.5, 0.0]))[trial % 2]
+        for name in ('advance', 'damper_force'):
+            arguments = ((p, state, x0, x1, v0, v1, voltage, 1e-3, 2, scale)
+                         if name == 'advance' else (p, state, x1, v1, scale))
+            value = getattr(damper_twins, name)(*arguments)
+            expected = getattr(mr_damper, name)(*arguments)
+            if name == 'advance':
+                value, expected = (np.concatenate([s.z_m, s.y_m, s.u_V])
+                                   for s in (value, expected))
+            pairs.append((value, expected))
+    value, expected = (np.array(part) for part in zip(*pairs[0::2], strict=True))
+    assert_close(value, expected, 'advanced state')
+    value, expected = (np.array(part) for part in zip(*pairs[1::2], strict=True))
+    assert_close(value, expected, 'damper force')
+    nan_state = mr_damper.MrDamperState(np.array([np.nan, 0.0, 0.0]), np.zeros(3), np.zeros(3))
+    for module in (damper_twins, mr_damper):
+        advanced = module.advance(p, nan_state, np.zeros(3), np.zeros(3), np.zeros(3),
+                                  np.zeros(3), np.zeros(3), 1e-3, 2)
+        assert np.isnan(advanced.z_m[0]) and np.isfinite(advanced.z_m[1:]).all()
+
+
+def test_the_mr_monitor_with_its_twins_agrees_to_rounding(params):
+    """ExtendedResiduals (the MR monitor: bank on the load cells, damper-model residuals)
+    with the compiled twins against the Python one over an MR closed loop with a fault."""
+    mr = dict(params, **{'building.actuator': 'mr', 'controller.kind': 'clipped_optimal'})
+    design = closed_loop.design(mr)
+    sim = closed_loop.simulate(mr, elcentro(3.0, Fault('actuator_2', 'driver_failure',
+                                                       start_s=1.5)))
+    python, twin = ExtendedResiduals(design), ExtendedResiduals(design, compiled=True)
+    values, expected = [], []
+    for k in range(len(sim.measurement)):
+        inputs = sim.measurement[k], sim.measured_force[k], sim.command[k]
+        values.append(twin.step(*inputs))
+        expected.append(python.step(*inputs))
+    values, expected = np.array(values), np.array(expected)
+    for row in range(values.shape[1]):      # each residual on its own scale (m/s and N)
+        assert_close(values[:, row], expected[:, row], f'residual row {row + 1}')
+    assert np.abs(expected[:, -3:, 0]).max() > 1.0     # the damper rows moved (N)

@@ -44,7 +44,7 @@ from sil_common.mr_damper import (
     ACTUATORS,
     damper_kinematics,  # noqa: F401 (re-exported: the plant's G)
 )
-from sil_common.parameters import get_str
+from sil_common.parameters import compiled_cores, get_str
 
 
 @dataclass(frozen=True)
@@ -80,6 +80,9 @@ class BuildingSimulator:
         m = self.model.n_dampers
         if self.mr:
             self.damper = mr_damper.DamperSettings.from_parameters(params)
+            # the damper model's functions: numpy's, or their compiled twins (compiled_cores)
+            self._damper_advance, self._damper_force = mr_damper.model_functions(
+                compiled_cores(params))
             # preload balanced at installation (module docstring)
             self.damper_parameters = self.damper.installed
             self.kinematics = damper_kinematics(self.model)
@@ -149,7 +152,7 @@ class BuildingSimulator:
         if self.mr:         # the force over [t_k, t_k+1) is known now: the damper's at t_k
             x, xdot = self._motion
             self._field_scale = self.faults.field_scale(time_s, self.model.n_dampers)
-            force = -mr_damper.damper_force(self.damper_parameters, self.damper_state, x, xdot,
+            force = -self._damper_force(self.damper_parameters, self.damper_state, x, xdot,
                                             self._field_scale)
             self.applied_force = self.faults.actuate(time_s, force)
             measured_force = self.faults.measure_force(
@@ -175,7 +178,7 @@ class BuildingSimulator:
                                                         p.voltage_max_V))
             x_start, xdot_start = self._motion
             self._motion = x_end, xdot_end = self.damper_motion(self.state)
-            self.damper_state = mr_damper.advance(
+            self.damper_state = self._damper_advance(
                 p, self.damper_state, x_start, x_end, xdot_start, xdot_end, voltage,
                 self.sample_time_s, self.damper.substeps, self._field_scale)
         self.index += 1

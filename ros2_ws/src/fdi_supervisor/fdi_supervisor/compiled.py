@@ -24,6 +24,9 @@ to the bit.
 Cost of the option: importing numba (~1.5 s of a process's start) and, the first time for
 a type of input, compiling the kernels (seconds; cached on disk next to this file,
 ``cache=True``).
+
+The kernels use numba's ``error_model='numpy'``: a division by zero gives inf or NaN, as
+in the numpy core, not an exception.
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ def _residual_kinds(n_observers: int, n_outputs: int) -> tuple[np.ndarray, np.nd
     return writable, read_only
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _csr_times(pointer, index, value, vector, out):
     """out = M vector, M as CSR; sums first to last over each row's nonzeros."""
     for r in range(pointer.size - 1):
@@ -63,7 +66,7 @@ def _csr_times(pointer, index, value, vector, out):
         out[r] = total
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def evaluation_step(residuals, measurement, command, plain_rows, fused_rows, ranks, delay,
                     energy, excitation, pole, gain):
     """``ResidualEvaluator.step``: residuals (n_obs, p), y (p,), u (m,) -> (J (n_obs,)
@@ -135,7 +138,7 @@ class CompiledResidualEvaluator(ResidualEvaluator):
         return evaluation, e_y, e_u
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def uncertainty_correct(residuals, state, s_pointer, s_index, s_value, split, estimate,
                         whitening_block, output, target):
     """``UncertaintyEvaluator.correct`` with tracking: ``output`` <- the stacked response
@@ -159,7 +162,7 @@ def uncertainty_correct(residuals, state, s_pointer, s_index, s_value, split, es
     return corrected
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def uncertainty_step(measurement, state, following, a_pointer, a_index, a_value, input_matrix,
                      w_pointer, w_index, w_value, whitened, whitened_ready, row_sum, window,
                      slot, scale, bounds):
@@ -199,7 +202,7 @@ def uncertainty_step(measurement, state, following, a_pointer, a_index, a_value,
     return part
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def uncertainty_learn(output, target, information, moment, estimate, pole, ridge):
     """``UncertaintyEvaluator.learn``: the RLS update of delta_hat (in place) with the
     regressor (the first n_par x rho rows of ``output``) and ``target`` of correct()."""

@@ -7,6 +7,9 @@ numpy's per-call cost; the call costs ~2 us. Equivalence: the products are loops
 first to last (numpy's BLAS sums in its own order), so commands agree with the Python
 controller's to rounding (tests/test_compiled_cores.py); the graph and the offline chain
 with the same switch run this same code, so they agree to the bit.
+
+The kernels use numba's ``error_model='numpy'``: a division by zero gives inf or NaN, as
+in the numpy core, not an exception.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from numba import njit
 from lqr_controller.lqr import LqrController
 
 
-@njit(inline='always')
+@njit(inline='always', error_model='numpy')
 def lqr_update(measurement, applied_force, use_applied, C, L, K, A, B, force_limit_N,
                predicted, estimate, innovation, command):
     """``LqrController.step`` in place: ``estimate`` <- x_hat_k = x_pred + L (y_k - C
@@ -61,7 +64,7 @@ def lqr_update(measurement, applied_force, use_applied, C, L, K, A, B, force_lim
         predicted[i] = total + driven
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def lqr_step(measurement, applied_force, use_applied, C, L, K, A, B, force_limit_N, predicted,
              estimate):
     """One :func:`lqr_update`: the command (a new array)."""

@@ -40,7 +40,14 @@ from typing import Any
 import numpy as np
 import yaml
 
-from sil_common.parameters import ParameterError, get_float, get_str, load_yaml, yaml_error
+from sil_common.parameters import (
+    ParameterError,
+    get_float,
+    get_str,
+    import_compiled,
+    load_yaml,
+    yaml_error,
+)
 
 # parameters that carry a force: multiplied by the force scale (z, y and x0 are lengths)
 ACTUATORS = ('ideal', 'mr')   # building.actuator: ideal force sources, or MR dampers
@@ -201,6 +208,17 @@ def advance(p: MrDamperParameters, state: MrDamperState, x_start_m: np.ndarray,
             z = np.minimum(np.maximum(z - residual / slope, -z_max), z_max)
         y = y + h * (qj * z + known)
     return MrDamperState(z, y, u[-1])
+
+
+def model_functions(compiled: bool = False):
+    """(advance, damper_force): this module's, or with ``compiled`` (``compiled_cores``)
+    their compiled twins (sil_common.compiled), loaded now rather than at the first sample.
+    """
+    if not compiled:
+        return advance, damper_force
+    twins = import_compiled('sil_common.compiled')
+    twins.warm_up()
+    return twins.advance, twins.damper_force
 
 
 @functools.cache

@@ -7,6 +7,9 @@ the Python step is four matrix-vector products, ~12 us per sample of numpy's per
 Equivalence: sums first to last over the nonzeros, BLAS's in its own order, so the
 residuals agree with the Python bank's to rounding, as the offline batch path
 (``run_bank``) does already (tests/test_compiled_cores.py).
+
+The kernels use numba's ``error_model='numpy'``: a division by zero gives inf or NaN, as
+in the numpy core, not an exception.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from sil_common.arrays import csr_arrays
 from uio_bank.runtime import ResidualBank
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _two_products(first_pointer, first_index, first_value, first, second_pointer, second_index,
                   second_value, second, out):
     """out = M first + N second, M and N as CSR, each row's terms summed in order."""
@@ -31,7 +34,7 @@ def _two_products(first_pointer, first_index, first_value, first, second_pointer
         out[r] = total
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def bank_step(w, a_pointer, a_index, a_value, b_pointer, b_index, b_value, c_pointer, c_index,
               c_value, d_pointer, d_index, d_value, state, following):
     """One ``ResidualBank.step_flat``: r = C xi + D w (a new array); xi <- A xi + B w in

@@ -122,8 +122,10 @@ def damper_residual_from_parameters(params: Mapping[str, Any]) -> DamperResidual
 class DamperResidual:
     """Per-sample damper-model residuals: :meth:`step` (y_k, f_k, v_k) -> r_k (m,) N."""
 
-    def __init__(self, design: DamperResidualDesign):
+    def __init__(self, design: DamperResidualDesign, *, compiled: bool = False):
+        """``compiled`` (``compiled_cores``): the damper model's compiled twins."""
         self.design = d = design
+        self._advance, self._force = mr_damper.model_functions(compiled)
         self._W = np.asarray(d.velocity_map, float)
         self._pole = d.drift_pole
         self._half_ts = 0.5 * d.sample_time_s if d.drift_time_constant_s > 0 else 0.0
@@ -158,10 +160,10 @@ class DamperResidual:
         drift = (self._pole * self.drift_m + self._half_ts * (self.velocity_m_s + velocity)
                  if self._started else self._half_ts * velocity)
         if self._started:
-            self.state = mr_damper.advance(d.parameters, self.state, self.drift_m, drift,
-                                           self.velocity_m_s, velocity, self.voltage_V,
-                                           d.sample_time_s, d.substeps)
-        predicted = -mr_damper.damper_force(d.parameters, self.state, drift, velocity)
+            self.state = self._advance(d.parameters, self.state, self.drift_m, drift,
+                                       self.velocity_m_s, velocity, self.voltage_V,
+                                       d.sample_time_s, d.substeps)
+        predicted = -self._force(d.parameters, self.state, drift, velocity)
         self.drift_m, self.velocity_m_s = drift, velocity
         self.voltage_V = np.clip(v, 0.0, self._v_max)
         self._started = True

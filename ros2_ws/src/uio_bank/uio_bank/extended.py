@@ -236,12 +236,13 @@ class ExtendedResiduals:
     (uio_bank.runtime.known_input); the supervisor then takes (residuals, y_k, f_k)."""
 
     def __init__(self, design: ExtendedDesign, *, compiled: bool = False):
-        """``compiled`` (``compiled_cores``): the bank's compiled twin (uio_bank.compiled)."""
+        """``compiled`` (``compiled_cores``): the compiled twins of the bank's step
+        (uio_bank.compiled) and of the damper model (sil_common.compiled)."""
         from uio_bank.damper_residual import DamperResidual
         from uio_bank.runtime import residual_bank
         self.design = design
         self.bank = residual_bank(design.bank, compiled=compiled)
-        self.damper = DamperResidual(design.damper)
+        self.damper = DamperResidual(design.damper, compiled=compiled)
 
     def reset(self) -> None:
         self.bank.reset()

@@ -9,9 +9,10 @@
   ros__parameters:
     sample_time_s: 0.001            # Ts of the discretisation and of every topic (1 kHz)
     # the per-sample cores' compiled (numba) twins: the LQR estimator, the bank's step, the
-    # supervisor's evaluation (docs/performance.md "Compiled cores"); the same numbers to
-    # rounding, the same diagnoses, ~90 us less CPU per sample; costs numba's import
-    # (~1.5 s) at start. The offline chain honours it too
+    # supervisor's evaluation, the MR damper model (docs/performance.md "Compiled cores");
+    # the same numbers to rounding, the same diagnoses, ~100 us less CPU per sample (MR
+    # plant: ~130 us more); costs numba's import (~1.5 s) at start. The offline chain
+    # honours it too
     compiled_cores: false
     building:
       story_mass_kg: [6.0e+3, 6.0e+3, 6.0e+3]          # diagonal of M (eq. 3)
