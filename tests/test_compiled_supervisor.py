@@ -99,7 +99,7 @@ def runs(params):
     chosen = []
     for name in ('elcentro_sensor_fault', 'elcentro_actuator_fault',
                  'elcentro_mr_driver_failure'):
-        scenario = load_scenario(name).replace(duration_s=7.0)     # the faults: at 5 s
+        scenario = load_scenario(name).replace(duration_s=6.0)     # the faults: at 5 s
         run_params = dict(params, **({'building.actuator': 'mr', 'controller.kind':
                                       'clipped_optimal'} if scenario.needs_mr_dampers
                                      else {}))
