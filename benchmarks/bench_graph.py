@@ -24,7 +24,7 @@ process``: every delivery through DDS, the default before). The eight-process ba
 runs in the same run as the reference, and so do the main configurations with every node
 on rclpy's EventsExecutor (``[events]``: the loop before sil_common.ros.SampleLoop).
 The main configurations and the one-process ones are each followed by themselves with the
-supervisor's compiled evaluation (``compiled``: run_sil --compiled, fdi_supervisor.compiled).
+compiled cores (``compiled``: run_sil --compiled, ``compiled_cores: true``).
 Each row has the 1-minute load average of the shared machine (mean of start and end).
 ``--foxglove``: realtime (twice) and lockstep without and with the live bridge (run_sil
 --foxglove), alternated, so its cost is read side by side.
@@ -169,8 +169,8 @@ def main() -> None:
                       [(label, options)] + ([(f'{label}, {NO_LOCAL_BUS}',
                                                   options + ['--no-local-bus'])]
                                             if '--single-process' in options else [])]
-    # the supervisor's compiled evaluation (run_sil --compiled) right after its Python
-    # counterpart, where the targets are
+    # the compiled cores (run_sil --compiled) right after their Python counterpart, where
+    # the targets are
     configurations = [row for label, options in configurations for row in
                       [(label, options)] + ([(f'{label}, {COMPILED}', options + ['--compiled'])]
                                             if label in WITH_COMPILED else [])]

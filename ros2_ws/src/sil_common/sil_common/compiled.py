@@ -23,14 +23,27 @@ import functools
 import numpy as np
 from numba import njit
 
-from sil_common.mr_damper import MrDamperParameters, MrDamperState
+from sil_common.mr_damper import NEWTON_ITERATIONS, MrDamperParameters, MrDamperState
+
+if NEWTON_ITERATIONS != 1:      # checked once, here, not at every sample
+    raise NotImplementedError('the compiled damper model takes one Newton step per sub-step '
+                              f'(mr_damper.NEWTON_ITERATIONS is {NEWTON_ITERATIONS})')
+
+# the parameters the kernels read, in the order of their indices there
+COEFFICIENTS = ('alpha_a', 'alpha_b', 'c0a', 'c0b', 'c1a', 'c1b', 'k0', 'k1', 'x0', 'gamma',
+                'beta', 'A', 'n', 'eta', 'z_max_m')
 
 
 @functools.lru_cache(maxsize=32)
 def _coefficients(p: MrDamperParameters) -> np.ndarray:
-    """The parameters the kernels read, in their order (one array: one argument)."""
-    return np.array([p.alpha_a, p.alpha_b, p.c0a, p.c0b, p.c1a, p.c1b, p.k0, p.k1, p.x0,
-                     p.gamma, p.beta, p.A, p.n, p.eta, p.z_max_m])
+    """:data:`COEFFICIENTS` of ``p`` as one array (one kernel argument)."""
+    return np.array([getattr(p, name) for name in COEFFICIENTS])
+
+
+@njit(cache=True, error_model='numpy')
+def _field(c, effective):
+    """alpha, c0, c1 at the effective (field-scaled) voltage: mr_damper.field_coefficients."""
+    return c[0] + c[1] * effective, c[2] + c[3] * effective, c[4] + c[5] * effective
 
 
 @njit(cache=True, error_model='numpy')
@@ -47,8 +60,7 @@ def _clip(value, limit):
 @njit(cache=True, error_model='numpy')
 def _advance(c, z_in, y_in, u_in, x_start, x_end, xdot_start, xdot_end, voltage, duration_s,
              substeps, field_scale, z_out, y_out, u_out):
-    alpha_a, alpha_b, c0a, c0b, c1a, c1b, k0 = c[0], c[1], c[2], c[3], c[4], c[5], c[6]
-    gamma, beta, A, n, eta, z_max = c[9], c[10], c[11], c[12], c[13], c[14]
+    k0, gamma, beta, A, n, eta, z_max = c[6], c[9], c[10], c[11], c[12], c[13], c[14]
     h = duration_s / substeps
     hA, h_gamma, h_beta = h * A, h * gamma, h * beta
     for i in range(z_in.size):
@@ -60,10 +72,7 @@ def _advance(c, z_in, y_in, u_in, x_start, x_end, xdot_start, xdot_end, voltage,
             x = x_start[i] + fraction * (x_end[i] - x_start[i])
             xdot = xdot_start[i] + fraction * (xdot_end[i] - xdot_start[i])
             u = voltage[i] + (u_in[i] - voltage[i]) * np.exp(-eta * h * end)
-            effective = field_scale[i] * u
-            alpha = alpha_a + alpha_b * effective
-            c0 = c0a + c0b * effective
-            c1 = c1a + c1b * effective
+            alpha, c0, c1 = _field(c, field_scale[i] * u)
             denominator = c0 + c1 + h * k0
             q = alpha / denominator
             c0_xdot = c0 * xdot / denominator
@@ -92,13 +101,9 @@ def _advance(c, z_in, y_in, u_in, x_start, x_end, xdot_start, xdot_end, voltage,
 
 @njit(cache=True, error_model='numpy')
 def _force(c, z, y, u, x, xdot, field_scale, out):
-    alpha_a, alpha_b, c0a, c0b, c1a, c1b, k0, k1, x0 = (c[0], c[1], c[2], c[3], c[4], c[5],
-                                                         c[6], c[7], c[8])
+    k0, k1, x0 = c[6], c[7], c[8]
     for i in range(z.size):
-        effective = field_scale[i] * u[i]
-        alpha = alpha_a + alpha_b * effective
-        c0 = c0a + c0b * effective
-        c1 = c1a + c1b * effective
+        alpha, c0, c1 = _field(c, field_scale[i] * u[i])
         ydot = (alpha * z[i] + c0 * xdot[i] + k0 * (x[i] - y[i])) / (c0 + c1)
         out[i] = c1 * ydot + k1 * (x[i] - x0)
 
@@ -116,10 +121,6 @@ def advance(p: MrDamperParameters, state: MrDamperState, x_start_m, x_end_m, xdo
             xdot_end_m_s, voltage_V, duration_s: float, substeps: int,
             field_scale=1.0) -> MrDamperState:
     """``mr_damper.advance``, compiled (module docstring)."""
-    from sil_common.mr_damper import NEWTON_ITERATIONS
-    if NEWTON_ITERATIONS != 1:
-        raise NotImplementedError('the compiled damper model takes one Newton step per '
-                                  'sub-step (mr_damper.NEWTON_ITERATIONS = 1)')
     m = state.z_m.size
     z, y, u = np.empty(m), np.empty(m), np.empty(m)
     _advance(_coefficients(p), *(_per_damper(v, m) for v in (
@@ -140,7 +141,7 @@ def damper_force(p: MrDamperParameters, state: MrDamperState, x_m, xdot_m_s,
 
 def warm_up() -> None:
     """Load (or compile) the kernels now, on made-up values of one damper."""
-    one = np.ones(1)
-    _advance(np.ones(15), one, one, one, one, one, one, one, one, 1e-3, 1, one, np.empty(1),
+    one, coefficients = np.ones(1), np.ones(len(COEFFICIENTS))
+    _advance(coefficients, one, one, one, one, one, one, one, one, 1e-3, 1, one, np.empty(1),
              np.empty(1), np.empty(1))
-    _force(np.ones(15), one, one, one, one, one, one, np.empty(1))
+    _force(coefficients, one, one, one, one, one, one, np.empty(1))
