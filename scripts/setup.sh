@@ -8,6 +8,8 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="$root/.venv"
 stamp="$venv/.requirements.sha256"
 want="$(sha256sum "$root/requirements.txt" | cut -d' ' -f1)"
+# the installer of the pinned dependencies (pip installs it into the venv; pip is the fallback)
+UV_VERSION=0.13.15
 
 if [ -d /opt/ros/jazzy ]; then
   set +u; source /opt/ros/jazzy/setup.bash; set -u
@@ -23,11 +25,25 @@ if [ ! -x "$venv/bin/python" ]; then
   python3.11 -m venv "${venv_args[@]}" "$venv" 2>/dev/null || python3 -m venv "${venv_args[@]}" "$venv"
 fi
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-  echo "[setup] installing pinned dependencies (about a minute on a fresh machine)"
-  # --no-compile: Python compiles (and caches) the bytecode of the modules it imports, on
-  # first import, instead of pip compiling every module of every package (76 -> 53 s here)
+  echo "[setup] installing pinned dependencies"
+  # uv first: it fetches and unpacks the wheels in parallel where pip takes them one by one
+  # (a fresh venv here: 57 s with pip, 6 s with uv from an empty cache). uv reads neither
+  # pip.conf nor $PIP_*: it asks PyPI (or $UV_INDEX_URL...). Where uv cannot be installed
+  # or cannot install (no route to its index), pip does it as before, with its own
+  # configuration. Both skip compiling bytecode (the bytecode step below does it once).
   # shellcheck disable=SC2086
-  "$venv/bin/pip" install --disable-pip-version-check --no-compile -q $reqs 2>&1 | grep -v "is ignored: it is neither" || true
+  if "$venv/bin/pip" install --disable-pip-version-check -q "uv==$UV_VERSION" \
+       > "$venv/uv-install.log" 2>&1 \
+     && "$venv/bin/uv" pip install --quiet --python "$venv/bin/python" $reqs \
+        >> "$venv/uv-install.log" 2>&1; then
+    :
+  else
+    echo "[setup] uv could not install them ($venv/uv-install.log): pip instead (about a" \
+         "minute on a fresh machine)"
+    # --no-compile: the bytecode step below compiles once, in parallel (76 -> 53 s here)
+    # shellcheck disable=SC2086
+    "$venv/bin/pip" install --disable-pip-version-check --no-compile -q $reqs 2>&1 | grep -v "is ignored: it is neither" || true
+  fi
   "$venv/bin/python" -c "import rclpy, numpy, scipy, rosbags, mcap" \
     || { echo "[setup] dependency install failed" >&2; exit 1; }
   echo "$want" > "$stamp"
