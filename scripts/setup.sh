@@ -32,12 +32,10 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   # or cannot install (no route to its index), pip does it as before, with its own
   # configuration. Both skip compiling bytecode (the bytecode step below does it once).
   # shellcheck disable=SC2086
-  if "$venv/bin/pip" install --disable-pip-version-check -q "uv==$UV_VERSION" \
-       > "$venv/uv-install.log" 2>&1 \
-     && "$venv/bin/uv" pip install --quiet --python "$venv/bin/python" $reqs \
-        >> "$venv/uv-install.log" 2>&1; then
-    :
-  else
+  if ! { "$venv/bin/pip" install --disable-pip-version-check -q "uv==$UV_VERSION" \
+           > "$venv/uv-install.log" 2>&1 \
+         && "$venv/bin/uv" pip install --quiet --python "$venv/bin/python" $reqs \
+           >> "$venv/uv-install.log" 2>&1; }; then
     echo "[setup] uv could not install them ($venv/uv-install.log): pip instead (about a" \
          "minute on a fresh machine)"
     # --no-compile: the bytecode step below compiles once, in parallel (76 -> 53 s here)
