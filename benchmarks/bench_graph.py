@@ -48,8 +48,8 @@ ENV = 'env:'                 # 'env:NAME=VALUE' in a configuration's options: it
 BEFORE = ('realtime, 1-node bank', 'lockstep, 1-node bank', 'lockstep, 1 proc, no bag')
 NO_LOCAL_BUS = 'DDS in process'    # marks a one-process configuration run with --no-local-bus
 COMPILED = 'compiled'      # marks a configuration run with --compiled (run_sil)
-WITH_COMPILED = ('realtime, 1-node bank', 'lockstep, 1-node bank', 'lockstep, one process',
-                 'lockstep, 1 proc, no bag')
+WITH_COMPILED = ('realtime, 1-node bank', 'realtime, monitor process', 'lockstep, 1-node bank',
+                 'lockstep, one process', 'lockstep, 1 proc, no bag')
 
 
 
