@@ -61,6 +61,7 @@ class UioBankNode(Node):
         super().__init__(node_name, automatically_declare_parameters_from_overrides=True,
                          **kwargs)
         params = node_parameters(self)
+        compiled = compiled_cores(params)
         self.design = bank_from_parameters(params)
         model = self.design.model
         self.mr = get_str(params, 'building.actuator', ACTUATORS) == 'mr'
@@ -71,12 +72,12 @@ class UioBankNode(Node):
                                      'only: with MR dampers (building.actuator: mr) run the '
                                      'one-node bank (uio_bank)')
             self.extended = extended_from_parameters(params, self.design)
-            self.bank = ExtendedResiduals(self.extended, compiled=compiled_cores(params))
+            self.bank = ExtendedResiduals(self.extended, compiled=compiled)
             n_residuals = self.extended.n_observers
         else:
             self.bank = residual_bank(self.design, observers if observers is not None
                                       else self.selected_observers(params),
-                                      compiled=compiled_cores(params))
+                                      compiled=compiled)
             n_residuals = len(self.bank.observers)
         self.merged = observers is None and self.selected_observers(params) is None
         if self.merged:
@@ -139,7 +140,7 @@ class UioBankNode(Node):
         self.get_logger().info(observed + (f'; blind (residual identically zero): {blind}'
                                            if blind else '')
                                + ('; step compiled (numba, compiled_cores)'
-                                  if compiled_cores(params) else ''))
+                                  if compiled else ''))
 
     def selected_observers(self, params) -> tuple[int, ...] | None:
         return None
